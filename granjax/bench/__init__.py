@@ -1,0 +1,1 @@
+"""Benchmark drivers behind `granjax bench` (scripts in benchmarks/ call these)."""

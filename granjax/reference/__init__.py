@@ -1,0 +1,1 @@
+"""Slow, obviously correct numpy engines used by the tests."""
