@@ -34,7 +34,6 @@ class VelocityDependent:
             return jnp.where(u < self.delta, 1.0, self.r0)
         # delta = 0 (constant r0) and huge (u/delta)^sigma both give exp(-inf) = 0, no NaN.
         scaled = jnp.where(self.delta > 0, u / jnp.where(self.delta > 0, self.delta, 1.0), jnp.inf)
-        scaled = jnp.where(u == 0, 0.0, scaled)
         return (1.0 - self.r0) * jnp.exp(-(scaled**self.sigma)) + self.r0
 
     def describe(self) -> dict:
