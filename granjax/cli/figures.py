@@ -1,0 +1,5 @@
+"""Placeholder until the figures subcommands land."""
+
+
+def register(commands) -> None:
+    pass

@@ -1,0 +1,5 @@
+"""Placeholder until the simulate subcommands land."""
+
+
+def register(commands) -> None:
+    pass
