@@ -43,8 +43,8 @@ int main(int argc, char **argv) {
     double length = -1, t = 100, mean = 0, start, wall;
     uint64_t seed = 0, stream;
     int arity = 4, a;
-    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0};
-    gj_guard guard = {0, 0.0, 0};
+    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0};
+    gj_guard guard = {0, INFINITY, INFINITY};
     gj_result result;
     double *x, *v;
 
@@ -85,7 +85,7 @@ int main(int argc, char **argv) {
     for (i = 0; i < n; ++i) v[i] -= mean;
 
     start = now();
-    result = gj_evolve(arity, n, length, x, v, 0.0, t, &rest, &guard);
+    result = gj_evolve(arity, n, length, x, v, t, &rest, &guard);
     wall = now() - start;
     printf("{\"program\": \"granular_heap\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "
            "\"seed\": %llu, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "

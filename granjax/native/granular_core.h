@@ -5,13 +5,21 @@
  * A collision of i (left) and j (right) at relative velocity v_rel = v_i - v_j:
  *   v_i' = v_i (1-r)/2 + v_j (1+r)/2,  v_j' = v_j (1-r)/2 + v_i (1+r)/2,
  *   r = (1 - r0) exp(-|v_rel/delta|^sigma) + r0   (sigma = inf: step at delta).
- * Lazy free streaming: each particle keeps (x, v, time of last update). Each pair
- * holds its next collision time in a d-ary min-heap of (time, pair) nodes; ties
- * go to the lower pair index, so the event order does not depend on the heap.
- * Prediction streams both particles to the later of their update times; an
- * approaching pair at gap <= 0 (contact, to rounding) collides at once. A
- * collision streams both to the event time and places both at their midpoint.
- * Events with time > t_end are not processed; every particle ends at t_end.
+ *
+ * The arithmetic is that of granjax/events.py, operation for operation:
+ * - each particle holds (f, v, t): position relative to its origin floor(x) at
+ *   the start of the call (so gaps are rounded at O(1), not O(L)), velocity, and
+ *   time of its last update relative to the start of the call (lazy streaming);
+ * - each pair's next collision time sits in a d-ary min-heap of (time, pair)
+ *   nodes; pairs that never meet (time inf) are left out; ties go to the lower
+ *   pair index, so the event order does not depend on the heap;
+ * - a prediction streams both particles to the later of their update times; a
+ *   closing pair at gap <= 0 (contact, to rounding) collides at once; every
+ *   prediction with gap <= 0 is counted as a contact (the collapse signal);
+ * - a collision streams both to the event time and puts both at their midpoint;
+ *   the collided pair itself is receding (or comoving for r = 0): time inf;
+ * - events later than `stop` are not processed; every particle ends at `stop`,
+ *   and rounding is kept from breaking the order (running max, then the wrap).
  *
  * Plain C99 that also compiles as C++: used by benchmarks/c/granular_heap.c and
  * by the XLA FFI kernel granular_ffi.cc.
@@ -29,33 +37,35 @@
 #define GJ_INLINE static inline
 #endif
 
-enum { GJ_OK = 0, GJ_COLLAPSE = 1, GJ_COLLISION_CAP = 2, GJ_NO_MEMORY = 3 };
+/* Status codes, as granjax.events: OK, CONTACT_COLLAPSE, RATE_COLLAPSE. */
+enum { GJ_OK = 0, GJ_CONTACT_COLLAPSE = 1, GJ_RATE_COLLAPSE = 2, GJ_NO_MEMORY = 3 };
 
 typedef struct {
     double r0, delta, sigma;
     int step;                  /* sigma = inf */
     double elastic_tolerance;  /* r := 1 when 1 - r < tol; 0: exact */
-    double saturation;         /* |v_rel| above which r rounds to r0 (set by gj_evolve) */
 } gj_restitution;
 
-/* Collapse guard: stop when, over a window of `window` collisions, the contact
- * predictions (gap <= 0) exceed `contact_ratio` per collision; or when one call
- * exceeds `max_collisions` (<= 0: no cap). window <= 0 disables the ratio test. */
+/* Collapse guard (granjax.events.EventOptions): at the end of every window of
+ * `window` collisions, stop with GJ_CONTACT_COLLAPSE if the window had more than
+ * `max_contact_share` contacts per collision, or with GJ_RATE_COLLAPSE if it ran
+ * faster than `max_collision_rate` collisions per particle per unit time.
+ * window <= 0 switches the guard off; inf switches one signal off. */
 typedef struct {
     int64_t window;
-    double contact_ratio;
-    int64_t max_collisions;
+    double max_contact_share;
+    double max_collision_rate;
 } gj_guard;
 
 typedef struct {
     int64_t collisions;
-    int64_t contacts;  /* predictions that found an approaching pair at gap <= 0 */
+    int64_t contacts;  /* predictions that found gap <= 0 */
     int status;        /* GJ_OK or the reason the run stopped early */
-    double time;       /* t_end, or the time of the last event when stopped */
+    double reached;    /* stop, or the time of the last collision when stopped */
 } gj_result;
 
 typedef struct {
-    double x, v, t;
+    double f, v, t;
 } gj_particle;
 
 typedef struct {
@@ -63,27 +73,29 @@ typedef struct {
     int64_t id;
 } gj_node;
 
-GJ_INLINE double gj_coefficient(const gj_restitution *rest, double v_rel) {
-    double u = fabs(v_rel), r;
-    if (rest->step)
-        r = u < rest->delta ? 1.0 : rest->r0;
-    else if (u > rest->saturation)
-        r = rest->r0;
-    else if (rest->delta > 0)
-        r = (1.0 - rest->r0) * exp(-pow(u / rest->delta, rest->sigma)) + rest->r0;
-    else
-        r = rest->r0;
-    return 1.0 - r < rest->elastic_tolerance ? 1.0 : r;
-}
+typedef struct {
+    double saturation;  /* |v_rel| above which r rounds to r0 exactly */
+} gj_cache;
 
 /* Beyond this |v_rel|, (1 - r0) exp(-|v_rel/delta|^sigma) < ulp(r0) / 8, so the
- * formula rounds to r0 exactly and exp and pow can be skipped (the margins cover
- * their rounding). */
+ * formula rounds to r0 and exp and pow can be skipped (the margins cover their
+ * rounding). */
 GJ_INLINE double gj_saturation(const gj_restitution *rest) {
     double y;
     if (rest->step || !(rest->delta > 0) || !(rest->r0 > 0) || !(rest->r0 < 1)) return INFINITY;
     y = log(8.0 * (1.0 - rest->r0) / (nextafter(rest->r0, 2.0) - rest->r0)) + 1.0;
     return rest->delta * pow(y, 1.0 / rest->sigma) * (1.0 + 1e-9);
+}
+
+GJ_INLINE double gj_coefficient(const gj_restitution *rest, double saturation, double v_rel) {
+    double u = fabs(v_rel), r;
+    if (rest->step)
+        r = u < rest->delta ? 1.0 : rest->r0;
+    else if (u > saturation || !(rest->delta > 0))
+        r = rest->r0;
+    else
+        r = (1.0 - rest->r0) * exp(-pow(u / rest->delta, rest->sigma)) + rest->r0;
+    return 1.0 - r < rest->elastic_tolerance ? 1.0 : r;
 }
 
 GJ_INLINE int gj_less(gj_node a, gj_node b) {
@@ -103,12 +115,12 @@ GJ_INLINE void gj_sift_up(gj_node *heap, int64_t *where, int64_t i, int arity) {
     where[node.id] = i;
 }
 
-GJ_INLINE void gj_sift_down(gj_node *heap, int64_t *where, int64_t n, int64_t i, int arity) {
+GJ_INLINE void gj_sift_down(gj_node *heap, int64_t *where, int64_t size, int64_t i, int arity) {
     gj_node node = heap[i];
     for (;;) {
         int64_t first = arity * i + 1, end = first + arity, best = first, c;
-        if (first >= n) break;
-        if (end > n) end = n;
+        if (first >= size) break;
+        if (end > size) end = size;
         for (c = first + 1; c < end; ++c)
             if (gj_less(heap[c], heap[best])) best = c;
         if (!gj_less(heap[best], node)) break;
@@ -120,8 +132,9 @@ GJ_INLINE void gj_sift_down(gj_node *heap, int64_t *where, int64_t n, int64_t i,
     where[node.id] = i;
 }
 
-/* Set the key of pair id; pairs with no collision ahead (key inf) leave the heap. */
-GJ_INLINE void gj_update(gj_node *heap, int64_t *where, int64_t *size, int64_t id, double key, int arity) {
+/* Set the time of pair id (where[id] < 0: not in the heap); inf leaves the heap. */
+GJ_INLINE void gj_update(gj_node *heap, int64_t *where, int64_t *size, int64_t id, double key,
+                         int arity) {
     int64_t i = where[id];
     if (i < 0) {
         if (key == INFINITY) return;
@@ -129,21 +142,15 @@ GJ_INLINE void gj_update(gj_node *heap, int64_t *where, int64_t *size, int64_t i
         heap[i].key = key;
         heap[i].id = id;
         gj_sift_up(heap, where, i, arity);
-        return;
-    }
-    if (key == INFINITY) {
+    } else if (key == INFINITY) {
         gj_node last = heap[--*size];
         where[id] = -1;
         if (i == *size) return;
-        key = last.key;
-        id = last.id;
         heap[i] = last;
-        where[id] = i;
+        where[last.id] = i;
         gj_sift_up(heap, where, i, arity);
-        gj_sift_down(heap, where, *size, where[id], arity);
-        return;
-    }
-    {
+        gj_sift_down(heap, where, *size, where[last.id], arity);
+    } else {
         double old = heap[i].key;
         heap[i].key = key;
         if (key < old)
@@ -153,47 +160,48 @@ GJ_INLINE void gj_update(gj_node *heap, int64_t *where, int64_t *size, int64_t i
     }
 }
 
-/* Next collision time of pair k (k, k+1 mod n); counts contact predictions. */
-GJ_INLINE double gj_predict(const gj_particle *p, int64_t n, double length, int64_t k, int64_t *contacts) {
-    int64_t j = k + 1 == n ? 0 : k + 1;
-    gj_particle a = p[k], b = p[j];
-    double dv = a.v - b.v, later, gap;
-    if (!(dv > 0)) return INFINITY;
-    later = a.t > b.t ? a.t : b.t;
-    gap = (b.x + b.v * (later - b.t) + (j == 0 ? length : 0.0)) - (a.x + a.v * (later - a.t));
-    if (gap <= 0) {
-        ++*contacts;
-        return later;
-    }
-    return later + gap / dv;
+/* Next collision time of a and b (b to the right), offset = origin_b - origin_a
+ * (+ L across the wrap); counts gap <= 0 in *contacts. */
+GJ_INLINE double gj_predict(gj_particle a, gj_particle b, double offset, int64_t *contacts) {
+    double t0 = a.t > b.t ? a.t : b.t;
+    double gap = offset + ((b.f + b.v * (t0 - b.t)) - (a.f + a.v * (t0 - a.t)));
+    double closing = a.v - b.v;
+    if (gap <= 0) ++*contacts;
+    if (!(closing > 0)) return INFINITY;
+    return gap <= 0 ? t0 : t0 + gap / closing;
 }
 
-/* Evolve one realization, x and v (n values each, all at time t0) in place, to
- * t_end. arity: heap arity (2 or 4 are the tested ones). */
-GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, double *v, double t0,
-                              double t_end, const gj_restitution *model, const gj_guard *guard) {
-    gj_restitution full = *model, *rest = &full;
-    gj_result result = {0, 0, GJ_OK, t_end};
+/* Evolve one realization, x and v (n values each, all at one time) in place, by
+ * the time interval `stop`. arity: heap arity (2 and 4 are the tested ones). */
+GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, double *v, double stop,
+                              const gj_restitution *rest, const gj_guard *guard) {
+    gj_result result = {0, 0, GJ_OK, stop};
+    const double saturation = gj_saturation(rest);
     gj_particle *p = (gj_particle *)malloc((size_t)n * sizeof(gj_particle));
-    /* 64-byte nodes groups: the children 4i+1..4i+4 of node i share one cache line. */
+    double *origin = (double *)malloc((size_t)n * sizeof(double));
+    double *offset = (double *)malloc((size_t)n * sizeof(double));
+    int64_t *where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
+    /* Node groups of 64 bytes: the children 4i+1..4i+4 of node i share a cache line. */
     gj_node *block = (gj_node *)aligned_alloc(64, (((size_t)n + 3) * sizeof(gj_node) + 63) / 64 * 64);
     gj_node *heap = block ? block + 3 : NULL;
-    int64_t *where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
-    int64_t i, k, size = 0, window_contacts = 0, window_end = guard->window;
-    full.saturation = gj_saturation(model);
-    if (!p || !heap || !where) {
-        free(p), free(block), free(where);
+    int64_t i, k, size = 0, window_collisions = 0, window_contacts = 0;
+    double window_start = 0.0, clock = 0.0;
+    if (!p || !origin || !offset || !where || !block) {
+        free(p), free(origin), free(offset), free(where), free(block);
         result.status = GJ_NO_MEMORY;
-        result.time = t0;
+        result.reached = 0.0;
         return result;
     }
     for (i = 0; i < n; ++i) {
-        p[i].x = x[i];
+        origin[i] = floor(x[i]);
+        p[i].f = x[i] - origin[i];
         p[i].v = v[i];
-        p[i].t = t0;
+        p[i].t = 0.0;
     }
+    for (k = 0; k + 1 < n; ++k) offset[k] = origin[k + 1] - origin[k];
+    offset[n - 1] = (origin[0] - origin[n - 1]) + length;
     for (k = 0; k < n; ++k) {
-        double key = gj_predict(p, n, length, k, &result.contacts);
+        double key = gj_predict(p[k], p[k + 1 == n ? 0 : k + 1], offset[k], &result.contacts);
         where[k] = -1;
         if (key < INFINITY) {
             heap[size].key = key;
@@ -203,52 +211,57 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
     }
     for (k = (size - 2) / arity; k >= 0; --k) gj_sift_down(heap, where, size, k, arity);
 
-    while (size > 0 && heap[0].key <= t_end) {
-        double tc = heap[0].key, shift, xi, xj, mid, vi, vj, r, keep, pass;
-        int64_t j, before = result.contacts;
+    while (size > 0 && heap[0].key <= stop) {
+        const double when = heap[0].key;
+        const int64_t before = result.contacts;
+        int64_t j, left;
+        double at_i, at_j, half_gap, vi, vj, r, keep, give;
         k = heap[0].id;
         j = k + 1 == n ? 0 : k + 1;
-        shift = j == 0 ? length : 0.0;
-        xi = p[k].x + p[k].v * (tc - p[k].t);
-        xj = p[j].x + p[j].v * (tc - p[j].t) + shift;
-        mid = 0.5 * (xi + xj);
+        left = k == 0 ? n - 1 : k - 1;
+        at_i = p[k].f + p[k].v * (when - p[k].t);
+        at_j = p[j].f + p[j].v * (when - p[j].t);
+        half_gap = (offset[k] + (at_j - at_i)) / 2;
         vi = p[k].v;
         vj = p[j].v;
-        r = gj_coefficient(rest, vi - vj);
-        keep = 0.5 * (1.0 - r);
-        pass = 0.5 * (1.0 + r);
-        p[k].v = vi * keep + vj * pass;
-        p[j].v = vj * keep + vi * pass;
-        p[k].x = mid;
-        p[j].x = mid - shift;
-        p[k].t = tc;
-        p[j].t = tc;
+        r = gj_coefficient(rest, saturation, vi - vj);
+        keep = (1.0 - r) / 2;
+        give = (1.0 + r) / 2;
+        p[k].f = at_i + half_gap;
+        p[k].v = vi * keep + vj * give;
+        p[k].t = when;
+        p[j].f = at_j - half_gap;
+        p[j].v = vj * keep + vi * give;
+        p[j].t = when;
         ++result.collisions;
-        result.time = tc;
-        gj_update(heap, where, &size, k, gj_predict(p, n, length, k, &result.contacts), arity);
-        i = k == 0 ? n - 1 : k - 1;
-        gj_update(heap, where, &size, i, gj_predict(p, n, length, i, &result.contacts), arity);
-        gj_update(heap, where, &size, j, gj_predict(p, n, length, j, &result.contacts), arity);
+        clock = when;
+        gj_update(heap, where, &size, k, INFINITY, arity);
+        gj_update(heap, where, &size, left, gj_predict(p[left], p[k], offset[left], &result.contacts), arity);
+        gj_update(heap, where, &size, j, gj_predict(p[j], p[j + 1 == n ? 0 : j + 1], offset[j], &result.contacts),
+                  arity);
         window_contacts += result.contacts - before;
-        if (guard->window > 0 && result.collisions == window_end) {
-            if ((double)window_contacts > guard->contact_ratio * (double)guard->window) {
-                result.status = GJ_COLLAPSE;
+        if (guard->window > 0 && ++window_collisions >= guard->window) {
+            if ((double)window_contacts > guard->max_contact_share * (double)window_collisions) {
+                result.status = GJ_CONTACT_COLLAPSE;
                 break;
             }
-            window_contacts = 0;
-            window_end += guard->window;
-        }
-        if (guard->max_collisions > 0 && result.collisions >= guard->max_collisions) {
-            result.status = GJ_COLLISION_CAP;
-            break;
+            if ((double)window_collisions > guard->max_collision_rate * (double)n * (clock - window_start)) {
+                result.status = GJ_RATE_COLLAPSE;
+                break;
+            }
+            window_collisions = window_contacts = 0;
+            window_start = clock;
         }
     }
-    if (result.status == GJ_OK) result.time = t_end;
+    if (result.status != GJ_OK) result.reached = clock;
     for (i = 0; i < n; ++i) {
-        x[i] = p[i].x + p[i].v * (result.time - p[i].t);
+        double at = origin[i] + (p[i].f + p[i].v * (result.reached - p[i].t));
+        x[i] = i > 0 && at < x[i - 1] ? x[i - 1] : at;
         v[i] = p[i].v;
     }
-    free(p), free(block), free(where);
+    for (i = 0; i < n; ++i)
+        if (x[i] > x[0] + length) x[i] = x[0] + length;
+    free(p), free(origin), free(offset), free(where), free(block);
     return result;
 }
 
