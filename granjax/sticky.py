@@ -1,0 +1,239 @@
+"""The sticky gas (ballistic aggregation) on a ring, exact at any time.
+
+Theorem (E, Rykov & Sinai 1996; Brenier & Grenier 1998): the sticky positions at
+time t + dt are the mass-weighted isotonic regression (projection onto
+non-decreasing sequences) of the free-streamed positions ``y_i = x_i + dt v_i``;
+a cluster moves with the mass-weighted mean velocity of its members. The map is a
+semigroup, so one projection per output time is exact for any dt.
+
+On the ring the periodic extension ``y_{i+kN} = y_i + kL`` is projected. Its
+blocks are shorter than N; neighbours are compared cyclically (the wrap pair
+compares ``y_{N-1}`` with ``y_0 + L``), so a block may run across the wrap.
+
+Algorithm (pool adjacent violators, vectorized): each pass pools every maximal
+run of blocks with non-increasing means at once with one segment sum (exact: the
+pooled mean of a descending run still violates its neighbours); passes repeat
+until no violator is left. Pooled blocks are compacted to the front, and once
+every realization fits in half the capacity the block arrays are cut in half.
+Block counts roughly halve each pass, so a projection costs O(N).
+
+Clusters are stored one slot per particle: members share position and velocity
+bitwise, and a cluster across the wrap has ``position[N-1] == position[0] + L``
+exactly. Each row is re-centred by a multiple of L so that ``position[:, 0]`` lies
+in [0, L). Units as in :mod:`granjax.state`.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .errors import InputError
+from .state import State
+from .x64 import require_x64
+
+# Below this block capacity all remaining passes run at one size.
+_MIN_CAPACITY = 1024
+
+
+def evolve(state: State, t: float) -> tuple[State, jax.Array]:
+    """Advance every realization from ``state.time`` to the absolute time ``t``.
+
+    Returns the new state and the merges per realization, shape (R,) int64: the
+    number of clusters before minus after. Raises :class:`InputError` if ``t`` is
+    not finite or earlier than some ``state.time``.
+    """
+    require_x64()
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise InputError(f"t must be a number; got {t!r}") from None
+    if not np.isfinite(t):
+        raise InputError(f"t must be finite; got {t}")
+    latest = float(np.max(np.asarray(state.time)))
+    if t < latest:
+        raise InputError(f"t = {t:g} is earlier than the state time {latest:g}")
+    return _project(state, t - state.time)
+
+
+def step(state: State, dt) -> tuple[State, jax.Array]:
+    """Advance every realization by ``dt >= 0`` (a scalar, or one per realization):
+    ``X(t + dt) = P(X(t) + dt V(t))``. Returns the new state and the merges (R,)."""
+    require_x64()
+    dt = np.asarray(dt, np.float64)
+    if dt.ndim > 1 or (dt.ndim == 1 and dt.shape != (state.realizations,)):
+        raise InputError(
+            f"dt must be a scalar or have shape ({state.realizations},); got {dt.shape}"
+        )
+    if not np.all(np.isfinite(dt)) or np.any(dt < 0):
+        raise InputError("dt must be finite and non-negative")
+    return _project(state, jnp.broadcast_to(jnp.asarray(dt), (state.realizations,)))
+
+
+def same_cluster_as_next(state: State) -> jax.Array:
+    """(R, N) bool: particle i is in the cluster of particle i + 1 (for i = N-1:
+    of particle 0, across the wrap), i.e. has the same position and velocity."""
+    return _bonds(state.position, state.velocity, state.length)
+
+
+def cluster_count(state: State) -> jax.Array:
+    """Number of clusters per realization, (R,) int64 (a lone particle counts)."""
+    return _cluster_count(state.position, state.velocity, state.length)
+
+
+def _bonds(x, v, length):
+    x_next = jnp.concatenate([x[:, 1:], x[:, :1] + length], axis=1)
+    return (x == x_next) & (v == jnp.roll(v, -1, axis=1))
+
+
+@functools.partial(jax.jit, static_argnames="length")
+def _cluster_count(x, v, length):
+    return x.shape[1] - jnp.sum(_bonds(x, v, length), axis=1, dtype=jnp.int64)
+
+
+class _Blocks(NamedTuple):
+    """Blocks of consecutive particles, compacted to the front of each row.
+
+    sums: (R, C, 3) per block: sum of free-streamed positions (members at the row
+    start that belong to the last block counted + L), mass, sum of velocities.
+    count: (R,) number of valid blocks. offset: (R,) number of particles at the row
+    start that belong to the last block (across the wrap). chain: (R, C) block b
+    is to be pooled with block b + 1 (the last valid block: with block 0).
+    """
+
+    sums: jax.Array
+    count: jax.Array
+    offset: jax.Array
+    chain: jax.Array
+
+
+@jax.jit
+def _project(state: State, dt: jax.Array) -> tuple[State, jax.Array]:
+    x, v, length = state.position, state.velocity, state.length
+    r, n = x.shape
+    y = x + dt[:, None] * v
+    y_next = jnp.concatenate([y[:, 1:], y[:, :1] + length], axis=1)
+    # Members of a cluster pool whatever the rounding of y (wrap cluster: y_0 + L).
+    chain = (y >= y_next) | _bonds(x, v, length)
+    blocks = _Blocks(
+        sums=jnp.stack([y, jnp.ones_like(y), v], axis=-1),
+        count=jnp.full(r, n),
+        offset=jnp.zeros(r, jnp.int64),
+        chain=chain,
+    )
+    new_x, new_v = _solve(blocks, jnp.bool_(True), length, n)
+    moved = (dt > 0)[:, None]
+    new_x = jnp.where(moved, new_x, x)
+    new_v = jnp.where(moved, new_v, v)
+    merges = _cluster_count(x, v, length) - _cluster_count(new_x, new_v, length)
+    return State(new_x, new_v, state.time + dt, length), merges
+
+
+def _solve(blocks: _Blocks, pending, length, n):
+    """Pool until no violator is left (``pending``: some row still has one), cutting
+    the capacity in half whenever every row fits; then expand to particles."""
+    capacity = blocks.chain.shape[1]
+    smaller = capacity // 2
+    final = capacity <= _MIN_CAPACITY
+
+    def go_on(carry):
+        blocks, pending = carry
+        return pending if final else pending & (jnp.max(blocks.count) > smaller)
+
+    blocks, pending = jax.lax.while_loop(
+        go_on, lambda carry: _pool(carry[0], length), (blocks, pending)
+    )
+    if final:
+        return _expand(blocks, length, n)
+    return jax.lax.cond(
+        pending,
+        lambda b: _solve(_cut(b, smaller), jnp.bool_(True), length, n),
+        lambda b: _expand(b, length, n),
+        blocks,
+    )
+
+
+def _cut(blocks: _Blocks, capacity: int) -> _Blocks:
+    return blocks._replace(
+        sums=blocks.sums[:, :capacity], chain=blocks.chain[:, :capacity]
+    )
+
+
+def _pool(blocks: _Blocks, length):
+    """One pass: pool every maximal chained run of blocks (cyclically per row)."""
+    sums, count, offset, chain = blocks
+    r, c, _ = sums.shape
+    index = jnp.arange(c)
+    last = (count - 1)[:, None]
+    valid = index < count[:, None]
+    chain_before = jnp.concatenate(
+        [jnp.take_along_axis(chain, last, axis=1), chain[:, :-1]], axis=1
+    )
+    start = ~(valid & chain_before)
+    segment = jnp.cumsum(start, axis=1) - 1
+    pooled_count = jnp.take_along_axis(segment, last, axis=1)[:, 0] + 1
+    # Blocks before the first start join the last segment across the wrap.
+    head = segment < 0
+    segment = jnp.where(head, pooled_count[:, None] - 1, segment)
+    mass = sums[..., 1]
+    sums = sums.at[..., 0].add(jnp.where(head, length * mass, 0.0))
+    offset = offset + jnp.sum(jnp.where(head, mass, 0.0), axis=1).astype(offset.dtype)
+    flat = (segment + c * jnp.arange(r)[:, None]).reshape(-1)
+    sums = jax.ops.segment_sum(sums.reshape(r * c, 3), flat, r * c).reshape(r, c, 3)
+
+    valid = index < pooled_count[:, None]
+    mean = _means(sums, valid)[0]
+    mean_next = jnp.where(
+        index == pooled_count[:, None] - 1,
+        mean[:, :1] + length,
+        jnp.roll(mean, -1, axis=1),
+    )
+    chain = valid & (mean >= mean_next)
+    pending = jnp.any(valid & (mean > mean_next))
+    return _Blocks(sums, pooled_count, offset, chain), pending
+
+
+def _means(sums, valid):
+    mass = jnp.where(valid, sums[..., 1], 1.0)
+    return (
+        jnp.where(valid, sums[..., 0] / mass, 0.0),
+        jnp.where(valid, sums[..., 2] / mass, 0.0),
+    )
+
+
+def _expand(blocks: _Blocks, length, n):
+    """Block means back to one slot per particle, rows re-centred by multiples of L."""
+    sums, count, offset, _ = blocks
+    r, c, _ = sums.shape
+    index = jnp.arange(c)
+    last = (count - 1)[:, None]
+    valid = index < count[:, None]
+    position, velocity = _means(sums, valid)
+    # A single cluster is placed in the coordinates of particle 0, off the wrap.
+    whole = count == 1
+    position = jnp.where((whole & (offset > 0))[:, None], position - length, position)
+    offset = jnp.where(whole, 0, offset)
+    wraps = offset > 0
+    wrapped_last = jnp.take_along_axis(position, last, axis=1)[:, 0] - length
+    first = jnp.where(wraps, wrapped_last, position[:, 0])
+    position = position - (jnp.floor(first / length) * length)[:, None]
+    # Wrap cluster: head + L == tail exactly (tail in [L, 2L), so tail - L is exact).
+    tail = jnp.take_along_axis(position, last, axis=1)[:, 0]
+    tail = (tail - length) + length
+    head = tail - length
+    position = jnp.where(wraps[:, None] & (index == last), tail[:, None], position)
+
+    mass = sums[..., 1].astype(jnp.int64)
+    first_particle = offset[:, None] + jnp.cumsum(mass, axis=1) - mass
+    flat = jnp.where(valid, first_particle + n * jnp.arange(r)[:, None], r * n)
+    starts = jnp.zeros(r * n, jnp.int32).at[flat.reshape(-1)].add(1, mode="drop")
+    block = jnp.cumsum(starts.reshape(r, n), axis=1) - 1
+    block = jnp.where(block < 0, last, block)
+    x = jnp.take_along_axis(position, block, axis=1)
+    v = jnp.take_along_axis(velocity, block, axis=1)
+    x = jnp.where(jnp.arange(n) < offset[:, None], head[:, None], x)
+    return x, v
