@@ -1,0 +1,294 @@
+"""Run a model through a list of output times and collect the paper's statistics.
+
+:class:`SaveAt` says what to save (output times, observables, number of boxes,
+the particle state); :func:`simulate` advances every realization exactly to each
+output time (:func:`granjax.models.evolve`), measures on the device, moves the
+results to the host and returns them as an :class:`xarray.Dataset` with dims
+``(realization, time, ...)`` and provenance attributes (docs/dataset.md).
+
+Long runs are cut into work units, one realization chunk advanced to one output
+time, in the order chunk-major, time-minor. The progress bar advances and the
+optional checkpoint (:mod:`granjax.checkpoint`) is written between units, never
+inside a compiled call; a killed run loses at most the unit in progress and
+``resume=True`` continues it to bits identical to an uninterrupted run (the
+engines are deterministic in (state, t), and realization r's initial condition
+does not depend on the chunking).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import sys
+import time as _clock
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+from tqdm import tqdm
+
+from . import __version__, dataset
+from . import observables as _observables
+from . import checkpoint as _checkpoint
+from .errors import InputError
+from .models import evolve
+from .state import State
+from .x64 import require_x64
+
+MAX_BOXES_PER_PARTICLE = 16
+"""Box-count cap: at most 16 boxes per particle (M <= 16 N). Finer boxes hold
+almost only 0 or 1 particles and cost memory (R x M per correlation)."""
+
+_VARIABLE_ATTRS = dict(
+    collisions=dict(
+        long_name="cumulative number of collisions since the initial state (sticky gas: merges)",
+        units="1",
+    ),
+    position=dict(long_name="particle position wrapped into [0, L)", units="l0"),
+    velocity=dict(long_name="particle velocity", units="v0"),
+)
+_COORDINATE_ATTRS = dict(
+    _observables.COORDINATE_ATTRS,
+    realization=dict(long_name="realization index (initial condition from fold_in(PRNGKey(seed), realization))",
+                     units="1"),
+    time=dict(long_name="time", units="t0", standard_name="time"),
+    particle=dict(long_name="particle label (ring order at the initial time)", units="1"),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class SaveAt:
+    """What to save. ``times``: output times, finite and strictly increasing;
+    ``observables``: "all", "a,b" or a list of names (:data:`observables.ALL`);
+    ``boxes``: number M of equal boxes the ring is cut into (None: M = N);
+    ``state``: also save wrapped positions and velocities; ``rho_max``: largest
+    box occupation in P(rho) (None: the observables' default)."""
+
+    times: tuple
+    observables: tuple = "all"
+    boxes: int | None = None
+    state: bool = False
+    rho_max: int | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "times", tuple(float(t) for t in _check_times(self.times)))
+        object.__setattr__(self, "observables", _observables.resolve_names(self.observables))
+        if self.boxes is not None:
+            object.__setattr__(self, "boxes", _integer("boxes", self.boxes, 1))
+        object.__setattr__(self, "state", bool(self.state))
+
+
+def simulate(model, state: State, times, observables="all", boxes=None, save_state=False,
+             rho_max=None, *, checkpoint=None, resume=False, progress=None,
+             realization_chunk=None, output=None, overwrite=False, attrs=None) -> xr.Dataset:
+    """Evolve ``state`` under ``model`` to each output time and measure.
+
+    ``times`` is a :class:`SaveAt` or the output times (then ``observables``,
+    ``boxes``, ``save_state``, ``rho_max`` build one). ``realization_chunk``: at
+    most this many realizations at a time (None: all). ``checkpoint``: path of a
+    sidecar written after every work unit; an existing one is an error unless
+    ``resume``, which continues it (a missing one starts afresh). ``progress``:
+    True/False, None for a bar on a TTY only. ``output``: write the netCDF file
+    there (atomically; ``overwrite`` to replace) and then delete the checkpoint.
+    ``attrs``: extra global attributes (seed, command line in ``command``, ...).
+    All input is validated before any computation and before any file is touched.
+    """
+    require_x64()
+    if isinstance(times, SaveAt):
+        if (observables, boxes, save_state, rho_max) != ("all", None, False, None):
+            raise InputError("give either a SaveAt or observables/boxes/save_state/rho_max, not both")
+        saveat = times
+    else:
+        saveat = SaveAt(times, observables, boxes, save_state, rho_max)
+    plan = _Plan.build(model, state, saveat, realization_chunk)
+    attrs = dict(attrs or {})
+    if output is not None:
+        dataset.check_output_path(output, overwrite)
+    resumed = None
+    if checkpoint is not None:
+        checkpoint = os.fspath(checkpoint)
+        if os.path.exists(checkpoint):
+            if not resume:
+                raise InputError(
+                    f"{checkpoint}: a checkpoint exists; resume it (resume=True, --resume) or delete it"
+                )
+            resumed = _checkpoint.load(checkpoint, plan.parameters)
+        else:
+            dataset.check_output_path(checkpoint)
+
+    results, wall_time = _run(plan, resumed, checkpoint, progress)
+    ds = _dataset(plan, results, attrs, wall_time, resumed is not None)
+    if output is not None:
+        dataset.write_netcdf(ds, output, overwrite)
+        if checkpoint is not None:
+            _checkpoint.remove(checkpoint)
+    return ds
+
+
+@dataclasses.dataclass(frozen=True)
+class _Plan:
+    """A validated run: model, initial state, what to save, chunking, schema."""
+
+    model: object
+    state: State
+    saveat: SaveAt
+    boxes: int
+    chunk: int
+    specs: dict
+    parameters: dict
+
+    @classmethod
+    def build(cls, model, state, saveat, realization_chunk):
+        n, r = state.particles, state.realizations
+        start = float(np.max(np.asarray(state.time)))
+        if saveat.times[0] < start:
+            raise InputError(f"output times must be >= the initial time {start:g}; got {saveat.times[0]:g}")
+        boxes = n if saveat.boxes is None else saveat.boxes
+        if boxes > MAX_BOXES_PER_PARTICLE * n:
+            raise InputError(f"boxes must be <= {MAX_BOXES_PER_PARTICLE} N = {MAX_BOXES_PER_PARTICLE * n}; got {boxes}")
+        chunk = r if realization_chunk is None else min(_integer("realization_chunk", realization_chunk, 1), r)
+        specs = _observables.schema(saveat.observables, n, state.length, boxes, saveat.rho_max)
+        parameters = dict(
+            granjax_version=__version__, jax_version=jax.__version__, model=model.describe(),
+            n=n, length=float(state.length), realizations=r, initial_state_sha256=state_hash(state),
+            times=list(saveat.times), observables=list(saveat.observables), boxes=boxes,
+            rho_max=saveat.rho_max, save_state=saveat.state, realization_chunk=chunk,
+        )
+        return cls(model, state, saveat, boxes, chunk, specs, parameters)
+
+    @property
+    def units(self) -> int:
+        return self.chunks * len(self.saveat.times)
+
+    @property
+    def chunks(self) -> int:
+        return -(-self.state.realizations // self.chunk)
+
+    def rows(self, c: int) -> slice:
+        return slice(c * self.chunk, min(self.state.realizations, (c + 1) * self.chunk))
+
+
+def state_hash(state: State) -> str:
+    """SHA-256 over the initial positions, velocities, times and the ring length."""
+    digest = hashlib.sha256(np.float64(state.length).tobytes())
+    for array in (state.position, state.velocity, state.time):
+        digest.update(np.ascontiguousarray(np.asarray(array, np.float64)).tobytes())
+    return digest.hexdigest()
+
+
+def _run(plan: _Plan, resumed, checkpoint, progress):
+    """The work-unit loop; returns the host results and the total wall time."""
+    times = plan.saveat.times
+    results = dict(resumed.results) if resumed is not None else {}
+    done = resumed.done if resumed is not None else 0
+    previous = resumed.wall_time if resumed is not None else 0.0
+    started = _clock.perf_counter()
+    show = progress if progress is not None else sys.stderr.isatty()
+    current = counts = None
+    with tqdm(total=plan.units, initial=done, disable=not show, desc="simulate", unit="output",
+              file=sys.stderr, dynamic_ncols=True) as bar:
+        for unit in range(done, plan.units):
+            c, j = divmod(unit, len(times))
+            rows = plan.rows(c)
+            if j == 0:
+                current = _rows(plan.state, rows)
+                counts = np.zeros(rows.stop - rows.start, np.int64)
+            elif current is None:
+                current = State(jnp.asarray(resumed.position), jnp.asarray(resumed.velocity),
+                                jnp.asarray(resumed.time), plan.state.length)
+                counts = resumed.collisions
+            current, collisions = evolve(plan.model, current, times[j])
+            counts = counts + np.asarray(collisions).astype(np.int64)
+            measured = _measure(plan, current)
+            measured["collisions"] = counts
+            for name, value in measured.items():
+                if name not in results:
+                    results[name] = np.zeros((plan.state.realizations, len(times)) + value.shape[1:], value.dtype)
+                results[name][rows, j] = value
+            if checkpoint is not None:
+                _checkpoint.save(checkpoint, _checkpoint.Checkpoint(
+                    plan.parameters, unit + 1, results, np.asarray(current.position),
+                    np.asarray(current.velocity), np.asarray(current.time), counts,
+                    previous + _clock.perf_counter() - started,
+                ))
+            bar.update()
+    return results, previous + _clock.perf_counter() - started
+
+
+def _rows(state: State, rows: slice) -> State:
+    if rows == slice(0, state.realizations):
+        return state
+    return State(state.position[rows], state.velocity[rows], state.time[rows], state.length)
+
+
+def _measure(plan: _Plan, state: State) -> dict:
+    """Observables (and the wrapped state) of one chunk at one time, on the host."""
+    saveat = plan.saveat
+    values = _observables.measure(state, saveat.observables, plan.boxes, saveat.rho_max)
+    if saveat.state:
+        values = dict(values, position=state.wrapped_position(), velocity=state.velocity)
+    return {name: np.asarray(value) for name, value in jax.device_get(values).items()}
+
+
+def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed: bool) -> xr.Dataset:
+    """Assemble the CF-style dataset: dims (realization, time, ...), every
+    dimension with a coordinate, provenance in the global attributes."""
+    state, saveat = plan.state, plan.saveat
+    coords = dict(
+        realization=("realization", np.arange(state.realizations, dtype=np.int64), _COORDINATE_ATTRS["realization"]),
+        time=("time", np.asarray(saveat.times, np.float64), _COORDINATE_ATTRS["time"]),
+    )
+    variables = {}
+    for name, spec in plan.specs.items():
+        for dim, values in spec.coords.items():
+            coords.setdefault(dim, (dim, np.asarray(values), _COORDINATE_ATTRS[dim]))
+        variables[name] = (("realization", "time", *spec.dims), results[name], dict(spec.attrs))
+    variables["collisions"] = (("realization", "time"), results["collisions"], _VARIABLE_ATTRS["collisions"])
+    if saveat.state:
+        coords["particle"] = ("particle", np.arange(state.particles, dtype=np.int64), _COORDINATE_ATTRS["particle"])
+        for name in ("position", "velocity"):
+            variables[name] = (("realization", "time", "particle"), results[name], _VARIABLE_ATTRS[name])
+    command = attrs.pop("command", None)
+    title = attrs.pop("title", None)
+    parameters = dict(
+        n=state.particles, length=float(state.length), realizations=state.realizations,
+        boxes=plan.boxes, rho_max=saveat.rho_max, observables=",".join(saveat.observables),
+        save_state=saveat.state, times=np.asarray(saveat.times), realization_chunk=plan.chunk,
+        initial_state_sha256=plan.parameters["initial_state_sha256"], resumed=resumed,
+    )
+    parameters.update(attrs)
+    ds = xr.Dataset(variables, coords=coords)
+    ds.attrs = dataset.provenance(plan.model, title=title, command=command, wall_time=wall_time, **parameters)
+    return ds
+
+
+def _check_times(times) -> np.ndarray:
+    try:
+        array = np.asarray(times, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"times must be numbers; got {times!r}") from None
+    if array.ndim == 0:
+        array = array[None]
+    if array.ndim != 1 or array.size == 0:
+        raise InputError(f"times must be a non-empty 1-D sequence; got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise InputError("times must be finite")
+    if np.any(array < 0):
+        raise InputError(f"times must be >= 0; got {array.min():g}")
+    if np.any(np.diff(array) <= 0):
+        i = int(np.nonzero(np.diff(array) <= 0)[0][0])
+        raise InputError(f"times must be strictly increasing; got {array[i]:g} then {array[i + 1]:g}")
+    return array
+
+
+def _integer(name: str, value, low: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{name} must be an integer; got {value!r}")
+    if value < low:
+        raise InputError(f"{name} must be >= {low}; got {value}")
+    return int(value)
+
+
+__all__ = ["SaveAt", "simulate", "state_hash"]

@@ -1,0 +1,132 @@
+"""Checkpoints and resume: an interrupted run continues to the same bits."""
+
+import importlib
+
+import pytest
+
+from granjax import checkpoint
+from granjax.cli import main
+from granjax.dataset import open_dataset
+from granjax.errors import InputError
+from granjax.models import StickyGas, evolve
+from granjax.state import initial_state
+from test_simulate import assert_same_bits
+
+sim = importlib.import_module("granjax.simulate")
+
+N, R, TIMES, CHUNK = 10, 3, (0.5, 1.0, 3.0), 2
+UNITS = 2 * len(TIMES)  # two realization chunks (2 + 1) x three output times
+
+
+class Crash(Exception):
+    pass
+
+
+def crash_after(monkeypatch, calls, error=Crash):
+    """Make the engine raise on its (calls + 1)-th call: the run dies inside that unit."""
+    count = [0]
+
+    def crashing(model, state, t):
+        count[0] += 1
+        if count[0] > calls:
+            raise error(f"killed in unit {calls}")
+        return evolve(model, state, t)
+
+    monkeypatch.setattr(sim, "evolve", crashing)
+
+
+def parameters(state, times=TIMES, chunk=CHUNK):
+    return sim._Plan.build(StickyGas(), state, sim.SaveAt(times, state=True), chunk).parameters
+
+
+@pytest.fixture(scope="module")
+def state():
+    return initial_state(11, N, float(N), R)
+
+
+@pytest.fixture(scope="module")
+def reference(state):
+    return sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK)
+
+
+@pytest.mark.parametrize("k", [0, 1, len(TIMES) - 1, len(TIMES), UNITS - 1])
+def test_resume_after_a_crash_is_bit_identical(tmp_path, monkeypatch, state, reference, k):
+    out, ck = tmp_path / "out.nc", tmp_path / "run.checkpoint"
+    kwargs = dict(save_state=True, realization_chunk=CHUNK, checkpoint=ck, output=out)
+    crash_after(monkeypatch, k)
+    with pytest.raises(Crash):
+        sim.simulate(StickyGas(), state, TIMES, **kwargs)
+    assert not out.exists() and ck.exists() == (k > 0)
+    if k:
+        assert checkpoint.load(ck, parameters(state)).done == k
+    monkeypatch.setattr(sim, "evolve", evolve)
+    resumed = sim.simulate(StickyGas(), state, TIMES, resume=True, **kwargs)
+    assert_same_bits(reference, resumed)
+    assert_same_bits(reference, open_dataset(out))
+    assert resumed.attrs["resumed"] == ("true" if k else "false")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
+
+
+def test_two_crashes_then_resume(tmp_path, monkeypatch, state, reference):
+    ck = tmp_path / "ck"
+    kwargs = dict(save_state=True, realization_chunk=CHUNK, checkpoint=ck, resume=True)
+    for calls in (2, 1):
+        crash_after(monkeypatch, calls)
+        with pytest.raises(Crash):
+            sim.simulate(StickyGas(), state, TIMES, **kwargs)
+    assert checkpoint.load(ck, parameters(state)).done == 3
+    monkeypatch.setattr(sim, "evolve", evolve)
+    assert_same_bits(reference, sim.simulate(StickyGas(), state, TIMES, **kwargs))
+    # without an output file the complete checkpoint stays, and resuming it computes nothing
+    assert checkpoint.load(ck, parameters(state)).done == UNITS
+    monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
+    assert_same_bits(reference, sim.simulate(StickyGas(), state, TIMES, **kwargs))
+
+
+def test_checkpoint_of_another_run_is_refused(tmp_path, monkeypatch, state):
+    ck = tmp_path / "ck"
+    crash_after(monkeypatch, 2)
+    with pytest.raises(Crash):
+        sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK, checkpoint=ck)
+    before = ck.read_bytes()
+    monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
+    cases = [
+        (dict(times=(0.5, 1.0, 4.0)), "times"),
+        (dict(boxes=5), "boxes"),
+        (dict(realization_chunk=1), "realization_chunk"),
+        (dict(save_state=False), "save_state"),
+        (dict(state=initial_state(12, N, float(N), R)), "initial_state_sha256"),
+    ]
+    for change, differs in cases:
+        kwargs = dict(times=TIMES, save_state=True, realization_chunk=CHUNK, state=state)
+        kwargs.update(change)
+        with pytest.raises(InputError, match=f"different run \\(differs in: {differs}\\)"):
+            sim.simulate(StickyGas(), checkpoint=ck, resume=True, **kwargs)
+    with pytest.raises(InputError, match="a checkpoint exists"):
+        sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK, checkpoint=ck)
+    assert ck.read_bytes() == before
+
+
+def test_unreadable_checkpoint(tmp_path, state):
+    ck = tmp_path / "ck"
+    ck.write_bytes(b"garbage")
+    with pytest.raises(InputError, match="not a readable granjax checkpoint"):
+        sim.simulate(StickyGas(), state, TIMES, checkpoint=ck, resume=True)
+    assert ck.read_bytes() == b"garbage"
+
+
+def test_cli_interrupt_and_resume(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "out.nc"
+    args = ["simulate", "--model", "sticky", "--n", str(N), "--realizations", str(R), "--seed", "11",
+            "--times", ",".join(map(str, TIMES)), "--save-state", "--realization-chunk", str(CHUNK),
+            "--output", str(out)]
+    crash_after(monkeypatch, 4, KeyboardInterrupt)
+    assert main(args) == 130
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc.checkpoint"]
+    assert main(args) == 2 and "--resume" in capsys.readouterr().err
+    monkeypatch.setattr(sim, "evolve", evolve)
+    assert main(args + ["--resume"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
+    resumed = open_dataset(out)
+    assert main(args[:-1] + [str(tmp_path / "fresh.nc")]) == 0
+    assert_same_bits(open_dataset(tmp_path / "fresh.nc"), resumed)

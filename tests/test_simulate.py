@@ -1,0 +1,204 @@
+"""granjax.simulate: schema, values, chunking, input checks and the CLI round trip."""
+
+import importlib
+
+import jax
+import numpy as np
+import pytest
+import xarray as xr
+
+from granjax import observables
+from granjax.cli import main
+from granjax.cli.simulate import parse_times
+from granjax.dataset import REFERENCES, open_dataset
+from granjax.errors import InputError
+from granjax.models import GranularGas, StickyGas, evolve
+from granjax.restitution import velocity_dependent
+from granjax.state import initial_state, state_from_arrays
+
+sim = importlib.import_module("granjax.simulate")
+
+N, R = 12, 3
+TIMES = (0.0, 0.5, 2.0)
+
+
+def assert_same_bits(a: xr.Dataset, b: xr.Dataset) -> None:
+    """Same variables, coordinates, dims, dtypes and bytes (NaN payloads included)."""
+    assert set(a.variables) == set(b.variables)
+    for name in a.variables:
+        x, y = a[name], b[name]
+        assert x.dims == y.dims, name
+        assert x.dtype == y.dtype, name
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes(), name
+
+
+@pytest.fixture(scope="module")
+def state():
+    return initial_state(7, N, float(N), R)
+
+
+@pytest.fixture(scope="module")
+def ds(state):
+    return sim.simulate(StickyGas(), state, TIMES, save_state=True)
+
+
+def test_schema_dims_and_coordinates(ds):
+    names = set(observables.ALL) | {"collisions", "position", "velocity"}
+    assert set(ds.data_vars) == names
+    specs = observables.schema(observables.ALL, N, float(N))
+    for name in ds.data_vars:
+        extra = specs[name].dims if name in specs else (("particle",) if name in ("position", "velocity") else ())
+        assert ds[name].dims == ("realization", "time", *extra), name
+        assert ds[name].shape[:2] == (R, len(TIMES))
+        assert ds[name].attrs["long_name"] and "units" in ds[name].attrs, name
+    for dim in ds.dims:
+        assert dim in ds.coords, dim
+        assert ds[dim].attrs["long_name"] and ds[dim].attrs["units"], dim
+    np.testing.assert_array_equal(ds.realization, np.arange(R))
+    np.testing.assert_array_equal(ds.time, TIMES)
+    np.testing.assert_array_equal(ds.particle, np.arange(N))
+    np.testing.assert_array_equal(ds.x, specs["C_rhorho"].coords["x"])
+    assert ds.collisions.dtype == np.int64
+    assert np.all(np.diff(ds.collisions, axis=1) >= 0) and np.all(ds.collisions[:, 0] == 0)
+    assert np.all((ds.position >= 0) & (ds.position < N))
+
+
+def test_global_attributes(ds):
+    attrs = ds.attrs
+    assert attrs["Conventions"] == "CF-1.10"
+    assert attrs["title"] and attrs["history"].endswith("granjax.simulate")
+    assert "granjax 0.1.0" in attrs["source"]
+    assert attrs["references"] == REFERENCES and "Phys. Rev. E 79, 021303 (2009)" in REFERENCES
+    assert attrs["model"] == "sticky"
+    assert (attrs["n"], attrs["length"], attrs["realizations"], attrs["boxes"]) == (N, float(N), R, N)
+    np.testing.assert_array_equal(attrs["times"], TIMES)
+    assert attrs["jax_version"] == jax.__version__ and attrs["jaxlib_version"]
+    assert attrs["device"].startswith("cpu") and attrs["x64"] == "true"
+    assert attrs["wall_time_s"] > 0 and attrs["save_state"] == "true"
+    assert len(attrs["initial_state_sha256"]) == 64
+
+
+def test_values_are_evolve_then_measure(ds, state):
+    names = observables.ALL
+    current, total = state, 0
+    for j, t in enumerate(TIMES):
+        current, merges = evolve(StickyGas(), current, t)
+        total = total + np.asarray(merges)
+        measured = observables.measure(current, names)
+        for name in names:
+            np.testing.assert_array_equal(ds[name][:, j], measured[name], err_msg=name)
+        np.testing.assert_array_equal(ds.collisions[:, j], total)
+        np.testing.assert_array_equal(ds.position[:, j], current.wrapped_position())
+        np.testing.assert_array_equal(ds.velocity[:, j], current.velocity)
+
+
+def test_realization_chunks_give_the_same_bits(ds, state):
+    assert_same_bits(ds, sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=2))
+
+
+def test_granular_chunks_give_the_same_bits():
+    model = GranularGas(velocity_dependent(0.5, 0.1, 3.0))
+    state = initial_state(3, 8, 8.0, 3)
+    kwargs = dict(observables="rho2,kinetic_energy,C_vv", boxes=4)
+    whole = sim.simulate(model, state, (0.5, 1.5), **kwargs)
+    assert_same_bits(whole, sim.simulate(model, state, (0.5, 1.5), realization_chunk=1, **kwargs))
+    assert whole.attrs["model"] == "granular" and whole.attrs["r0"] == 0.5
+    assert whole.collisions[:, -1].min() > 0
+
+
+def test_saveat_equals_keywords(state):
+    saveat = sim.SaveAt(TIMES, "rho2,S_rhorho", boxes=6, rho_max=4)
+    assert saveat.observables == ("rho2", "S_rhorho") and saveat.times == TIMES
+    a = sim.simulate(StickyGas(), state, saveat)
+    assert_same_bits(a, sim.simulate(StickyGas(), state, TIMES, "rho2,S_rhorho", boxes=6, rho_max=4))
+    assert a.sizes["k"] == 4 and a.attrs["rho_max"] == 4
+    with pytest.raises(InputError, match="not both"):
+        sim.simulate(StickyGas(), state, saveat, boxes=6)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(times=(1.0, 0.5)), "strictly increasing"),
+    (dict(times=(1.0, 1.0)), "strictly increasing"),
+    (dict(times=(-1.0, 1.0)), ">= 0"),
+    (dict(times=(1.0, np.nan)), "finite"),
+    (dict(times=(1.0, np.inf)), "finite"),
+    (dict(times=()), "non-empty"),
+    (dict(times="abc"), "numbers"),
+    (dict(times=(1.0,), boxes=0), "boxes"),
+    (dict(times=(1.0,), boxes=2.5), "boxes must be an integer"),
+    (dict(times=(1.0,), boxes=16 * N + 1), "16 N"),
+    (dict(times=(1.0,), observables="rho2,nope"), "unknown observable"),
+    (dict(times=(1.0,), rho_max=-1), "rho_max"),
+    (dict(times=(1.0,), realization_chunk=0), "realization_chunk"),
+])
+def test_bad_input_leaves_files_untouched(tmp_path, state, kwargs, message):
+    out = tmp_path / "out.nc"
+    out.write_bytes(b"old")
+    with pytest.raises(InputError, match=message):
+        sim.simulate(StickyGas(), state, output=out, overwrite=True, checkpoint=tmp_path / "ck", **kwargs)
+    assert out.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
+
+
+def test_times_before_the_initial_time():
+    later = state_from_arrays(np.arange(4.0), np.zeros(4), 4.0, time=2.0)
+    with pytest.raises(InputError, match="initial time 2"):
+        sim.simulate(StickyGas(), later, (1.0, 3.0))
+
+
+def test_existing_output_is_refused_before_computing(tmp_path, state, monkeypatch):
+    out = tmp_path / "out.nc"
+    out.write_bytes(b"old")
+    monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
+    with pytest.raises(InputError, match="exists"):
+        sim.simulate(StickyGas(), state, TIMES, output=out)
+    assert out.read_bytes() == b"old"
+
+
+def test_progress_bar_only_when_asked(state, capsys):
+    sim.simulate(StickyGas(), state, TIMES, "rho2", progress=True, realization_chunk=2)
+    assert "6/6" in capsys.readouterr().err
+    sim.simulate(StickyGas(), state, TIMES, "rho2", progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_parse_times():
+    np.testing.assert_array_equal(parse_times("1,2.5,10"), [1.0, 2.5, 10.0])
+    log = parse_times("logspace:1,1000,13")
+    assert log.size == 13 and log[0] == 1.0 and log[-1] == 1000.0 and log[3] == pytest.approx(10 ** 0.75)
+    np.testing.assert_array_equal(parse_times("linspace:0,2,3"), [0.0, 1.0, 2.0])
+    for bad in ("1,x", "geomspace:1,2,3", "logspace:0,10,3", "logspace:1,10", "linspace:1,2,2.5"):
+        with pytest.raises(InputError, match="--times"):
+            parse_times(bad)
+
+
+def cli(tmp_path, *extra):
+    return main(["simulate", "--model", "sticky", "--n", str(N), "--realizations", str(R), "--seed", "7",
+                 "--times", "0,0.5,2", "--save-state", "--output", str(tmp_path / "out.nc"), *extra])
+
+
+def test_cli_round_trip(tmp_path, ds, capsys):
+    assert cli(tmp_path, "--realization-chunk", "2", "--no-progress") == 0
+    assert "wrote" in capsys.readouterr().out
+    back = open_dataset(tmp_path / "out.nc")
+    assert_same_bits(ds, back)
+    assert back.attrs["seed"] == 7 and back.attrs["times_spec"] == "0,0.5,2"
+    assert back.attrs["history"].endswith(
+        f"granjax simulate --model sticky --n {N} --realizations {R} --seed 7 --times 0,0.5,2 --observables all "
+        f"--save-state --realization-chunk 2 --no-progress --output {tmp_path / 'out.nc'}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
+
+
+@pytest.mark.parametrize("extra, message", [
+    (("--times", "2,1"), "strictly increasing"),
+    (("--times", "logspace:1,10"), "--times"),
+    (("--boxes", "0"), "boxes"),
+    (("--observables", "rho2,bogus"), "unknown observable"),
+    ((), "exists"),
+])
+def test_cli_bad_input_leaves_files_untouched(tmp_path, capsys, monkeypatch, extra, message):
+    out = tmp_path / "out.nc"
+    out.write_bytes(b"old")
+    monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
+    assert cli(tmp_path, *extra) == 2
+    assert message in capsys.readouterr().err
+    assert out.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
