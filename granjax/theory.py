@@ -1,0 +1,248 @@
+"""Scaling forms, exact sticky-gas exponents, the independent interval approximation
+(IIA) and the crossover time t_1, for collapses and overlays of measured data.
+
+Units as in :mod:`granjax.observables`: lengths and run lengths in boxes (box
+length 1 and density 1 in the paper), times in the simulation's units.
+
+Exact results for the sticky gas (ballistic aggregation from uniformly spread
+particles with independent velocities): the number of clusters per unit length
+and the kinetic energy per particle decay as t^(-2/3), the typical cluster mass
+and spacing grow as t^(2/3), and the mass distribution behaves as m^(-1/2) for
+masses much below the typical one. Scaling: G. F. Carnevale, Y. Pomeau and
+W. R. Young, Phys. Rev. Lett. 64, 2913 (1990); exact solution: L. Frachebourg,
+Phys. Rev. Lett. 82, 1502 (1999). With one cluster per box and density 1 these
+give <rho^2> ~ t^(2/3) and P(rho, t) = t^(-4/3) f1(rho / t^(2/3)), f1(z) ~ z^(-1/2)
+for z << 1 (Shinde, Das & Rajesh, eqs. (0pms), (0epgn)).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Optional, Sequence
+
+import numpy as np
+
+from .errors import InputError
+
+STICKY_RHO2_EXPONENT = 2 / 3
+"""<rho^2>(t) ~ t^(2/3) (sticky gas; granular for t_c < t < t_1)."""
+STICKY_ENERGY_EXPONENT = -2 / 3
+"""Kinetic energy per particle ~ t^(-2/3) (Carnevale et al. 1990, Frachebourg 1999)."""
+STICKY_LENGTH_EXPONENT = 2 / 3
+"""Coarsening length (cluster spacing, typical mass) ~ t^(2/3)."""
+STICKY_SMALL_MASS_EXPONENT = -1 / 2
+"""Mass (density) distribution ~ m^(-1/2) for m << t^(2/3) (Frachebourg 1999)."""
+POROD_EXPONENT = -2
+"""S(k) / L ~ (k L)^(-2) for k L >> 1 in one dimension (Porod law, clean ordering)."""
+GRANULAR_CVV_AMPLITUDE = 3.0
+GRANULAR_CVV_DECAY = 1.25
+"""The paper's fit of the granular t^2 C_vv: 3.0 exp(-1.25 x / L) (sec. V D)."""
+
+
+def power_law(t, exponent: float, amplitude: float = 1.0) -> np.ndarray:
+    """amplitude * t^exponent, for overlays (e.g. ``power_law(t, STICKY_RHO2_EXPONENT)``)."""
+    return amplitude * np.asarray(t, dtype=np.float64) ** exponent
+
+
+def rho2_delta_collapse(t, rho2, delta: float) -> tuple[np.ndarray, np.ndarray]:
+    """(t delta, delta^(2/3) <rho^2>): curves for different delta fall on one f(t delta)
+    (the paper's eq. (sdeltas), from which t_1 ~ 1/delta)."""
+    delta = _positive(delta, "delta")
+    return np.asarray(t) * delta, delta ** (2 / 3) * np.asarray(rho2)
+
+
+def density_distribution_collapse(rho, p, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """(rho / t^(2/3), t^(4/3) P): P(rho, t) = t^(-4/3) f1(rho / t^(2/3)), f1(z) ~ z^(-1/2)."""
+    t = _positive(t, "t")
+    return np.asarray(rho) / t ** (2 / 3), t ** (4 / 3) * np.asarray(p)
+
+
+def empty_interval_collapse(x, e, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """(x / t^(2/3), t^(2/3) E): E(x, t) = t^(-2/3) f2(x / t^(2/3)), f2(0) finite."""
+    t = _positive(t, "t")
+    return np.asarray(x) / t ** (2 / 3), t ** (2 / 3) * np.asarray(e)
+
+
+def density_correlation_collapse(x, c, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """(x / L, C_rhorho): C_rhorho(x, t) = f3(x / L(t)), linear at small x / L (Porod)."""
+    length = _positive(length, "length")
+    return np.asarray(x) / length, np.asarray(c)
+
+
+def structure_factor_collapse(k, s, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """(k L, S / L): S_rhorho(k, t) = L g3(k L), g3(z) ~ z^(-2) for z >> 1 (Porod)."""
+    length = _positive(length, "length")
+    return np.asarray(k) * length, np.asarray(s) / length
+
+
+def velocity_correlation_collapse(x, c_vv, t: float, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """(x / L, t^2 C_vv): C_vv(x, t) = t^(-2) f4(x / L) (the paper's eq. (e0cvb_inset))."""
+    t = _positive(t, "t")
+    length = _positive(length, "length")
+    return np.asarray(x) / length, t**2 * np.asarray(c_vv)
+
+
+def granular_velocity_correlation(z) -> np.ndarray:
+    """The paper's fit of the granular f4: 3.0 exp(-1.25 z), z = x / L."""
+    return GRANULAR_CVV_AMPLITUDE * np.exp(-GRANULAR_CVV_DECAY * np.asarray(z, dtype=np.float64))
+
+
+def laplace_transform(f, s, x=None) -> np.ndarray:
+    """Discrete Laplace transform sum_x f(x) e^(-s x) of samples f at integer x
+    (default x = 0, 1, ...); ``s`` scalar or 1D, result has the shape of ``s``."""
+    f = _vector(f, "f")
+    x = np.arange(f.size, dtype=np.float64) if x is None else _vector(x, "x")
+    if x.shape != f.shape:
+        raise InputError(f"f and x must have the same length; got {f.size} and {x.size}")
+    s = np.asarray(s, dtype=np.float64)
+    return np.exp(-np.multiply.outer(s, x)) @ f
+
+
+def iia_correlation_laplace(s, occupied_runs, empty_runs) -> np.ndarray:
+    """The IIA prediction of the Laplace transform C~(s) = sum_(x >= 0) C(x) e^(-s x) of
+    C(x) = P(box x occupied | box 0 occupied), from run-length distributions O(l), E(l)
+    given at l = 1, 2, ... boxes (normalized here to sum 1).
+
+    Discrete form of the paper's eq. (iia11), exact for a lattice of independent
+    alternating runs: with q = e^(-s),
+    C~ = 1 / (1 - q) - q [1 - O~][1 - E~] / (<l>_o (1 - q)^2 [1 - O~ E~]),
+    O~ = sum_l O(l) q^l, <l>_o = sum_l l O(l). For s -> 0 (1 - q ~ s, q ~ 1) it is
+    the paper's continuous formula. The paper sets the density to 1: C here is the
+    occupation correlation, compare it with ``measured_correlation_laplace(C_nn)``.
+    """
+    o = _distribution(occupied_runs, "occupied_runs")
+    e = _distribution(empty_runs, "empty_runs")
+    s = np.asarray(s, dtype=np.float64)
+    if np.any(~np.isfinite(s)) or np.any(s <= 0):
+        raise InputError("s must be positive and finite")
+    one_minus_q = -np.expm1(-s)
+    one_minus_o = -np.expm1(-np.multiply.outer(s, np.arange(1, o.size + 1))) @ o
+    one_minus_e = -np.expm1(-np.multiply.outer(s, np.arange(1, e.size + 1))) @ e
+    mean_occupied = np.arange(1, o.size + 1) @ o
+    one_minus_oe = one_minus_o + one_minus_e - one_minus_o * one_minus_e
+    return 1 / one_minus_q - np.exp(-s) * one_minus_o * one_minus_e / (
+        mean_occupied * one_minus_q**2 * one_minus_oe)
+
+
+def measured_correlation_laplace(c_nn, s) -> np.ndarray:
+    """Laplace transform of a measured occupation correlation ``C_nn`` (x = 0..M-1 boxes),
+    normalized as the IIA's C: C(x) = C_nn(x) / C_nn(0) = P(occupied at x | occupied at 0).
+
+    The ring is periodic, so the sum runs over the half ring x = 0..M//2 and the rest
+    of the line is filled with the plateau C(M//2): + C(M//2) q^(M//2+1) / (1 - q).
+    """
+    c = _vector(c_nn, "c_nn")
+    if c[0] <= 0:
+        raise InputError("c_nn(0) must be positive (some box occupied)")
+    half = c[: c.size // 2 + 1] / c[0]
+    s = np.asarray(s, dtype=np.float64)
+    if np.any(~np.isfinite(s)) or np.any(s <= 0):
+        raise InputError("s must be positive and finite")
+    tail = half[-1] * np.exp(-s * half.size) / -np.expm1(-s)
+    return laplace_transform(half, s) + tail
+
+
+class CrossoverTime(NamedTuple):
+    """t_1 per realization (NaN where the ratio never crossed), the mean and standard
+    error (ddof = 1; inf for one crossing) over the realizations that crossed, and
+    how many did."""
+
+    per_realization: np.ndarray
+    mean: float
+    stderr: float
+    crossed: int
+
+
+def crossover_time(t, rho2_granular, rho2_sticky, threshold: float = 0.9,
+                   after: Optional[float] = None) -> CrossoverTime:
+    """The time t_1 where the granular gas leaves the sticky gas.
+
+    Per realization (rows of (R, T) arrays, or one (T,) curve; granular and sticky
+    started from the same initial state), ratio = rho2_granular / rho2_sticky; t_1 is
+    the first downward crossing of ``threshold``: the first pair of output times
+    t_(j-1) < t_j (t_j > ``after`` if given) with ratio(t_(j-1)) >= threshold >
+    ratio(t_j), interpolated linearly in log t. Early times where the granular gas has
+    not yet joined the sticky curve do not count unless the ratio was above the
+    threshold before them.
+    """
+    t = _vector(t, "t")
+    if t.size < 2 or np.any(t <= 0) or np.any(np.diff(t) <= 0):
+        raise InputError("t must hold at least two positive, increasing times")
+    granular = np.atleast_2d(np.asarray(rho2_granular, dtype=np.float64))
+    sticky = np.atleast_2d(np.asarray(rho2_sticky, dtype=np.float64))
+    if granular.shape != sticky.shape or granular.shape[1] != t.size or granular.ndim != 2:
+        raise InputError(f"rho2 arrays must both have shape (R, {t.size}); got {granular.shape} and {sticky.shape}")
+    if np.any(~(sticky > 0)):
+        raise InputError("rho2_sticky must be positive")
+    threshold = _positive(threshold, "threshold")
+    ratio = granular / sticky
+    down = (ratio[:, :-1] >= threshold) & (ratio[:, 1:] < threshold)
+    if after is not None:
+        down &= t[1:] > after
+    crossed = down.any(axis=1)
+    j = np.argmax(down, axis=1) + 1
+    rows = np.arange(ratio.shape[0])
+    r_before, r_after = ratio[rows, j - 1], ratio[rows, j]
+    log_t = np.log(t)
+    fraction = (r_before - threshold) / (r_before - r_after)
+    t1 = np.exp(log_t[j - 1] + fraction * (log_t[j] - log_t[j - 1]))
+    t1 = np.where(crossed, t1, np.nan)
+    count = int(crossed.sum())
+    values = t1[crossed]
+    mean = float(values.mean()) if count else np.nan
+    stderr = float(values.std(ddof=1) / np.sqrt(count)) if count > 1 else (np.inf if count else np.nan)
+    return CrossoverTime(t1, mean, stderr, count)
+
+
+def collapse_quality(curves: Sequence[tuple], points: int = 64) -> float:
+    """How well curves (x_i, y_i) collapse: the mean over pairs i < j and over
+    ``points`` log-spaced x on the range common to all curves of (ln y_i - ln y_j)^2,
+    with ln y interpolated linearly in ln x. 0 is a perfect collapse; for curves that
+    differ by constant factors it is the mean squared log factor. Points with x <= 0 or
+    y <= 0 are ignored."""
+    if len(curves) < 2:
+        raise InputError("collapse_quality needs at least two curves")
+    prepared = []
+    for x, y in curves:
+        x, y = _vector(x, "x"), _vector(y, "y")
+        if x.shape != y.shape:
+            raise InputError("each curve needs x and y of the same length")
+        keep = (x > 0) & (y > 0)
+        order = np.argsort(x[keep])
+        prepared.append((np.log(x[keep][order]), np.log(y[keep][order])))
+    if any(lx.size < 2 for lx, _ in prepared):
+        raise InputError("each curve needs at least two points with x > 0 and y > 0")
+    lo = max(lx[0] for lx, _ in prepared)
+    hi = min(lx[-1] for lx, _ in prepared)
+    if not lo < hi:
+        raise InputError("the curves have no common x range")
+    grid = np.linspace(lo, hi, points)
+    logs = np.array([np.interp(grid, lx, ly) for lx, ly in prepared])
+    i, j = np.triu_indices(len(logs), k=1)
+    return float(np.mean((logs[i] - logs[j]) ** 2))
+
+
+def _positive(value, what: str) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be a number; got {value!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise InputError(f"{what} must be positive and finite; got {value}")
+    return value
+
+
+def _vector(values, what: str) -> np.ndarray:
+    try:
+        values = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be a numeric array") from None
+    if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
+        raise InputError(f"{what} must be a non-empty finite 1D array; got shape {values.shape}")
+    return values
+
+
+def _distribution(values, what: str) -> np.ndarray:
+    values = _vector(values, what)
+    if np.any(values < 0) or values.sum() <= 0:
+        raise InputError(f"{what} must be non-negative with a positive sum")
+    return values / values.sum()
