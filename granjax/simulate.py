@@ -181,11 +181,13 @@ def state_hash(state: State) -> str:
 def _run(plan: _Plan, resumed, checkpoint, progress):
     """The work-unit loop; returns the host results and the total wall time."""
     times = plan.saveat.times
-    results = dict(resumed.results) if resumed is not None else {}
+    results = {}
     done = resumed.done if resumed is not None else 0
     previous = resumed.wall_time if resumed is not None else 0.0
     started = _clock.perf_counter()
     show = progress if progress is not None else sys.stderr.isatty()
+    for unit, measured in enumerate(resumed.units if resumed is not None else ()):
+        _store(plan, results, unit, measured)
     current = counts = None
     with tqdm(total=plan.units, initial=done, disable=not show, desc="simulate", unit="output",
               file=sys.stderr, dynamic_ncols=True) as bar:
@@ -203,18 +205,23 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
             counts = counts + np.asarray(collisions).astype(np.int64)
             measured = _measure(plan, current)
             measured["collisions"] = counts
-            for name, value in measured.items():
-                if name not in results:
-                    results[name] = np.zeros((plan.state.realizations, len(times)) + value.shape[1:], value.dtype)
-                results[name][rows, j] = value
+            _store(plan, results, unit, measured)
             if checkpoint is not None:
                 _checkpoint.save(checkpoint, _checkpoint.Checkpoint(
-                    plan.parameters, unit + 1, results, np.asarray(current.position),
-                    np.asarray(current.velocity), np.asarray(current.time), counts,
-                    previous + _clock.perf_counter() - started,
-                ))
+                    plan.parameters, unit + 1, np.asarray(current.position), np.asarray(current.velocity),
+                    np.asarray(current.time), counts, previous + _clock.perf_counter() - started,
+                ), measured)
             bar.update()
     return results, previous + _clock.perf_counter() - started
+
+
+def _store(plan: _Plan, results: dict, unit: int, measured: dict) -> None:
+    """Put one unit's measurements into the (R, T, ...) host arrays."""
+    c, j = divmod(unit, len(plan.saveat.times))
+    for name, value in measured.items():
+        if name not in results:
+            results[name] = np.zeros((plan.state.realizations, len(plan.saveat.times)) + value.shape[1:], value.dtype)
+        results[name][plan.rows(c), j] = value
 
 
 def _rows(state: State, rows: slice) -> State:

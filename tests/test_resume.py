@@ -22,6 +22,11 @@ class Crash(Exception):
     pass
 
 
+def snapshot(path):
+    """File names and contents under a checkpoint directory."""
+    return {p.name: p.read_bytes() for p in sorted(path.iterdir())}
+
+
 def crash_after(monkeypatch, calls, error=Crash):
     """Make the engine raise on its (calls + 1)-th call: the run dies inside that unit."""
     count = [0]
@@ -88,7 +93,7 @@ def test_checkpoint_of_another_run_is_refused(tmp_path, monkeypatch, state):
     crash_after(monkeypatch, 2)
     with pytest.raises(Crash):
         sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK, checkpoint=ck)
-    before = ck.read_bytes()
+    before = snapshot(ck)
     monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
     cases = [
         (dict(times=(0.5, 1.0, 4.0)), "times"),
@@ -104,7 +109,7 @@ def test_checkpoint_of_another_run_is_refused(tmp_path, monkeypatch, state):
             sim.simulate(StickyGas(), checkpoint=ck, resume=True, **kwargs)
     with pytest.raises(InputError, match="a checkpoint exists"):
         sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK, checkpoint=ck)
-    assert ck.read_bytes() == before
+    assert snapshot(ck) == before
 
 
 def test_unreadable_checkpoint(tmp_path, state):
@@ -113,6 +118,42 @@ def test_unreadable_checkpoint(tmp_path, state):
     with pytest.raises(InputError, match="not a readable granjax checkpoint"):
         sim.simulate(StickyGas(), state, TIMES, checkpoint=ck, resume=True)
     assert ck.read_bytes() == b"garbage"
+
+
+def test_checkpoint_directory_with_foreign_files(tmp_path, state):
+    ck = tmp_path / "ck"
+    ck.mkdir()
+    (ck / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match="a checkpoint exists"):
+        sim.simulate(StickyGas(), state, TIMES, checkpoint=ck)
+    with pytest.raises(InputError, match="not a granjax checkpoint"):
+        sim.simulate(StickyGas(), state, TIMES, checkpoint=ck, resume=True)
+    (ck / "unit-000000.npz").write_bytes(b"x")
+    checkpoint.remove(ck)
+    assert snapshot(ck) == {"notes.txt": b"mine"}
+
+
+def test_crash_while_writing_the_first_checkpoint(tmp_path, monkeypatch, state, reference):
+    """Killed between the first unit file and progress.npz: resume starts afresh."""
+    ck = tmp_path / "ck"
+    kwargs = dict(save_state=True, realization_chunk=CHUNK, checkpoint=ck)
+    real_write = checkpoint._write_npz
+
+    def die_on_progress(path, **arrays):
+        if path.endswith(checkpoint.PROGRESS):
+            with open(path.replace(checkpoint.PROGRESS, ".progress.npz.abc.tmp"), "wb") as handle:
+                handle.write(b"partial")
+            raise Crash("killed while writing progress.npz")
+        real_write(path, **arrays)
+
+    monkeypatch.setattr(checkpoint, "_write_npz", die_on_progress)
+    with pytest.raises(Crash):
+        sim.simulate(StickyGas(), state, TIMES, **kwargs)
+    assert sorted(snapshot(ck)) == [".progress.npz.abc.tmp", "unit-000000.npz"]
+    monkeypatch.setattr(checkpoint, "_write_npz", real_write)
+    resumed = sim.simulate(StickyGas(), state, TIMES, resume=True, output=tmp_path / "out.nc", **kwargs)
+    assert_same_bits(reference, resumed)
+    assert resumed.attrs["resumed"] == "false" and not ck.exists()
 
 
 def test_cli_interrupt_and_resume(tmp_path, monkeypatch, capsys):
