@@ -7,9 +7,11 @@
  * Box-Muller, so the sample differs from granjax's, the statistics do not).
  *
  *   granular_heap [--n 20000] [--length L=N] [--seed 0] [--t 100] [--r0 0.5]
- *                 [--delta 0.001] [--sigma 3|inf] [--arity 2|4]
+ *                 [--delta 0.001] [--sigma 3|inf] [--arity 2|4] [--warmup-t 0]
  *
- * Prints one JSON line: collisions, wall_seconds, collisions_per_second, ...
+ * Evolves to warmup_t untimed (a clustered state), then times [warmup_t,
+ * warmup_t + t]. Prints one JSON line: collisions (in the timed interval),
+ * wall_seconds, collisions_per_second, ...
  * Build: cc -O2 -o granular_heap granular_heap.c -lm
  */
 #include <stdio.h>
@@ -40,7 +42,7 @@ static double now(void) {
 
 int main(int argc, char **argv) {
     int64_t n = 20000, i;
-    double length = -1, t = 100, mean = 0, start, wall;
+    double length = -1, t = 100, warmup = 0, mean = 0, start, wall;
     uint64_t seed = 0, stream;
     int arity = 4, a;
     gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0};
@@ -58,12 +60,13 @@ int main(int argc, char **argv) {
         else if (!strcmp(key, "--delta")) rest.delta = atof(value);
         else if (!strcmp(key, "--sigma")) rest.sigma = strtod(value, NULL);
         else if (!strcmp(key, "--arity")) arity = atoi(value);
+        else if (!strcmp(key, "--warmup-t")) warmup = atof(value);
         else {
             fprintf(stderr, "granular_heap: unknown option %s\n", key);
             return 2;
         }
     }
-    if (a != argc || n < 2 || (arity != 2 && arity != 4) || !(t >= 0) || !(rest.sigma > 0)) {
+    if (a != argc || n < 2 || (arity != 2 && arity != 4) || !(t >= 0) || !(warmup >= 0) || !(rest.sigma > 0)) {
         fprintf(stderr, "granular_heap: bad arguments (see the header of granular_heap.c)\n");
         return 2;
     }
@@ -84,14 +87,15 @@ int main(int argc, char **argv) {
     mean /= (double)n;
     for (i = 0; i < n; ++i) v[i] -= mean;
 
+    if (warmup > 0) result = gj_evolve(arity, n, length, x, v, warmup, &rest, &guard);
     start = now();
     result = gj_evolve(arity, n, length, x, v, t, &rest, &guard);
     wall = now() - start;
     printf("{\"program\": \"granular_heap\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "
-           "\"seed\": %llu, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "
+           "\"seed\": %llu, \"warmup_t\": %.17g, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "
            "\"collisions\": %lld, \"contacts\": %lld, \"status\": %d, \"wall_seconds\": %.6f, "
            "\"collisions_per_second\": %.6g}\n",
-           arity, (long long)n, length, (unsigned long long)seed, t, rest.r0,
+           arity, (long long)n, length, (unsigned long long)seed, warmup, t, rest.r0,
            rest.delta, rest.step ? "\"" : "", rest.step ? INFINITY : rest.sigma, rest.step ? "\"" : "",
            (long long)result.collisions, (long long)result.contacts, result.status, wall,
            result.collisions / wall);

@@ -1,0 +1,106 @@
+"""Throughput of the exact granular engines: collisions (events) per second.
+
+Without ``warmup_t`` the R realizations start from the paper's initial
+condition (N particles, L = N) and the interval [0, t] is timed. With
+``warmup_t`` the interval [warmup_t, warmup_t + t] is timed on a clustered
+state: WARMUP_DISTINCT realizations are evolved to warmup_t once per process
+(untimed, fastest exact engine) and the first ``min(R, WARMUP_DISTINCT)`` are
+repeated to fill R rows, so that large R does not pay R full warm-ups. Compilation is excluded: the engine first runs a short
+interval on the same shapes (``compile_seconds`` is that call's wall time).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..events import EventOptions, evolve
+from ..restitution import velocity_dependent
+from ..state import State, initial_state
+from ..x64 import require_x64
+
+WARMUP_DISTINCT = 4
+# The benchmark runs clustered states at N = 20000, where bursts of 1e5
+# collisions in 0.005 time units are healthy; a 1e6-collision guard window
+# keeps the guard from stopping them (granjax.events' default window is 1e4).
+GUARD_WINDOW = 10**6
+
+
+def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float = 0.001,
+              sigma: float = 3.0, seed: int = 0, engine: str = "auto",
+              elastic_tolerance: float | None = None, warmup_t: float | None = None) -> dict:
+    """Time ``evolve`` over an interval of length ``t``; returns a JSON-ready dict
+    (events_per_second = collisions summed over realizations / wall seconds)."""
+    require_x64()
+    restitution = velocity_dependent(r0, delta, sigma)
+    options = EventOptions(engine=engine, elastic_tolerance=elastic_tolerance, guard_window=GUARD_WINDOW)
+    used = _resolve(engine)
+    state, start = _start(seed, n, realizations, restitution, options, warmup_t)
+
+    began = time.perf_counter()
+    _, collisions = evolve(state, start + min(t, 1e-3), restitution, options)
+    collisions.block_until_ready()
+    compile_seconds = time.perf_counter() - began
+
+    began = time.perf_counter()
+    _, collisions = evolve(state, start + t, restitution, options)
+    collisions = np.asarray(collisions)
+    wall = time.perf_counter() - began
+    total = int(collisions.sum())
+    return dict(
+        benchmark="granular", engine=used, engine_requested=engine, n=int(n),
+        realizations=int(realizations), t=float(t), t_start=float(start),
+        warmup_t=None if warmup_t is None else float(warmup_t),
+        warmup_distinct=None if warmup_t is None else min(realizations, WARMUP_DISTINCT),
+        r0=float(r0), delta=float(delta), sigma="inf" if math.isinf(sigma) else float(sigma),
+        elastic_tolerance=elastic_tolerance, seed=int(seed), guard_window=GUARD_WINDOW,
+        collisions=total, collisions_per_realization=float(collisions.mean()),
+        wall_seconds=wall, compile_seconds=compile_seconds,
+        events_per_second=total / wall if wall > 0 else math.inf,
+        device=jax.devices()[0].device_kind, platform=jax.default_backend(),
+        device_count=jax.local_device_count(), threads=_threads(used),
+        cpu_count=os.cpu_count())
+
+
+def _resolve(engine: str) -> str:
+    if engine == "jax":
+        return "jax"
+    from .. import native
+
+    return "native" if engine == "native" or native.available() else "jax"
+
+
+def _threads(engine: str) -> int | None:
+    if engine != "native":
+        return None
+    from .. import native
+
+    return native.default_threads()
+
+
+def _start(seed, n, realizations, restitution, options, warmup_t) -> tuple[State, float]:
+    if warmup_t is None:
+        return initial_state(seed, n, float(n), realizations), 0.0
+    distinct = min(realizations, WARMUP_DISTINCT)
+    x, v = _warm(seed, n, WARMUP_DISTINCT, float(restitution.r0), float(restitution.delta),
+                 math.inf if restitution.step else float(restitution.sigma),
+                 options.elastic_tolerance, options.guard_window, float(warmup_t))
+    rows = np.arange(realizations) % distinct
+    return (State(jnp.asarray(x[rows]), jnp.asarray(v[rows]), jnp.full(realizations, float(warmup_t)),
+                  float(n)), float(warmup_t))
+
+
+@functools.lru_cache(maxsize=4)
+def _warm(seed, n, distinct, r0, delta, sigma, elastic_tolerance, guard_window, warmup_t):
+    """Positions and velocities of ``distinct`` realizations at warmup_t (cached:
+    a benchmark series over R warms up once)."""
+    fastest = EventOptions(engine="auto", elastic_tolerance=elastic_tolerance, guard_window=guard_window)
+    warm, _ = evolve(initial_state(seed, n, float(n), distinct), warmup_t,
+                     velocity_dependent(r0, delta, sigma), fastest)
+    return np.asarray(warm.position), np.asarray(warm.velocity)

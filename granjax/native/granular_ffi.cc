@@ -1,0 +1,88 @@
+// XLA FFI (CPU) kernel: exact event-driven granular gas, batched over
+// realizations. Each realization runs the sequential algorithm of
+// granular_core.h (4-ary heap) on its own; realizations are handed out to
+// `threads` std::threads, so the results do not depend on the thread count.
+//
+// Inputs:  position (R, N) f64, velocity (R, N) f64, time (R,) f64,
+//          t_end (R,) f64, model (4,) f64 = [r0, delta, sigma, elastic_tolerance].
+// Outputs: position, velocity, time (as above), collisions (R,) s64,
+//          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*).
+// Attributes: length f64, step s64 (sigma = inf), threads s64, and the
+//          collapse guard: guard_window s64, max_contact_share f64,
+//          max_collision_rate f64 (see granular_core.h).
+// A realization stopped by the guard comes back at the time of its last
+// collision, with its status set.
+
+#include <algorithm>
+#include <atomic>
+#include <cstring>
+#include <thread>
+#include <vector>
+
+#include "granular_core.h"
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+static ffi::Error GranularEvolveImpl(
+    ffi::Buffer<ffi::F64> position, ffi::Buffer<ffi::F64> velocity, ffi::Buffer<ffi::F64> time,
+    ffi::Buffer<ffi::F64> t_end, ffi::Buffer<ffi::F64> model,
+    ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
+    ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::S64> collisions,
+    ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status, double length,
+    int64_t step, int64_t threads, int64_t guard_window, double max_contact_share,
+    double max_collision_rate) {
+  auto dims = position.dimensions();
+  if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
+      time.element_count() != static_cast<size_t>(dims[0]) ||
+      t_end.element_count() != static_cast<size_t>(dims[0]) || model.element_count() != 4) {
+    return ffi::Error::InvalidArgument("granjax_granular_evolve: inconsistent shapes");
+  }
+  const int64_t realizations = dims[0], n = dims[1];
+  const double* m = model.typed_data();
+  const gj_restitution rest = {m[0], m[1], m[2], step != 0, m[3]};
+  const gj_guard guard = {guard_window, max_contact_share, max_collision_rate};
+  double* x = position_out->typed_data();
+  double* v = velocity_out->typed_data();
+  if (x != position.typed_data()) std::memcpy(x, position.typed_data(), position.size_bytes());
+  if (v != velocity.typed_data()) std::memcpy(v, velocity.typed_data(), velocity.size_bytes());
+
+  std::atomic<int64_t> next{0};
+  auto work = [&]() {
+    for (int64_t r; (r = next.fetch_add(1)) < realizations;) {
+      const double start = time.typed_data()[r], end = t_end.typed_data()[r];
+      gj_result result = gj_evolve(4, n, length, x + r * n, v + r * n, end - start, &rest, &guard);
+      time_out->typed_data()[r] = result.status == GJ_OK ? end : start + result.reached;
+      collisions->typed_data()[r] = result.collisions;
+      contacts->typed_data()[r] = result.contacts;
+      status->typed_data()[r] = result.status;
+    }
+  };
+  const int64_t helpers = std::max<int64_t>(0, std::min(threads, realizations) - 1);
+  std::vector<std::thread> pool;
+  pool.reserve(helpers);
+  for (int64_t i = 0; i < helpers; ++i) pool.emplace_back(work);
+  work();
+  for (auto& thread : pool) thread.join();
+  return ffi::Error::Success();
+}
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(GranjaxGranularEvolve, GranularEvolveImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::S64>>()
+                                  .Ret<ffi::Buffer<ffi::S64>>()
+                                  .Ret<ffi::Buffer<ffi::S32>>()
+                                  .Attr<double>("length")
+                                  .Attr<int64_t>("step")
+                                  .Attr<int64_t>("threads")
+                                  .Attr<int64_t>("guard_window")
+                                  .Attr<double>("max_contact_share")
+                                  .Attr<double>("max_collision_rate"));
