@@ -88,8 +88,8 @@ _VARIABLES = {
     "S_vv": (("k",), "velocity structure function", "v0^2 box",
              "sum_(x=0..M-1) C_vv(x) cos(k x)"),
     "velocity_histogram": (("velocity_bin",), "particle velocity probability density", "1/v0",
-                           "fraction of particles with velocity in the bin divided by the bin "
-                           "width; bins split [-velocity_max, velocity_max) evenly"),
+                           "fraction of particles (not clusters) with velocity in the bin divided "
+                           "by the bin width; bins split [-velocity_max, velocity_max) evenly"),
     "velocity_histogram_overflow": ((), "fraction of particles outside the velocity grid", "1",
                                     "fraction of particles with v < -velocity_max or "
                                     "v >= velocity_max"),
@@ -146,7 +146,7 @@ def _options(names, n, boxes, rho_max, velocity_max, velocity_bins):
         raise InputError(f"velocity_max must be a number; got {velocity_max!r}") from None
     if not np.isfinite(velocity_max) or velocity_max <= 0:
         raise InputError(f"velocity_max must be positive and finite; got {velocity_max}")
-    if boxes < 3 and {"S_rhorho"} & set(names):
+    if boxes < 3 and "S_rhorho" in names:
         raise InputError(f"S_rhorho extrapolates from x = 1, 2 and needs boxes >= 3; got {boxes}")
     return boxes, int(rho_max), velocity_max, velocity_bins
 
@@ -157,6 +157,12 @@ def schema(names, n: int, length: float, boxes=None, rho_max=None,
     on a ring of length ``length``, with the same options as :func:`measure`."""
     names = resolve_names(names)
     n = _positive_int(n, "n")
+    try:
+        length = float(length)
+    except (TypeError, ValueError):
+        raise InputError(f"length must be a number; got {length!r}") from None
+    if not np.isfinite(length) or length <= 0:
+        raise InputError(f"length must be positive and finite; got {length}")
     boxes, rho_max, velocity_max, velocity_bins = _options(names, n, boxes, rho_max, velocity_max, velocity_bins)
     width = 2 * velocity_max / velocity_bins
     coordinates = {
@@ -166,7 +172,7 @@ def schema(names, n: int, length: float, boxes=None, rho_max=None,
         "k": 2 * np.pi * np.arange(boxes // 2 + 1) / boxes,
         "velocity_bin": -velocity_max + width * (np.arange(velocity_bins) + 0.5),
     }
-    box_length = float(length) / boxes
+    box_length = length / boxes
     specs = {}
     for name in names:
         dims, long_name, units, definition = _VARIABLES[name]

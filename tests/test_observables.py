@@ -1,12 +1,13 @@
 """Box observables against brute-force numpy written straight from the definitions."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from granjax import observables
 from granjax.errors import InputError
-from granjax.state import initial_state, state_from_arrays
+from granjax.state import State, initial_state, state_from_arrays
 
 L = 24.0
 
@@ -122,6 +123,18 @@ def test_matches_reference(boxes, rho_max):
             np.testing.assert_allclose(got[name][r], value, rtol=1e-12, atol=1e-12, err_msg=f"{name}, row {r}")
 
 
+def test_unwrapped_positions_are_folded_onto_the_ring():
+    # Engines keep positions unwrapped: rows may start anywhere and run past L.
+    x, v = hand_made()
+    shift = np.array([[5.3], [-30.0], [48.0], [0.0], [-2.1], [13.0]])
+    unwrapped = State(jnp.asarray(x + shift), jnp.asarray(v), jnp.zeros(len(x)), L)
+    got = observables.measure(unwrapped, "all", boxes=12)
+    for r in range(x.shape[0]):
+        want = reference(x[r] + shift[r, 0], v[r], L, 12, x.shape[1])
+        for name, value in want.items():
+            np.testing.assert_allclose(got[name][r], value, rtol=1e-12, atol=1e-12, err_msg=f"{name}, row {r}")
+
+
 def test_hand_made_cases_are_what_they_claim():
     x, v = hand_made()
     got = observables.measure(state_from_arrays(x, v, L), "O_runs,E_runs,O,E,P_rho", boxes=12)
@@ -206,6 +219,17 @@ def test_only_requested_names():
     assert set(observables.schema("S_vv,kinetic_energy", 30, 30.0)) == {"S_vv", "kinetic_energy"}
     assert observables.resolve_names("rho2, O,rho2") == ("rho2", "O")
     assert observables.resolve_names("all") == observables.ALL
+
+
+def test_unrequested_work_is_not_traced():
+    state = initial_state(7, 30, 30.0)
+
+    def program(names):
+        return str(jax.make_jaxpr(lambda s: observables.measure(s, names))(state))
+
+    assert "fft" not in program("rho2,O,P_rho,kinetic_energy")
+    assert "cummin" not in program("rho2,C_rhorho,S_vv")
+    assert "fft" in program("S_vv") and "cummin" in program("E")
 
 
 def test_schema_coordinates_and_attrs():
