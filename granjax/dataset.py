@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import glob
 import os
 import tempfile
 
@@ -98,7 +99,8 @@ def check_output_path(path, overwrite: bool = False) -> str:
 def atomic_path(path):
     """Yield a temporary path next to ``path``; on normal exit fsync it and move
     it onto ``path`` with :func:`os.replace`, on an exception delete it. A crash
-    at any point leaves either the old file or the complete new one."""
+    at any point leaves either the old file or the complete new one (a process
+    killed outright leaves its hidden temporary, removed by the next write)."""
     directory = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
     os.close(fd)
@@ -107,6 +109,7 @@ def atomic_path(path):
         with open(tmp, "rb+") as handle:
             os.fsync(handle.fileno())
         os.replace(tmp, path)
+        _remove_stale_temporaries(path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.remove(tmp)
@@ -117,6 +120,15 @@ def atomic_path(path):
             os.fsync(dir_fd)
         finally:
             os.close(dir_fd)
+
+
+def _remove_stale_temporaries(path: str) -> None:
+    """Delete the hidden temporaries of earlier writes to ``path`` that were killed."""
+    pattern = os.path.join(glob.escape(os.path.dirname(os.path.abspath(path))),
+                           f".{glob.escape(os.path.basename(path))}.*.tmp")
+    for stale in glob.glob(pattern):
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(stale)
 
 
 def write_netcdf(ds: xr.Dataset, path, overwrite: bool = False) -> str:

@@ -32,7 +32,7 @@ from tqdm import tqdm
 from . import __version__, dataset
 from . import observables as _observables
 from . import checkpoint as _checkpoint
-from .errors import InputError
+from .errors import InelasticCollapseError, InputError
 from .models import evolve
 from .state import State
 from .x64 import require_x64
@@ -201,7 +201,7 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
                 current = State(jnp.asarray(resumed.position), jnp.asarray(resumed.velocity),
                                 jnp.asarray(resumed.time), plan.state.length)
                 counts = resumed.collisions
-            current, collisions = evolve(plan.model, current, times[j])
+            current, collisions = _advance(plan, current, rows, times[j])
             counts = counts + np.asarray(collisions).astype(np.int64)
             measured = _measure(plan, current)
             measured["collisions"] = counts
@@ -213,6 +213,19 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
                 ), measured)
             bar.update()
     return results, previous + _clock.perf_counter() - started
+
+
+def _advance(plan: _Plan, state: State, rows: slice, t: float):
+    """``evolve`` one chunk to ``t``; a collapse is reported with the global realization index."""
+    try:
+        return evolve(plan.model, state, t)
+    except InelasticCollapseError as error:
+        realization = rows.start + error.realization
+        raise InelasticCollapseError(
+            f"{error} (global realization {realization}, on the way to output time {t:g}; "
+            "results up to the previous output time are in the checkpoint, if any)",
+            realization, error.time, error.collisions,
+        ) from error
 
 
 def _store(plan: _Plan, results: dict, unit: int, measured: dict) -> None:

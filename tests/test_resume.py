@@ -1,13 +1,17 @@
 """Checkpoints and resume: an interrupted run continues to the same bits."""
 
 import importlib
+import pathlib
+import subprocess
+import sys
+import textwrap
 
 import pytest
 
 from granjax import checkpoint
 from granjax.cli import main
 from granjax.dataset import open_dataset
-from granjax.errors import InputError
+from granjax.errors import InelasticCollapseError, InputError
 from granjax.models import StickyGas, evolve
 from granjax.state import initial_state
 from test_simulate import assert_same_bits
@@ -40,8 +44,8 @@ def crash_after(monkeypatch, calls, error=Crash):
     monkeypatch.setattr(sim, "evolve", crashing)
 
 
-def parameters(state, times=TIMES, chunk=CHUNK):
-    return sim._Plan.build(StickyGas(), state, sim.SaveAt(times, state=True), chunk).parameters
+def parameters(state, save_state=True):
+    return sim._Plan.build(StickyGas(), state, sim.SaveAt(TIMES, state=save_state), CHUNK).parameters
 
 
 @pytest.fixture(scope="module")
@@ -171,3 +175,52 @@ def test_cli_interrupt_and_resume(tmp_path, monkeypatch, capsys):
     resumed = open_dataset(out)
     assert main(args[:-1] + [str(tmp_path / "fresh.nc")]) == 0
     assert_same_bits(open_dataset(tmp_path / "fresh.nc"), resumed)
+
+
+def test_collapse_names_the_global_realization(tmp_path, monkeypatch, state):
+    def collapse_in_second_chunk(model, chunk, t):
+        if chunk.realizations == R - CHUNK:
+            raise InelasticCollapseError("inelastic collapse in realization 0", 0, 0.25, 99)
+        return evolve(model, chunk, t)
+
+    monkeypatch.setattr(sim, "evolve", collapse_in_second_chunk)
+    with pytest.raises(InelasticCollapseError, match=f"global realization {CHUNK}") as info:
+        sim.simulate(StickyGas(), state, TIMES, realization_chunk=CHUNK, checkpoint=tmp_path / "ck")
+    assert info.value.realization == CHUNK and info.value.collisions == 99
+    assert checkpoint.load(tmp_path / "ck", parameters(state, save_state=False)).done == len(TIMES)
+
+
+def test_killed_while_writing_the_output(tmp_path, state, reference):
+    """SIGKILL in the middle of the netCDF write: no OUT.nc, the complete checkpoint
+    survives, and --resume writes the same bits without recomputing."""
+    out, ck = tmp_path / "out.nc", tmp_path / "out.nc.checkpoint"
+    script = textwrap.dedent(f"""
+        import os, signal
+        import xarray as xr
+        from granjax.x64 import enable_x64
+        enable_x64()
+        import importlib
+        from granjax.models import StickyGas
+        from granjax.state import initial_state
+        sim = importlib.import_module("granjax.simulate")
+
+        def half_then_die(self, path, **kwargs):
+            with open(path, "wb") as handle:
+                handle.write(b"\\x89HDF half a file")
+                handle.flush()
+            os.kill(os.getpid(), signal.SIGKILL)
+
+        xr.Dataset.to_netcdf = half_then_die
+        sim.simulate(StickyGas(), initial_state(11, {N}, {float(N)}, {R}), {TIMES}, save_state=True,
+                     realization_chunk={CHUNK}, checkpoint={str(ck)!r}, output={str(out)!r})
+    """)
+    killed = subprocess.run([sys.executable, "-c", script], cwd=pathlib.Path(__file__).parents[1],
+                            capture_output=True, timeout=120)
+    assert killed.returncode == -9, killed.stderr.decode()
+    assert not out.exists() and checkpoint.load(ck, parameters(state)).done == UNITS
+    assert [p.name for p in tmp_path.glob(".out.nc.*.tmp")], "the killed write left its temporary"
+    resumed = sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK,
+                           checkpoint=ck, output=out, resume=True)
+    assert_same_bits(reference, open_dataset(out))
+    assert_same_bits(reference, resumed)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
