@@ -1,5 +1,117 @@
-"""Placeholder until the figures subcommands land."""
+"""``granjax run`` (paper-figure experiments), ``granjax plot`` (quick look at a
+dataset) and ``granjax demo`` (a small sticky and granular run, plotted)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import InputError
 
 
 def register(commands) -> None:
-    pass
+    run = commands.add_parser(
+        "run", help="run a paper-figure experiment (or all of them): netCDF + PNG",
+        description="Run the experiment NAME (see `granjax run list`) or all of them, writing their "
+        "netCDF files and figures into --output. --quick (default) takes minutes, --tiny seconds, "
+        "--full uses the paper's sizes and prints its expected cost first.",
+    )
+    run.add_argument("name", metavar="NAME", help="experiment name, 'all', or 'list' to list them")
+    modes = run.add_mutually_exclusive_group()
+    for mode in ("quick", "full", "tiny"):
+        modes.add_argument(f"--{mode}", dest="mode", action="store_const", const=mode)
+    run.add_argument("--output", metavar="DIR", default="results", help="output folder (default results)")
+    run.set_defaults(handler=run_command, mode="quick")
+
+    plot = commands.add_parser("plot", help="quick-look figure of a simulation dataset (.nc)")
+    plot.add_argument("dataset", metavar="OUT.nc")
+    plot.add_argument("--output", metavar="PNG", help="figure path (default: OUT.png next to OUT.nc)")
+    plot.set_defaults(handler=plot_command)
+
+    demo = commands.add_parser(
+        "demo", help="a short sticky and granular run: DIR/demo.nc and DIR/demo.png",
+        description="Simulate the sticky gas and the granular gas (N = L = 1000, 4 realizations, "
+        "t up to 300, delta = 0.02) and plot <rho^2>(t) with the t^(2/3) law and the E(x, t) collapse.",
+    )
+    demo.add_argument("--output", metavar="DIR", default="results/demo", help="output folder (default results/demo)")
+    demo.set_defaults(handler=demo_command)
+
+
+def run_command(args) -> int:
+    from ..experiments import discover, run_experiments, select
+
+    experiments = discover()
+    if args.name == "list":
+        for name, experiment in experiments.items():
+            print(f"{name:12s} {experiment.summary}\n{'':12s} full: {experiment.expected_cost}")
+        return 0
+    run_experiments(select(args.name, experiments), args.mode, Path(args.output))
+    return 0
+
+
+def plot_command(args) -> int:
+    from ..dataset import open_dataset
+    from ..plot import quicklook, save
+
+    output = Path(args.output) if args.output else Path(args.dataset).with_suffix(".png")
+    try:
+        figure = quicklook(open_dataset(args.dataset))
+    except ValueError as error:
+        raise InputError(f"{args.dataset}: {error}") from None
+    print(save(figure, output))
+    return 0
+
+
+DEMO = dict(length=1000, realizations=4, times=(1.0, 3.0, 10.0, 30.0, 100.0, 300.0), r0=0.5, delta=0.02,
+            sigma=3.0, seed=0)
+
+
+def demo_command(args) -> int:
+    for path in run_demo(Path(args.output)):
+        print(path)
+    return 0
+
+
+def run_demo(output_dir: Path, config: dict = DEMO) -> tuple[Path, Path]:
+    """Simulate both gases on ``config``, write ``demo.nc`` (a ``model`` dimension:
+    sticky, granular) and ``demo.png``; return both paths."""
+    import xarray as xr
+
+    from ..dataset import write_netcdf
+    from ..experiments import ensemble, granular_gas, sticky_gas
+    from ..plot import save
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    runs = {"sticky": sticky_gas(), "granular": granular_gas(config["r0"], config["delta"], config["sigma"])}
+    datasets = [ensemble(model, config, config["times"]) for model in runs.values()]
+    combined = xr.concat(datasets, dim=xr.Variable("model", list(runs)), combine_attrs="drop_conflicts")
+    combined.attrs.update(title="granjax demo: sticky and granular gas", demo_r0=config["r0"],
+                          demo_delta=config["delta"], demo_sigma=config["sigma"])
+    data_path = Path(write_netcdf(combined, output_dir / "demo.nc", overwrite=True))
+    figure_path = save(demo_figure(combined, config), output_dir / "demo.png")
+    return data_path, figure_path
+
+
+def demo_figure(dataset, config: dict):
+    """<rho^2>(t) of both gases with the sticky t^(2/3) law; inset: the E(x, t) collapse."""
+    from ..plot import Curve, power_law_guide, scaling_figure
+
+    mean = dataset.mean("realization")
+    times = mean["time"].values
+    curves, collapsed = [], []
+    for index, model in enumerate(mean["model"].values):
+        rho2 = mean["rho2"].sel(model=model).values
+        curves.append(Curve(times, rho2, str(model), style=dict(color=f"C{index}")))
+        for t in times[times >= 10]:
+            empty = mean["E"].sel(model=model, time=t)
+            x = empty["run_length"].values
+            collapsed.append(Curve(x / t ** (2 / 3), t ** (2 / 3) * empty.values,
+                                   style=dict(color=f"C{index}", linestyle="none")))
+    curves.append(power_law_guide(times[times >= 10], 2 / 3, (times[-1], mean["rho2"].sel(model="sticky").values[-1]),
+                                  r"$t^{2/3}$"))
+    return scaling_figure(
+        curves, collapsed, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", inset_xlabel=r"$x/t^{2/3}$",
+        inset_ylabel=r"$t^{2/3}E(x,t)$", inset_position="lower right",
+        title=f"demo: sticky vs granular (r0 = {config['r0']}, delta = {config['delta']}, sigma = {config['sigma']})",
+        note=f"demo run: L = {config['length']}, {config['realizations']} realizations; "
+             "the granular gas leaves the sticky curve at t ~ 1/delta",
+    )

@@ -1,0 +1,56 @@
+"""t_1 does not depend on r0: <rho^2>(t) for r0 = 0.1, 0.5, 0.8 at fixed delta and sigma (Sec. III text)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from granjax import experiments as ex
+from granjax import plot
+
+NAME = "r0check"
+ORDER = 4
+
+TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 5)), delta=0.1, sigma=3.0,
+            r0s=(0.1, 0.8), seed=0)
+# Quick: delta 0.04 (t_1 ~ 100-200) instead of 0.004.
+QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 1000, 16)), delta=0.04, sigma=3.0,
+             r0s=(0.1, 0.5, 0.8), seed=0)
+FULL = dict(length=ex.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(1, 1e4, 25)), delta=0.004,
+            sigma=3.0, r0s=(0.1, 0.5, 0.8), seed=0)
+
+expected_cost = (
+    "per realization to t = 1e4 at N = 20000, sigma 3, delta 0.004: ~6e8 collisions at r0 0.5 "
+    "(DESIGN 3.2; r0 0.1 costs less, 0.8 more, ~2e9 for three r0); 10 realizations ~2e10 collisions, "
+    "~35 min at 1e7 collisions/s"
+)
+
+
+def run(config: dict, output_dir) -> list:
+    cases = {"sticky": ex.sticky_gas()}
+    for r0 in config["r0s"]:
+        cases[f"r0 = {r0:g}"] = ex.granular_gas(r0, config["delta"], config["sigma"])
+    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",))
+    times = stacked["time"].values
+    sticky = stacked["rho2"].sel(case="sticky").values
+    t1 = ex.crossover_times(stacked)
+    t1_values = np.array([t1[case].mean for case in t1])
+    mean_t1, std_t1 = ex.mean_and_spread(t1_values)
+    spread = std_t1 / mean_t1
+    curves = ex.rho2_curves(stacked, {case: f", t_1 = {ex.format_fit(value.mean, value.stderr)}" for case, value in t1.items()})
+    ratios = [plot.Curve(times * config["delta"], stacked["rho2"].sel(case=case).values / sticky,
+                         style=dict(color=f"C{index}"))
+              for index, case in enumerate(stacked["case"].values) if case != "sticky"]
+    ratios.append(plot.Curve(times * config["delta"], np.full_like(times, 0.9), "0.9: t_1",
+                             style=plot.GUIDE_STYLE))
+    figure = plot.scaling_figure(
+        curves, ratios, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", inset_xlabel=r"$t\,\delta$",
+        inset_ylabel=r"$\langle\rho^2\rangle / \langle\rho^2\rangle_{sticky}$", inset_scale=("log", "linear"),
+        inset_position="lower right",
+        title=f"r0check: delta = {config['delta']:g}, sigma = {config['sigma']:g}; "
+              f"t_1 spread over r0: {spread:.0%}",
+        note=ex.run_note(config, "L = 20000, delta = 0.004 (quick: delta 0.04)"),
+    )
+    data = ex.write(stacked, output_dir, "r0check.nc", crossover_threshold=0.9, t1=t1_values,
+                    t1_stderr=np.array([t1[case].stderr for case in t1]),
+                    t1_cases=", ".join(t1), t1_relative_spread=spread)
+    return [data, plot.save(figure, output_dir / "r0check.png")]

@@ -1,0 +1,233 @@
+"""The experiment registry and runner, every paper figure at --tiny, the plot
+helpers, and the run / plot / demo subcommands."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from matplotlib.figure import Figure
+
+from granjax import experiments as ex
+from granjax import plot
+from granjax.cli import main
+from granjax.cli.figures import run_demo
+from granjax.dataset import open_dataset
+from granjax.errors import GranjaxError, InputError
+
+PAPER_FIGURES = ("xt", "S3deltas", "mntdel0.001", "r0check", "pmass", "epgp", "opgp", "crho", "dcorr", "cvb",
+                 "iia", "latetime")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def test_discover_finds_every_paper_figure_in_paper_order():
+    found = ex.discover()
+    assert tuple(found) == PAPER_FIGURES
+    for experiment in found.values():
+        assert experiment.summary and experiment.expected_cost
+        for mode in ex.MODES:
+            assert experiment.config(mode)["mode"] == mode
+
+
+def test_select_by_name_stem_or_all():
+    found = ex.discover()
+    assert [e.name for e in ex.select("all", found)] == list(PAPER_FIGURES)
+    assert [e.name for e in ex.select("s3deltas", found)] == ["S3deltas"]
+    assert [e.name for e in ex.select("mntdel", found)] == ["mntdel0.001"]
+    with pytest.raises(InputError, match="no experiment 'nope'"):
+        ex.select("nope", found)
+
+
+def test_experiments_directory_from_environment(tmp_path, monkeypatch, capsys):
+    (tmp_path / "mine.py").write_text(
+        '"""A toy experiment."""\n'
+        "from pathlib import Path\n"
+        "TINY = QUICK = FULL = dict(value=1)\n"
+        "expected_cost = 'nothing'\n"
+        "def run(config, output_dir):\n"
+        "    path = Path(output_dir) / f\"{config['mode']}.txt\"\n"
+        "    path.write_text(str(config['value']))\n"
+        "    return [path]\n")
+    (tmp_path / "_helper.py").write_text("raise RuntimeError('helpers are not experiments')\n")
+    monkeypatch.setenv(ex.EXPERIMENTS_ENV, str(tmp_path))
+    assert main(["run", "mine", "--full", "--output", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "full.txt").read_text() == "1"
+    assert "expected cost: nothing" in capsys.readouterr().out
+    assert main(["run", "list"]) == 0
+    assert "A toy experiment." in capsys.readouterr().out
+
+
+def test_incomplete_experiment_is_reported(tmp_path, monkeypatch):
+    (tmp_path / "broken.py").write_text("QUICK = {}\n")
+    with pytest.raises(GranjaxError, match="lacks TINY, FULL, expected_cost, run"):
+        ex.discover(tmp_path)
+    monkeypatch.setenv(ex.EXPERIMENTS_ENV, str(tmp_path / "missing"))
+    assert main(["run", "all", "--tiny"]) == 2
+
+
+@pytest.fixture(scope="module")
+def tiny_gallery(tmp_path_factory):
+    """`granjax run all --tiny` once for the whole module."""
+    output = tmp_path_factory.mktemp("gallery")
+    assert main(["run", "all", "--tiny", "--output", str(output)]) == 0
+    return output
+
+
+EXPECTED_FILES = {
+    "xt": ["xt.nc", "xt.png"],
+    "S3deltas": ["S3deltas.nc", "S3deltas.png"],
+    "mntdel0.001": ["mntdel0.001.nc", "mntdel0.001.png"],
+    "r0check": ["r0check.nc", "r0check.png"],
+    "opgp": ["opgp_sticky.nc", "opgp_granular.nc", "opgp.png"],
+    "latetime": ["latetime.nc", "latetime.png"],
+    **{name: [f"{name}_{gas}.{ext}" for gas in ("sticky", "granular") for ext in ("nc", "png")]
+       for name in ("pmass", "epgp", "crho", "dcorr", "cvb", "iia")},
+}
+
+
+@pytest.mark.parametrize("name", PAPER_FIGURES)
+def test_tiny_run_writes_netcdf_and_png(tiny_gallery, name):
+    for filename in EXPECTED_FILES[name]:
+        path = tiny_gallery / filename
+        assert path.is_file(), filename
+        if filename.endswith(".png"):
+            assert path.read_bytes()[:8] == PNG_SIGNATURE
+        else:
+            assert open_dataset(path).data_vars
+
+
+FITTED = {
+    "S3deltas.nc": ("sticky_rho2_exponent", "sticky_rho2_exponent_stderr", "t1_times_delta", "collapse_quality"),
+    "mntdel0.001.nc": ("rho2_exponent", "rho2_exponent_stderr", "t1"),
+    "r0check.nc": ("t1", "t1_relative_spread"),
+    "pmass_sticky.nc": ("P_rho_exponent", "P_rho_exponent_stderr"),
+    "epgp_granular.nc": ("empty_length_exponent", "empty_length_exponent_stderr"),
+    "opgp_sticky.nc": ("exponential_width",),
+    "crho_sticky.nc": ("cusp_theta_mean",),
+    "dcorr_sticky.nc": ("S_rhorho_exponent", "S_rhorho_exponent_stderr"),
+    "cvb_granular.nc": ("f4_amplitude", "f4_rate"),
+    "iia_sticky.nc": ("mean_abs_log_deviation",),
+    "latetime.nc": ("E_exponent", "O_exponent", "theta_from_S", "cusp_theta"),
+}
+
+
+@pytest.mark.parametrize("filename", FITTED)
+def test_fits_are_stored_as_attributes(tiny_gallery, filename):
+    attrs = open_dataset(tiny_gallery / filename).attrs
+    for key in FITTED[filename]:
+        assert key in attrs, key
+
+
+def test_sticky_tiny_exponent_is_near_two_thirds(tiny_gallery):
+    attrs = open_dataset(tiny_gallery / "S3deltas.nc").attrs
+    # L = 200 and t <= 60: a rough check only; quick and full runs are tighter
+    assert abs(attrs["sticky_rho2_exponent"] - 2 / 3) < 0.25
+
+
+def test_comparison_runs_are_shared_and_reused(tiny_gallery, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("the cached comparison run should have been reused")
+
+    monkeypatch.setattr(ex, "ensemble", refuse)
+    (sticky, sticky_config), (granular, _) = ex.comparison_ensembles(
+        {**ex.COMPARISON["tiny"], "mode": "tiny"}, tiny_gallery)
+    assert sticky_config["mode"] == "tiny"
+    assert sticky.attrs["realizations"] == ex.COMPARISON["tiny"]["sticky"]["realizations"]
+    assert "P_rho" in granular
+
+
+def test_run_note_names_small_runs():
+    config = dict(length=200, realizations=2, mode="tiny")
+    assert ex.run_note(config, "L = 20000").startswith("TINY run (L = 200, 2 realizations; small L")
+    assert ex.run_note({**config, "mode": "full"}) == "full run: L = 200, 2 realizations"
+
+
+def test_fit_helpers_recover_known_laws():
+    x = np.arange(1.0, 200.0)
+    exponent, error, amplitude = ex.fit_power_law(x, 3.0 * x**-0.5, 2.0, 100.0)
+    assert exponent == pytest.approx(-0.5) and amplitude == pytest.approx(3.0) and error < 1e-8
+    assert all(math.isnan(v) for v in ex.fit_power_law(x, x, 500.0, 600.0))
+    assert ex.cusp_exponent(x, 0.3 + 0.01 * x**0.8, 100.0) == pytest.approx(0.8)
+    a, _, b, _ = ex.fit_exponential(x / 10, 3.0 * np.exp(-1.25 * x / 10), 0.1, 2.0)
+    assert (a, b) == pytest.approx((3.0, 1.25))
+    assert ex.format_fit(0.6667, 0.0123) == "0.67 ± 0.01"
+    assert ex.format_fit(1234.0, 56.0) == "1234 ± 56"
+    assert ex.format_fit(math.nan, 1.0) == "n/a"
+    assert ex.mean_and_spread([1.0, math.nan, 3.0]) == (2.0, 1.0)
+
+
+def test_scaling_figure_draws_curves_inset_and_note(tmp_path):
+    x = np.geomspace(1, 100, 20)
+    curves = [plot.Curve(x, x**-0.5 / t, f"t = {t}") for t in (1, 2)]
+    collapsed = [plot.Curve(x, x**-0.5), plot.power_law_guide(x, -0.5, (1.0, 1.0))]
+    figure = plot.scaling_figure(curves, collapsed, xlabel="x", ylabel="y", inset_xlabel="z", inset_ylabel="f",
+                                 note="TINY run")
+    main_axes = figure.axes[0]
+    assert len(main_axes.lines) == 2 and len(main_axes.child_axes) == 1
+    assert len(main_axes.child_axes[0].lines) == 2
+    assert any(text.get_text() == "TINY run" for text in figure.texts)
+    assert plot.save(figure, tmp_path / "a" / "f.png").read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_log_axes_skip_points_they_cannot_show():
+    figure = Figure()
+    axes = figure.add_subplot()
+    plot.draw(axes, [plot.Curve(np.array([0.0, 1.0, 2.0, 3.0]), np.array([1.0, -1.0, np.nan, 2.0]))])
+    assert list(axes.lines[0].get_xdata()) == [3.0]
+    assert len(plot.power_law_guide(np.array([-1.0, 0.0]), 1.0, (1.0, 1.0)).x) == 0
+
+
+def synthetic_dataset():
+    """A dataset with simulate's layout: realization, time, and observable axes."""
+    rng = np.random.default_rng(0)
+    times = np.array([1.0, 10.0, 100.0])
+    shape = (3, times.size)
+    run_length = np.arange(1, 51)
+    return xr.Dataset(
+        dict(rho2=(("realization", "time"), 1 + times ** (2 / 3) * rng.uniform(0.9, 1.1, shape)),
+             kinetic_energy=(("realization", "time"), times ** (-2 / 3) * np.ones(shape)),
+             E=(("realization", "time", "run_length"), np.exp(-run_length[None, None] / times[None, :, None] ** 0.66)
+                * np.ones(shape)[..., None])),
+        coords=dict(realization=np.arange(3), time=times, run_length=run_length),
+        attrs=dict(model="sticky", length=50.0),
+    )
+
+
+def test_quicklook_and_plot_command(tmp_path, capsys):
+    path = tmp_path / "synthetic.nc"
+    synthetic_dataset().to_netcdf(path)
+    assert main(["plot", str(path)]) == 0
+    assert capsys.readouterr().out.strip() == str(path.with_suffix(".png"))
+    assert path.with_suffix(".png").read_bytes()[:8] == PNG_SIGNATURE
+    assert len(plot.quicklook(synthetic_dataset()).axes) == 3
+
+
+def test_plot_command_rejects_bad_input(tmp_path, capsys):
+    assert main(["plot", str(tmp_path / "missing.nc")]) == 2
+    empty = tmp_path / "empty.nc"
+    xr.Dataset(dict(other=("time", [1.0])), coords=dict(time=[1.0])).to_netcdf(empty)
+    assert main(["plot", str(empty)]) == 2
+    assert "none of the observables" in capsys.readouterr().err
+
+
+def test_demo_writes_dataset_and_figure(tmp_path):
+    config = dict(length=200, realizations=2, times=(1.0, 10.0, 30.0), r0=0.5, delta=0.05, sigma=3.0, seed=0)
+    data_path, figure_path = run_demo(tmp_path / "demo", config)
+    assert (data_path.name, figure_path.name) == ("demo.nc", "demo.png")
+    data = open_dataset(data_path)
+    assert list(data["model"].values) == ["sticky", "granular"]
+    assert data["rho2"].dims == ("model", "realization", "time")
+    assert figure_path.read_bytes()[:8] == PNG_SIGNATURE
+    assert main(["plot", str(data_path), "--output", str(tmp_path / "look.png")]) == 0
+
+
+def test_run_and_demo_parsers():
+    from granjax.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["run", "all"]).mode == "quick"
+    assert parser.parse_args(["run", "xt", "--full", "--output", "d"]).mode == "full"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["run", "xt", "--full", "--tiny"])
+    assert parser.parse_args(["demo"]).output == "results/demo"
