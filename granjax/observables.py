@@ -198,22 +198,23 @@ def box_fields(state: State, boxes: int) -> tuple[jax.Array, jax.Array]:
 
 @functools.partial(jax.jit, static_argnames=("boxes",))
 def _box_fields(state: State, boxes: int):
-    realizations, n = state.position.shape
     box = jnp.floor(state.wrapped_position() / (state.length / boxes)).astype(jnp.int64)
     box = jnp.clip(box, 0, boxes - 1)
-    ids = (jnp.arange(realizations)[:, None] * boxes + box).ravel()
-    segments = realizations * boxes
-    rho = jax.ops.segment_sum(jnp.ones(ids.shape, jnp.int64), ids, segments).reshape(realizations, boxes)
-    v_sum = jax.ops.segment_sum(state.velocity.ravel(), ids, segments).reshape(realizations, boxes)
+    rho = _histogram(box, boxes)
+    v_sum = _per_row_sum(state.velocity, box, boxes)
     return rho, v_sum / jnp.maximum(rho, 1)
+
+
+def _per_row_sum(weights: jax.Array, bins: jax.Array, count: int) -> jax.Array:
+    """sum of ``weights`` (R, K) into integer ``bins`` (R, K) in 0..count-1 per row -> (R, count)."""
+    realizations = bins.shape[0]
+    ids = (jnp.arange(realizations)[:, None] * count + bins).ravel()
+    return jax.ops.segment_sum(weights.ravel(), ids, realizations * count).reshape(realizations, count)
 
 
 def _histogram(values: jax.Array, bins: int) -> jax.Array:
     """Counts of integer ``values`` (R, K) in 0..bins-1 per row -> (R, bins) int."""
-    realizations = values.shape[0]
-    ids = (jnp.arange(realizations)[:, None] * bins + values).ravel()
-    counts = jax.ops.segment_sum(jnp.ones(ids.shape, jnp.int64), ids, realizations * bins)
-    return counts.reshape(realizations, bins)
+    return _per_row_sum(jnp.ones(values.shape, jnp.int64), values, bins)
 
 
 def _run_length_counts(occupied: jax.Array) -> jax.Array:
@@ -230,9 +231,8 @@ def _run_length_counts(occupied: jax.Array) -> jax.Array:
     start_or_end = jnp.where(start, where, boxes)
     following = jnp.concatenate([start_or_end[:, 1:], jnp.full((realizations, 1), boxes)], axis=1)
     length = jax.lax.cummin(following, axis=1, reverse=True) - where
-    kind = occupied.astype(jnp.int64)
-    ids = ((jnp.arange(realizations)[:, None] * 2 + kind) * (boxes + 1) + jnp.where(start, length, 0)).ravel()
-    counts = jax.ops.segment_sum(start.ravel().astype(jnp.int64), ids, realizations * 2 * (boxes + 1))
+    bins = occupied.astype(jnp.int64) * (boxes + 1) + jnp.where(start, length, 0)
+    counts = _per_row_sum(start.astype(jnp.int64), bins, 2 * (boxes + 1))
     return counts.reshape(realizations, 2, boxes + 1)
 
 
