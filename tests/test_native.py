@@ -1,0 +1,194 @@
+"""The native (XLA FFI) granular engine against the numpy reference and the jax
+engine, its invariants, and the C baseline's heap-independence."""
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import granjax
+from granjax import events, native
+from granjax.reference import granular as reference
+from granjax.state import kinetic_energy, momentum, ring_order_preserved
+
+pytestmark = pytest.mark.skipif(not native.available(),
+                                reason=f"native engine unavailable: {native.unavailable_reason()}")
+
+ROOT = Path(__file__).resolve().parent.parent
+INF = math.inf
+
+
+def paper(sigma, delta=0.001):
+    return granjax.velocity_dependent(0.5, delta, sigma)
+
+
+@pytest.mark.parametrize("n", [50, 200, 500])
+@pytest.mark.parametrize("sigma", [3.0, INF])
+def test_matches_reference(n, sigma):
+    state = granjax.initial_state(n, n, float(n), 2)
+    restitution = paper(sigma)
+    result = native.run(state, 5.0, restitution)
+    assert np.all(np.asarray(result.status) == events.OK)
+    for r in range(2):
+        x, v, collisions = reference.evolve(np.asarray(state.position[r]), np.asarray(state.velocity[r]),
+                                            float(n), 5.0, restitution)
+        assert int(result.collisions[r]) == collisions > 0
+        np.testing.assert_allclose(result.state.position[r], x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(result.state.velocity[r], v, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("sigma", [3.0, INF])
+def test_matches_jax_engine(sigma):
+    state = granjax.initial_state(7, 300, 300.0, 3)
+    restitution = paper(sigma, delta=0.01)
+    ours = native.run(state, 8.0, restitution)
+    theirs = events.run(state, 8.0, restitution, events.EventOptions(engine="jax"))
+    np.testing.assert_array_equal(ours.collisions, theirs.collisions)
+    np.testing.assert_array_equal(ours.status, theirs.status)
+    np.testing.assert_array_equal(ours.time_reached, theirs.time_reached)
+    np.testing.assert_allclose(ours.state.position, theirs.state.position, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-9)
+
+
+def test_engine_native_routes_here():
+    state = granjax.initial_state(1, 100, 100.0, 2)
+    options = events.EventOptions(engine="native")
+    via_events, collisions = events.evolve(state, 3.0, paper(3.0), options)
+    direct, expected = native.evolve(state, 3.0, paper(3.0), options)
+    np.testing.assert_array_equal(collisions, expected)
+    np.testing.assert_array_equal(via_events.position, direct.position)
+
+
+# Dense clusters sort their velocities in bursts (10^4 collisions within 2e-5
+# time units here) that trip the default 10^4-collision guard window.
+PATIENT = events.EventOptions(guard_window=10**6)
+
+
+def test_invariants_over_a_clustering_run():
+    state = granjax.initial_state(3, 400, 400.0, 4)
+    restitution = paper(3.0)
+    p0 = np.asarray(momentum(state))
+    energy = np.asarray(kinetic_energy(state))
+    for t in (5.0, 20.0, 60.0, 120.0):
+        state, collisions = native.evolve(state, t, restitution, PATIENT)
+        assert np.all(np.asarray(state.time) == t)
+        assert np.all(np.asarray(ring_order_preserved(state)))
+        np.testing.assert_allclose(momentum(state), p0, rtol=0, atol=1e-10)
+        now = np.asarray(kinetic_energy(state))
+        assert np.all(now <= energy * (1 + 1e-12)) and np.all(collisions > 0)
+        energy = now
+    assert np.all(energy < 0.2 * np.asarray(kinetic_energy(granjax.initial_state(3, 400, 400.0, 4))))
+
+
+def test_thread_count_does_not_change_bits():
+    state = granjax.initial_state(5, 300, 300.0, 5)
+    one = native.run(state, 30.0, paper(3.0), threads=1)
+    three = native.run(state, 30.0, paper(3.0), threads=3)
+    for name in ("collisions", "contact_predictions", "status", "time_reached"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(three, name))
+    np.testing.assert_array_equal(one.state.position, three.state.position)
+    np.testing.assert_array_equal(one.state.velocity, three.state.velocity)
+
+
+def test_two_particles_across_the_wrap():
+    """Elastic pair on a ring of 10: meetings at t = 0.5, then every 5 (across the
+    wrap); after an even number of exchanges both are back where they started."""
+    state = granjax.state_from_arrays([0.0, 1.0], [1.0, -1.0], 10.0)
+    for t, expected in ((0.49, 0), (0.5, 1), (5.49, 1), (5.5, 2), (20.0, 4)):
+        end, collisions = native.evolve(state, t, granjax.elastic())
+        assert int(collisions[0]) == expected, t
+    np.testing.assert_allclose(end.velocity[0], [1.0, -1.0])
+    np.testing.assert_allclose(end.position[0] % 10.0, [0.0, 1.0], atol=1e-12)
+
+
+def test_stops_exactly_at_t_and_resumes():
+    state = granjax.initial_state(2, 200, 200.0, 2)
+    half, first = native.evolve(state, 4.0, paper(INF))
+    assert np.all(np.asarray(half.time) == 4.0)
+    whole, second = native.evolve(half, 4.0, paper(INF))
+    np.testing.assert_array_equal(second, 0)
+    np.testing.assert_array_equal(whole.velocity, half.velocity)
+
+
+def test_under_jit():
+    state = granjax.initial_state(4, 100, 100.0, 2)
+    restitution = paper(3.0)
+    expected = native.run(state, 6.0, restitution)
+    options = events.EventOptions()
+    f = jax.jit(lambda x, v, t0, t1, model: native.evolve_arrays(
+        x, v, t0, t1, model, length=100.0, step=False, threads=2, guard_window=options.guard_window,
+        max_contact_share=options.max_contact_share, max_collision_rate=options.max_collision_rate))
+    model = np.array([0.5, 0.001, 3.0, 0.0])
+    x, v, time, collisions, _, status = f(state.position, state.velocity, state.time, np.full(2, 6.0), model)
+    np.testing.assert_array_equal(x, expected.state.position)
+    np.testing.assert_array_equal(collisions, expected.collisions)
+    np.testing.assert_array_equal(time, 6.0)
+
+
+def test_collapse_is_reported_not_hung():
+    state = granjax.initial_state(0, 50, 50.0, 2)
+    with pytest.raises(granjax.InelasticCollapseError) as caught:
+        native.evolve(state, 10.0, granjax.constant(0.05))
+    assert caught.value.time < 10.0 and caught.value.collisions > 0
+    result = native.run(state, 10.0, granjax.constant(0.05))
+    assert np.all(np.asarray(result.status) != events.OK)
+    assert np.all(np.asarray(result.time_reached) < 10.0)
+    assert np.all(np.asarray(ring_order_preserved(result.state)))
+    assert np.all(np.isfinite(np.asarray(result.state.position)))
+
+
+def test_elastic_tolerance():
+    state = granjax.initial_state(6, 200, 200.0, 2)
+    everything = events.EventOptions(elastic_tolerance=1.0)
+    end, collisions = native.evolve(state, 10.0, paper(3.0), everything)
+    assert np.all(collisions > 0)
+    np.testing.assert_allclose(kinetic_energy(end), kinetic_energy(state), rtol=1e-12)
+    some = events.EventOptions(elastic_tolerance=1e-2)
+    ours = native.run(state, 5.0, paper(3.0, delta=0.01), some)
+    theirs = events.run(state, 5.0, paper(3.0, delta=0.01), events.EventOptions(engine="jax", elastic_tolerance=1e-2))
+    np.testing.assert_array_equal(ours.collisions, theirs.collisions)
+    np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-9)
+
+
+def test_bad_input():
+    state = granjax.initial_state(0, 20, 20.0, 1)
+    with pytest.raises(granjax.InputError):
+        native.evolve(state, -1.0, paper(3.0))
+    with pytest.raises(granjax.InputError):
+        native.evolve(state, math.nan, paper(3.0))
+    with pytest.raises(granjax.InputError):
+        native.evolve(state, 1.0, paper(3.0), threads=0)
+
+
+def _python(code, **env):
+    full = dict(os.environ, PYTHONPATH=str(ROOT), **env)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=full, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+def test_unavailable_without_compiler(tmp_path):
+    code = "from granjax import native; print(native.available(), '|', native.unavailable_reason())"
+    out = _python(code, CXX=str(tmp_path / "no-such-compiler"), GRANJAX_CACHE_DIR=str(tmp_path))
+    assert out.startswith("False |") and "compiler" in out
+    assert _python(code, GRANJAX_NATIVE="0").startswith("False | disabled")
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_c_baseline_heaps_agree(tmp_path):
+    binary = tmp_path / "granular_heap"
+    subprocess.run(["cc", "-O2", "-o", str(binary), str(ROOT / "benchmarks/c/granular_heap.c"), "-lm"],
+                   check=True)
+    runs = [json.loads(subprocess.run([str(binary), "--n", "500", "--t", "30", "--arity", str(a),
+                                       "--sigma", s], check=True, capture_output=True, text=True).stdout)
+            for a in (2, 4) for s in ("3", "inf")]
+    assert runs[0]["collisions"] == runs[2]["collisions"] > 0
+    assert runs[1]["collisions"] == runs[3]["collisions"] > 0
+    assert all(run["status"] == 0 for run in runs)
