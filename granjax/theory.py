@@ -108,6 +108,12 @@ def iia_correlation_laplace(s, occupied_runs, empty_runs) -> np.ndarray:
     O~ = sum_l O(l) q^l, <l>_o = sum_l l O(l). For s -> 0 (1 - q ~ s, q ~ 1) it is
     the paper's continuous formula. The paper sets the density to 1: C here is the
     occupation correlation, compare it with ``measured_correlation_laplace(C_nn)``.
+
+    Porod limit: for exponential O (mean a) the continuum formula is exactly
+    C~ = a / (1 + a s - E~(s)); with a step E of width L, as s -> 0 at fixed z = s L,
+    C~ / a -> 1 / (1 - E~(z)) = 1 + 1/z + 1/z^2 + O(z^-3): the cluster itself (1),
+    the plateau (1/z) and the Porod term 1/z^2, i.e. C(x) ~ (a / L)(1 + x / L) for
+    a << x << L. The paper's "C~ / L ~ 1 / (s L)^2" is this last term alone.
     """
     o = _distribution(occupied_runs, "occupied_runs")
     e = _distribution(empty_runs, "empty_runs")

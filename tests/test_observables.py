@@ -145,6 +145,14 @@ def test_hand_made_cases_are_what_they_claim():
     assert got["P_rho"][2, x.shape[1]] == 1 / 12
 
 
+def test_uniform_rings_are_one_run():
+    # States always occupy some box; the run counter also takes an all-empty ring.
+    uniform = jnp.array([[True] * 5, [False] * 5])
+    counts = np.asarray(observables._run_length_counts(uniform))
+    assert counts[0, 1, 5] == 1 and counts[0].sum() == 1
+    assert counts[1, 0, 5] == 1 and counts[1].sum() == 1
+
+
 def test_random_states_and_identities():
     n, boxes = 200, 50
     state = initial_state(3, n, 200.0, realizations=4)
