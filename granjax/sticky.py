@@ -38,6 +38,10 @@ from .x64 import require_x64
 
 # Below this block capacity all remaining passes run at one size.
 _MIN_CAPACITY = 1024
+# Each cut shrinks the block capacity by this factor. The first pass leaves about
+# N/2 blocks, a few more than N/2 for large dt.
+_FIRST_SHRINK = 0.6
+_SHRINK = 0.5
 
 
 def evolve(state: State, t: float) -> tuple[State, jax.Array]:
@@ -98,14 +102,15 @@ def _cluster_count(x, v, length):
 class _Blocks(NamedTuple):
     """Blocks of consecutive particles, compacted to the front of each row.
 
-    sums: (R, C, 3) per block: sum of free-streamed positions (members at the row
-    start that belong to the last block counted + L), mass, sum of velocities.
+    total: (R, C) sum of the members' free-streamed positions (members at the row
+    start that belong to the last block counted + L). mass: (R, C) member count.
     count: (R,) number of valid blocks. offset: (R,) number of particles at the row
-    start that belong to the last block (across the wrap). chain: (R, C) block b
-    is to be pooled with block b + 1 (the last valid block: with block 0).
+    start that belong to the last block (across the wrap). chain: (R, C) block b is
+    to be pooled with block b + 1 (the last valid block: with block 0).
     """
 
-    sums: jax.Array
+    total: jax.Array
+    mass: jax.Array
     count: jax.Array
     offset: jax.Array
     chain: jax.Array
@@ -117,27 +122,28 @@ def _project(state: State, dt: jax.Array) -> tuple[State, jax.Array]:
     r, n = x.shape
     y = x + dt[:, None] * v
     y_next = jnp.concatenate([y[:, 1:], y[:, :1] + length], axis=1)
+    bonds = _bonds(x, v, length)
     # Members of a cluster pool whatever the rounding of y (wrap cluster: y_0 + L).
-    chain = (y >= y_next) | _bonds(x, v, length)
     blocks = _Blocks(
-        sums=jnp.stack([y, jnp.ones_like(y), v], axis=-1),
+        total=y,
+        mass=jnp.ones_like(y),
         count=jnp.full(r, n),
         offset=jnp.zeros(r, jnp.int64),
-        chain=chain,
+        chain=(y >= y_next) | bonds,
     )
-    new_x, new_v = _solve(blocks, jnp.bool_(True), length, n)
-    moved = (dt > 0)[:, None]
-    new_x = jnp.where(moved, new_x, x)
-    new_v = jnp.where(moved, new_v, v)
-    merges = _cluster_count(x, v, length) - _cluster_count(new_x, new_v, length)
+    new_x, new_v, clusters = _solve(blocks, jnp.bool_(True), v, length)
+    moved = dt > 0
+    new_x = jnp.where(moved[:, None], new_x, x)
+    new_v = jnp.where(moved[:, None], new_v, v)
+    merges = jnp.where(moved, n - jnp.sum(bonds, axis=1, dtype=jnp.int64) - clusters, 0)
     return State(new_x, new_v, state.time + dt, length), merges
 
 
-def _solve(blocks: _Blocks, pending, length, n):
+def _solve(blocks: _Blocks, pending, v, length):
     """Pool until no violator is left (``pending``: some row still has one), cutting
-    the capacity in half whenever every row fits; then expand to particles."""
+    the capacity whenever every row fits in the next one; then expand to particles."""
     capacity = blocks.chain.shape[1]
-    smaller = capacity // 2
+    smaller = int(capacity * (_FIRST_SHRINK if capacity == v.shape[1] else _SHRINK))
     final = capacity <= _MIN_CAPACITY
 
     def go_on(carry):
@@ -148,25 +154,27 @@ def _solve(blocks: _Blocks, pending, length, n):
         go_on, lambda carry: _pool(carry[0], length), (blocks, pending)
     )
     if final:
-        return _expand(blocks, length, n)
+        return _expand(blocks, v, length)
     return jax.lax.cond(
         pending,
-        lambda b: _solve(_cut(b, smaller), jnp.bool_(True), length, n),
-        lambda b: _expand(b, length, n),
+        lambda b: _solve(_cut(b, smaller), jnp.bool_(True), v, length),
+        lambda b: _expand(b, v, length),
         blocks,
     )
 
 
 def _cut(blocks: _Blocks, capacity: int) -> _Blocks:
     return blocks._replace(
-        sums=blocks.sums[:, :capacity], chain=blocks.chain[:, :capacity]
+        total=blocks.total[:, :capacity],
+        mass=blocks.mass[:, :capacity],
+        chain=blocks.chain[:, :capacity],
     )
 
 
 def _pool(blocks: _Blocks, length):
     """One pass: pool every maximal chained run of blocks (cyclically per row)."""
-    sums, count, offset, chain = blocks
-    r, c, _ = sums.shape
+    total, mass, count, offset, chain = blocks
+    r, c = total.shape
     index = jnp.arange(c)
     last = (count - 1)[:, None]
     valid = index < count[:, None]
@@ -174,19 +182,19 @@ def _pool(blocks: _Blocks, length):
         [jnp.take_along_axis(chain, last, axis=1), chain[:, :-1]], axis=1
     )
     start = ~(valid & chain_before)
-    segment = jnp.cumsum(start, axis=1) - 1
+    segment = jnp.cumsum(start, axis=1, dtype=jnp.int32) - 1
     pooled_count = jnp.take_along_axis(segment, last, axis=1)[:, 0] + 1
     # Blocks before the first start join the last segment across the wrap.
     head = segment < 0
     segment = jnp.where(head, pooled_count[:, None] - 1, segment)
-    mass = sums[..., 1]
-    sums = sums.at[..., 0].add(jnp.where(head, length * mass, 0.0))
+    total = total + jnp.where(head, length * mass, 0.0)
     offset = offset + jnp.sum(jnp.where(head, mass, 0.0), axis=1).astype(offset.dtype)
-    flat = (segment + c * jnp.arange(r)[:, None]).reshape(-1)
-    sums = jax.ops.segment_sum(sums.reshape(r * c, 3), flat, r * c).reshape(r, c, 3)
+    flat = (segment + c * jnp.arange(r, dtype=jnp.int32)[:, None]).reshape(-1)
+    total = jax.ops.segment_sum(total.reshape(-1), flat, r * c).reshape(r, c)
+    mass = jax.ops.segment_sum(mass.reshape(-1), flat, r * c).reshape(r, c)
 
     valid = index < pooled_count[:, None]
-    mean = _means(sums, valid)[0]
+    mean = jnp.where(valid, total / jnp.where(valid, mass, 1.0), 0.0)
     mean_next = jnp.where(
         index == pooled_count[:, None] - 1,
         mean[:, :1] + length,
@@ -194,25 +202,19 @@ def _pool(blocks: _Blocks, length):
     )
     chain = valid & (mean >= mean_next)
     pending = jnp.any(valid & (mean > mean_next))
-    return _Blocks(sums, pooled_count, offset, chain), pending
+    return _Blocks(total, mass, pooled_count, offset, chain), pending
 
 
-def _means(sums, valid):
-    mass = jnp.where(valid, sums[..., 1], 1.0)
-    return (
-        jnp.where(valid, sums[..., 0] / mass, 0.0),
-        jnp.where(valid, sums[..., 2] / mass, 0.0),
-    )
-
-
-def _expand(blocks: _Blocks, length, n):
-    """Block means back to one slot per particle, rows re-centred by multiples of L."""
-    sums, count, offset, _ = blocks
-    r, c, _ = sums.shape
+def _expand(blocks: _Blocks, v, length):
+    """Block means back to one slot per particle, rows re-centred by multiples of
+    L; a block's velocity is the mean of its members' velocities ``v``."""
+    total, mass, count, offset, _ = blocks
+    r, c = total.shape
+    n = v.shape[1]
     index = jnp.arange(c)
     last = (count - 1)[:, None]
     valid = index < count[:, None]
-    position, velocity = _means(sums, valid)
+    position = jnp.where(valid, total / jnp.where(valid, mass, 1.0), 0.0)
     # A single cluster is placed in the coordinates of particle 0, off the wrap.
     whole = count == 1
     position = jnp.where((whole & (offset > 0))[:, None], position - length, position)
@@ -227,13 +229,15 @@ def _expand(blocks: _Blocks, length, n):
     head = tail - length
     position = jnp.where(wraps[:, None] & (index == last), tail[:, None], position)
 
-    mass = sums[..., 1].astype(jnp.int64)
-    first_particle = offset[:, None] + jnp.cumsum(mass, axis=1) - mass
+    members = mass.astype(jnp.int32)
+    first_particle = offset[:, None] + jnp.cumsum(members, axis=1) - members
     flat = jnp.where(valid, first_particle + n * jnp.arange(r)[:, None], r * n)
     starts = jnp.zeros(r * n, jnp.int32).at[flat.reshape(-1)].add(1, mode="drop")
-    block = jnp.cumsum(starts.reshape(r, n), axis=1) - 1
+    block = jnp.cumsum(starts.reshape(r, n), axis=1, dtype=jnp.int32) - 1
     block = jnp.where(block < 0, last, block)
+    flat_block = (block + c * jnp.arange(r)[:, None]).reshape(-1)
+    velocity = jax.ops.segment_sum(v.reshape(-1), flat_block, r * c).reshape(r, c)
+    velocity = velocity / jnp.where(valid, mass, 1.0)
     x = jnp.take_along_axis(position, block, axis=1)
-    v = jnp.take_along_axis(velocity, block, axis=1)
     x = jnp.where(jnp.arange(n) < offset[:, None], head[:, None], x)
-    return x, v
+    return x, jnp.take_along_axis(velocity, block, axis=1), count

@@ -15,11 +15,14 @@ import heapq
 import numpy as np
 
 
-def evolve(x, v, length: float, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
+def evolve(x, v, length: float, dt: float):
     """Evolve one realization by ``dt``. ``x``: (N,) unwrapped ring coordinates as
     in :class:`granjax.state.State`, particles with the same position and velocity
-    (wrap pair: ``x[N-1] == x[0] + L``) form a cluster. Returns positions in the
-    frame of the input (particle 0's cluster frame), velocities, number of merges.
+    (wrap pair: ``x[N-1] == x[0] + L``) form a cluster.
+
+    Returns ``(x, v, cluster, merges)``: positions in the frame of the input,
+    velocities, each particle's cluster label (the label of the cluster's first
+    particle in ring order) and the number of merges.
     """
     x = np.asarray(x, np.float64)
     v = np.asarray(v, np.float64)
@@ -79,10 +82,12 @@ def evolve(x, v, length: float, dt: float) -> tuple[np.ndarray, np.ndarray, int]
 
     out_x = np.empty(n)
     out_v = np.empty(n)
+    cluster = np.empty(n, np.int64)
     for c in range(k):
         if not alive[c]:
             continue
         members = (start[c] + np.arange(mass[c])) % n
         out_x[members] = np.where(members < start[c], position(c, dt) - length, position(c, dt))
         out_v[members] = u[c]
-    return out_x, out_v, k - clusters
+        cluster[members] = start[c]
+    return out_x, out_v, cluster, k - clusters
