@@ -51,8 +51,8 @@ _VARIABLE_ATTRS = dict(
 )
 _COORDINATE_ATTRS = dict(
     _observables.COORDINATE_ATTRS,
-    realization=dict(long_name="realization index (initial condition from fold_in(PRNGKey(seed), realization))",
-                     units="1"),
+    realization=dict(long_name="global realization index (random initial condition: drawn from "
+                               "fold_in(PRNGKey(seed), realization))", units="1"),
     time=dict(long_name="time", units="t0", standard_name="time"),
     particle=dict(long_name="particle label (ring order at the initial time)", units="1"),
 )
@@ -82,7 +82,8 @@ class SaveAt:
 
 def simulate(model, state: State, times, observables="all", boxes=None, save_state=False,
              rho_max=None, *, checkpoint=None, resume=False, progress=None,
-             realization_chunk=None, output=None, overwrite=False, attrs=None) -> xr.Dataset:
+             realization_chunk=None, output=None, overwrite=False, attrs=None,
+             first_realization=0) -> xr.Dataset:
     """Evolve ``state`` under ``model`` to each output time and measure.
 
     ``times`` is a :class:`SaveAt` or the output times (then ``observables``,
@@ -93,6 +94,8 @@ def simulate(model, state: State, times, observables="all", boxes=None, save_sta
     True/False, None for a bar on a TTY only. ``output``: write the netCDF file
     there (atomically; ``overwrite`` to replace) and then delete the checkpoint.
     ``attrs``: extra global attributes (seed, command line in ``command``, ...).
+    ``first_realization``: global index of row 0 of ``state`` (the ``realization``
+    coordinate), for runs that split one ensemble over several processes.
     All input is validated before any computation and before any file is touched.
     """
     require_x64()
@@ -103,6 +106,7 @@ def simulate(model, state: State, times, observables="all", boxes=None, save_sta
     else:
         saveat = SaveAt(times, observables, boxes, save_state, rho_max)
     plan = _Plan.build(model, state, saveat, realization_chunk)
+    first_realization = _integer("first_realization", first_realization, 0)
     attrs = dict(attrs or {})
     if output is not None:
         dataset.check_output_path(output, overwrite)
@@ -119,7 +123,7 @@ def simulate(model, state: State, times, observables="all", boxes=None, save_sta
             dataset.check_output_path(checkpoint)
 
     results, wall_time = _run(plan, resumed, checkpoint, progress)
-    ds = _dataset(plan, results, attrs, wall_time, resumed is not None)
+    ds = _dataset(plan, results, attrs, wall_time, resumed is not None, first_realization)
     if output is not None:
         dataset.write_netcdf(ds, output, overwrite)
         if checkpoint is not None:
@@ -244,20 +248,32 @@ def _rows(state: State, rows: slice) -> State:
 
 
 def _measure(plan: _Plan, state: State) -> dict:
-    """Observables (and the wrapped state) of one chunk at one time, on the host."""
+    """Observables (and the wrapped state) of one chunk at one time, on the host.
+
+    Each realization is measured alone, by one executable for shape (1, N): XLA's
+    batched FFTs and fusions round differently with the batch size and the row's
+    place in it (1 ulp in C_rhorho and S_rhorho seen on CPU), and this keeps every
+    result independent of the realization chunking."""
     saveat = plan.saveat
-    values = _observables.measure(state, saveat.observables, plan.boxes, saveat.rho_max)
+    rows = [
+        _observables.measure(_rows(state, slice(r, r + 1)), saveat.observables, plan.boxes, saveat.rho_max)
+        for r in range(state.realizations)
+    ]
+    rows = jax.device_get(rows)
+    values = {name: np.concatenate([row[name] for row in rows]) for name in saveat.observables}
     if saveat.state:
-        values = dict(values, position=state.wrapped_position(), velocity=state.velocity)
-    return {name: np.asarray(value) for name, value in jax.device_get(values).items()}
+        values.update(jax.device_get(dict(position=state.wrapped_position(), velocity=state.velocity)))
+    return values
 
 
-def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed: bool) -> xr.Dataset:
+def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed: bool,
+             first_realization: int) -> xr.Dataset:
     """Assemble the CF-style dataset: dims (realization, time, ...), every
     dimension with a coordinate, provenance in the global attributes."""
     state, saveat = plan.state, plan.saveat
     coords = dict(
-        realization=("realization", np.arange(state.realizations, dtype=np.int64), _COORDINATE_ATTRS["realization"]),
+        realization=("realization", first_realization + np.arange(state.realizations, dtype=np.int64),
+                     _COORDINATE_ATTRS["realization"]),
         time=("time", np.asarray(saveat.times, np.float64), _COORDINATE_ATTRS["time"]),
     )
     variables = {}

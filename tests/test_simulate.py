@@ -14,7 +14,7 @@ from granjax.dataset import REFERENCES, open_dataset
 from granjax.errors import InputError
 from granjax.models import GranularGas, StickyGas, evolve
 from granjax.restitution import velocity_dependent
-from granjax.state import initial_state, state_from_arrays
+from granjax.state import State, initial_state, state_from_arrays
 
 sim = importlib.import_module("granjax.simulate")
 
@@ -78,15 +78,16 @@ def test_global_attributes(ds):
     assert len(attrs["initial_state_sha256"]) == 64
 
 
-def test_values_are_evolve_then_measure(ds, state):
+def test_values_are_evolve_then_measure_each_realization(ds, state):
     names = observables.ALL
     current, total = state, 0
     for j, t in enumerate(TIMES):
         current, merges = evolve(StickyGas(), current, t)
         total = total + np.asarray(merges)
-        measured = observables.measure(current, names)
-        for name in names:
-            np.testing.assert_array_equal(ds[name][:, j], measured[name], err_msg=name)
+        for r in range(R):
+            alone = State(current.position[r:r + 1], current.velocity[r:r + 1], current.time[r:r + 1], N)
+            for name, value in observables.measure(alone, names).items():
+                assert np.asarray(ds[name][r, j]).tobytes() == np.asarray(value[0]).tobytes(), name
         np.testing.assert_array_equal(ds.collisions[:, j], total)
         np.testing.assert_array_equal(ds.position[:, j], current.wrapped_position())
         np.testing.assert_array_equal(ds.velocity[:, j], current.velocity)
@@ -94,6 +95,15 @@ def test_values_are_evolve_then_measure(ds, state):
 
 def test_realization_chunks_give_the_same_bits(ds, state):
     assert_same_bits(ds, sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=2))
+
+
+def test_a_block_of_realizations_is_the_same_run(ds, state):
+    """Rows 1..2 simulated alone, labelled from 1, equal those rows of the whole run."""
+    block = state_from_arrays(state.position[1:], state.velocity[1:], state.length)
+    part = sim.simulate(StickyGas(), block, TIMES, save_state=True, first_realization=1)
+    assert_same_bits(ds.isel(realization=slice(1, None)), part)
+    with pytest.raises(InputError, match="first_realization"):
+        sim.simulate(StickyGas(), block, TIMES, first_realization=-1)
 
 
 def test_granular_chunks_give_the_same_bits():
