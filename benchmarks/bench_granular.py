@@ -7,7 +7,9 @@ engine's threads, or one XLA host device per core for the jax engine) on the
 same interval [warmup_t, warmup_t + t] of the paper's defaults (N = 20000,
 r0 0.5, delta 0.001, sigma 3), and prints one JSON line per run, then the
 ratios against the bars: issue 3, >= 0.5x the binary-heap C; issue 6, >= 1x
-the 4-ary-heap C on one core, using every core.
+the 4-ary-heap C on one core, using every core. Wall-clock rates are only fair
+on an otherwise idle machine; each line also has CPU-second rates and the load
+average.
 
     python benchmarks/bench_granular.py [--engines native jax] [--realizations 1 16 64 256]
 """
@@ -44,7 +46,8 @@ def run_c(arity: int, args) -> dict:
     command = [str(build_c()), "--n", str(args.n), "--seed", str(args.seed), "--t", str(args.c_t),
                "--warmup-t", str(args.warmup_t), "--r0", str(args.r0), "--delta", str(args.delta),
                "--sigma", str(args.sigma), "--arity", str(arity)]
-    return json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout)
+    line = json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout)
+    return dict(line, load_average=os.getloadavg()[0])
 
 
 def main(argv=None) -> int:
@@ -71,6 +74,7 @@ def main(argv=None) -> int:
     for line in c.values():
         print(json.dumps(line), flush=True)
     binary, quaternary = (c[a]["collisions_per_second"] for a in (2, 4))
+    quaternary_cpu = c[4]["collisions_per_cpu_second"]
     summary = dict(c_binary=binary, c_4ary=quaternary, c_4ary_over_binary=quaternary / binary)
     for engine in args.engines:
         for r in args.realizations:
@@ -79,6 +83,7 @@ def main(argv=None) -> int:
                              seed=args.seed, engine=engine, warmup_t=args.warmup_t)
             rate = line["events_per_second"]
             line.update(over_c_binary=rate / binary, over_c_4ary=rate / quaternary,
+                        per_cpu_second_over_c_4ary=line["events_per_cpu_second"] / quaternary_cpu,
                         issue3_bar_met=rate >= 0.5 * binary, issue6_bar_met=rate >= quaternary)
             print(json.dumps(line), flush=True)
             summary[f"{line['engine']}_R{r}"] = rate

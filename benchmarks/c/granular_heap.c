@@ -11,7 +11,8 @@
  *
  * Evolves to warmup_t untimed (a clustered state), then times [warmup_t,
  * warmup_t + t]. Prints one JSON line: collisions (in the timed interval),
- * wall_seconds, collisions_per_second, ...
+ * wall and CPU seconds, and collisions per second of each (CPU time is the
+ * fairer measure on a machine shared with other work).
  * Build: cc -O2 -o granular_heap granular_heap.c -lm
  */
 #include <stdio.h>
@@ -34,15 +35,15 @@ static int by_value(const void *a, const void *b) {
     return (u > w) - (u < w);
 }
 
-static double now(void) {
+static double now(clockid_t clock) {
     struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
+    clock_gettime(clock, &ts);
     return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
 int main(int argc, char **argv) {
     int64_t n = 20000, i;
-    double length = -1, t = 100, warmup = 0, mean = 0, start, wall;
+    double length = -1, t = 100, warmup = 0, mean = 0, start, cpu_start, wall, cpu;
     uint64_t seed = 0, stream;
     int arity = 4, a;
     gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0};
@@ -88,17 +89,19 @@ int main(int argc, char **argv) {
     for (i = 0; i < n; ++i) v[i] -= mean;
 
     if (warmup > 0) result = gj_evolve(arity, n, length, x, v, warmup, &rest, &guard);
-    start = now();
+    start = now(CLOCK_MONOTONIC);
+    cpu_start = now(CLOCK_PROCESS_CPUTIME_ID);
     result = gj_evolve(arity, n, length, x, v, t, &rest, &guard);
-    wall = now() - start;
+    wall = now(CLOCK_MONOTONIC) - start;
+    cpu = now(CLOCK_PROCESS_CPUTIME_ID) - cpu_start;
     printf("{\"program\": \"granular_heap\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "
            "\"seed\": %llu, \"warmup_t\": %.17g, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "
            "\"collisions\": %lld, \"contacts\": %lld, \"status\": %d, \"wall_seconds\": %.6f, "
-           "\"collisions_per_second\": %.6g}\n",
+           "\"cpu_seconds\": %.6f, \"collisions_per_second\": %.6g, \"collisions_per_cpu_second\": %.6g}\n",
            arity, (long long)n, length, (unsigned long long)seed, warmup, t, rest.r0,
            rest.delta, rest.step ? "\"" : "", rest.step ? INFINITY : rest.sigma, rest.step ? "\"" : "",
-           (long long)result.collisions, (long long)result.contacts, result.status, wall,
-           result.collisions / wall);
+           (long long)result.collisions, (long long)result.contacts, result.status, wall, cpu,
+           result.collisions / wall, result.collisions / cpu);
     free(x), free(v);
     return result.status == GJ_OK ? 0 : 1;
 }

@@ -36,7 +36,9 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
               sigma: float = 3.0, seed: int = 0, engine: str = "auto",
               elastic_tolerance: float | None = None, warmup_t: float | None = None) -> dict:
     """Time ``evolve`` over an interval of length ``t``; returns a JSON-ready dict
-    (events_per_second = collisions summed over realizations / wall seconds)."""
+    (events_per_second = collisions summed over realizations / wall seconds;
+    events_per_cpu_second divides by the CPU time of all this process's threads,
+    the fairer figure where other work shares the cores)."""
     require_x64()
     restitution = velocity_dependent(r0, delta, sigma)
     options = EventOptions(engine=engine, elastic_tolerance=elastic_tolerance, guard_window=GUARD_WINDOW)
@@ -48,10 +50,10 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
     collisions.block_until_ready()
     compile_seconds = time.perf_counter() - began
 
-    began = time.perf_counter()
+    began, cpu_began = time.perf_counter(), time.process_time()
     _, collisions = evolve(state, start + t, restitution, options)
     collisions = np.asarray(collisions)
-    wall = time.perf_counter() - began
+    wall, cpu = time.perf_counter() - began, time.process_time() - cpu_began
     total = int(collisions.sum())
     return dict(
         benchmark="granular", engine=used, engine_requested=engine, n=int(n),
@@ -61,11 +63,12 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         r0=float(r0), delta=float(delta), sigma="inf" if math.isinf(sigma) else float(sigma),
         elastic_tolerance=elastic_tolerance, seed=int(seed), guard_window=GUARD_WINDOW,
         collisions=total, collisions_per_realization=float(collisions.mean()),
-        wall_seconds=wall, compile_seconds=compile_seconds,
+        wall_seconds=wall, cpu_seconds=cpu, compile_seconds=compile_seconds,
         events_per_second=total / wall if wall > 0 else math.inf,
+        events_per_cpu_second=total / cpu if cpu > 0 else math.inf,
         device=jax.devices()[0].device_kind, platform=jax.default_backend(),
         device_count=jax.local_device_count(), threads=_threads(used),
-        cpu_count=os.cpu_count())
+        cpu_count=os.cpu_count(), load_average=os.getloadavg()[0])
 
 
 def _resolve(engine: str) -> str:
