@@ -33,7 +33,7 @@ from . import __version__, dataset
 from . import observables as _observables
 from . import checkpoint as _checkpoint
 from .errors import InelasticCollapseError, InputError
-from .models import evolve
+from .models import GranularGas, StickyGas, evolve
 from .state import State
 from .x64 import require_x64
 
@@ -49,6 +49,8 @@ _VARIABLE_ATTRS = dict(
     position=dict(long_name="particle position wrapped into [0, L)", units="l0"),
     velocity=dict(long_name="particle velocity", units="v0"),
 )
+# fingerprint entries that provenance() records itself (versions, model.describe())
+_NOT_RUN_ATTRS = ("granjax_version", "jax_version", "model")
 _COORDINATE_ATTRS = dict(
     _observables.COORDINATE_ATTRS,
     realization=dict(long_name="global realization index (random initial condition: drawn from "
@@ -99,6 +101,10 @@ def simulate(model, state: State, times, observables="all", boxes=None, save_sta
     All input is validated before any computation and before any file is touched.
     """
     require_x64()
+    if not isinstance(model, (StickyGas, GranularGas)):
+        raise InputError(f"model must be StickyGas() or GranularGas(...); got {type(model).__name__}")
+    if not isinstance(state, State):
+        raise InputError(f"state must be a granjax State; got {type(state).__name__}")
     if isinstance(times, SaveAt):
         if (observables, boxes, save_state, rho_max) != ("all", None, False, None):
             raise InputError("give either a SaveAt or observables/boxes/save_state/rho_max, not both")
@@ -288,13 +294,9 @@ def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed:
             variables[name] = (("realization", "time", "particle"), results[name], _VARIABLE_ATTRS[name])
     command = attrs.pop("command", None)
     title = attrs.pop("title", None)
-    parameters = dict(
-        n=state.particles, length=float(state.length), realizations=state.realizations,
-        boxes=plan.boxes, rho_max=saveat.rho_max, observables=",".join(saveat.observables),
-        save_state=saveat.state, times=np.asarray(saveat.times), realization_chunk=plan.chunk,
-        initial_state_sha256=plan.parameters["initial_state_sha256"], resumed=resumed,
-    )
-    parameters.update(attrs)
+    parameters = {key: value for key, value in plan.parameters.items() if key not in _NOT_RUN_ATTRS}
+    parameters.update(observables=",".join(saveat.observables), times=np.asarray(saveat.times),
+                      first_realization=first_realization, resumed=resumed, **attrs)
     ds = xr.Dataset(variables, coords=coords)
     ds.attrs = dataset.provenance(plan.model, title=title, command=command, wall_time=wall_time, **parameters)
     return ds

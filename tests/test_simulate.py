@@ -75,7 +75,7 @@ def test_global_attributes(ds):
     assert attrs["jax_version"] == jax.__version__ and attrs["jaxlib_version"]
     assert attrs["device"].startswith("cpu") and attrs["x64"] == "true"
     assert attrs["wall_time_s"] > 0 and attrs["save_state"] == "true"
-    assert len(attrs["initial_state_sha256"]) == 64
+    assert len(attrs["initial_state_sha256"]) == 64 and attrs["first_realization"] == 0
 
 
 def test_values_are_evolve_then_measure_each_realization(ds, state):
@@ -147,6 +147,13 @@ def test_bad_input_leaves_files_untouched(tmp_path, state, kwargs, message):
     with pytest.raises(InputError, match=message):
         sim.simulate(StickyGas(), state, output=out, overwrite=True, checkpoint=tmp_path / "ck", **kwargs)
     assert out.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
+
+
+def test_model_and_state_types(state):
+    with pytest.raises(InputError, match="model must be"):
+        sim.simulate("sticky", state, TIMES)
+    with pytest.raises(InputError, match="state must be"):
+        sim.simulate(StickyGas(), np.zeros((2, 4)), TIMES)
 
 
 def test_times_before_the_initial_time():
