@@ -175,6 +175,7 @@ def test_progress_bar_only_when_asked(state, capsys):
     sim.simulate(StickyGas(), state, TIMES, "rho2", progress=True, realization_chunk=2)
     assert "6/6" in capsys.readouterr().err
     sim.simulate(StickyGas(), state, TIMES, "rho2", progress=False)
+    sim.simulate(StickyGas(), state, TIMES, "rho2")  # default: a bar only on a terminal
     assert capsys.readouterr().err == ""
 
 
@@ -203,6 +204,18 @@ def test_cli_round_trip(tmp_path, ds, capsys):
         f"granjax simulate --model sticky --n {N} --realizations {R} --seed 7 --times 0,0.5,2 --observables all "
         f"--save-state --realization-chunk 2 --no-progress --output {tmp_path / 'out.nc'}")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
+
+
+def test_cli_initial_condition_from_a_file(tmp_path, ds, state):
+    ic = tmp_path / "ic.npz"
+    np.savez(ic, x=np.asarray(state.position), v=np.asarray(state.velocity), length=float(N))
+    out = tmp_path / "file.nc"
+    assert main(["simulate", "--model", "sticky", "--input", str(ic), "--times", "0,0.5,2", "--save-state",
+                 "--output", str(out)]) == 0
+    back = open_dataset(out)
+    assert_same_bits(ds, back)
+    assert back.attrs["initial_condition"] == f"file {ic}" and "seed" not in back.attrs
+    assert "--seed" not in back.attrs["history"] and f"--input {ic}" in back.attrs["history"]
 
 
 @pytest.mark.parametrize("extra, message", [

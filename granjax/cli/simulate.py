@@ -97,11 +97,14 @@ def run(args) -> int:
 
 
 def command_line(args) -> str:
-    """The parsed command as a canonical command line (defaults spelled out, the
-    granular-only options left out for the sticky gas)."""
+    """The parsed command as a canonical command line: defaults spelled out, the
+    options that do not apply (granular ones for the sticky gas, random-IC ones
+    with --input) left out."""
     skip = {"command", "handler"}
     if args.model == "sticky":
         skip |= {"r0", "delta", "sigma", "engine", "elastic_tolerance"}
+    if args.input is not None:
+        skip |= {"realizations", "seed"}
     words = ["granjax", "simulate"]
     for key, value in vars(args).items():
         if key in skip or value is None or (value is False and key != "progress"):
