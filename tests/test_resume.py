@@ -167,6 +167,7 @@ def test_cli_interrupt_and_resume(tmp_path, monkeypatch, capsys):
             "--output", str(out)]
     crash_after(monkeypatch, 4, KeyboardInterrupt)
     assert main(args) == 130
+    assert f"progress kept in {out}.checkpoint" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc.checkpoint"]
     assert main(args) == 2 and "--resume" in capsys.readouterr().err
     monkeypatch.setattr(sim, "evolve", evolve)

@@ -12,12 +12,14 @@ checkpoint is deleted once OUT.nc is written.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
+import sys
 
 import numpy as np
 
 from ..dataset import check_output_path
-from ..errors import InputError
+from ..errors import InelasticCollapseError, InputError
 from ..simulate import SaveAt, simulate
 from . import common
 
@@ -87,11 +89,18 @@ def run(args) -> int:
         provenance.update(seed=args.seed, initial_condition=f"random (seed {args.seed})")
     else:
         provenance.update(initial_condition=f"file {args.input}")
-    simulate(
-        model, state, saveat, checkpoint=args.checkpoint or args.output + ".checkpoint",
-        resume=args.resume, progress=args.progress, realization_chunk=args.realization_chunk,
-        output=args.output, overwrite=args.overwrite, attrs=provenance,
-    )
+    checkpoint = args.checkpoint or args.output + ".checkpoint"
+    try:
+        simulate(
+            model, state, saveat, checkpoint=checkpoint, resume=args.resume, progress=args.progress,
+            realization_chunk=args.realization_chunk, output=args.output, overwrite=args.overwrite,
+            attrs=provenance,
+        )
+    except (KeyboardInterrupt, InelasticCollapseError):
+        if os.path.exists(checkpoint):
+            print(f"granjax: progress kept in {checkpoint}; the same command with --resume continues it",
+                  file=sys.stderr)
+        raise
     print(f"wrote {args.output}")
     return 0
 
