@@ -19,7 +19,7 @@ import sys
 import numpy as np
 
 from ..dataset import check_output_path
-from ..errors import InelasticCollapseError, InputError
+from ..errors import InputError
 from ..simulate import SaveAt, simulate
 from . import common
 
@@ -96,7 +96,7 @@ def run(args) -> int:
             realization_chunk=args.realization_chunk, output=args.output, overwrite=args.overwrite,
             attrs=provenance,
         )
-    except (KeyboardInterrupt, InelasticCollapseError):
+    except KeyboardInterrupt:
         if os.path.exists(checkpoint):
             print(f"granjax: progress kept in {checkpoint}; the same command with --resume continues it",
                   file=sys.stderr)
