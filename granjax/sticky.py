@@ -36,8 +36,9 @@ from .errors import InputError
 from .state import State
 from .x64 import require_x64
 
-# Below this block capacity all remaining passes run at one size.
-_MIN_CAPACITY = 1024
+# Below this many blocks in all realizations together the remaining passes run at
+# one size (a pass there costs little more than the loop overhead).
+_MIN_BLOCKS = 1 << 16
 # Each cut shrinks the block capacity by this factor. The first pass leaves about
 # N/2 blocks, a few more than N/2 for large dt.
 _FIRST_SHRINK = 0.6
@@ -90,8 +91,16 @@ def cluster_count(state: State) -> jax.Array:
 
 
 def _bonds(x, v, length):
-    x_next = jnp.concatenate([x[:, 1:], x[:, :1] + length], axis=1)
-    return (x == x_next) & (v == jnp.roll(v, -1, axis=1))
+    return (x == _next(x, x[:, 0] + length)) & (v == _next(v, v[:, 0]))
+
+
+def _next(a, wrapped, last=None):
+    """``a`` shifted left by one along each row; the entry at index ``last`` (default:
+    the last column) is ``wrapped``, (R,). (Pad, not concatenate: XLA fuses it.)"""
+    index = jnp.arange(a.shape[1])
+    last = a.shape[1] - 1 if last is None else last[:, None]
+    shifted = jnp.pad(a[:, 1:], ((0, 0), (0, 1)))
+    return jnp.where(index == last, wrapped[:, None], shifted)
 
 
 @functools.partial(jax.jit, static_argnames="length")
@@ -121,7 +130,7 @@ def _project(state: State, dt: jax.Array) -> tuple[State, jax.Array]:
     x, v, length = state.position, state.velocity, state.length
     r, n = x.shape
     y = x + dt[:, None] * v
-    y_next = jnp.concatenate([y[:, 1:], y[:, :1] + length], axis=1)
+    y_next = _next(y, y[:, 0] + length)
     bonds = _bonds(x, v, length)
     # Members of a cluster pool whatever the rounding of y (wrap cluster: y_0 + L).
     blocks = _Blocks(
@@ -142,9 +151,9 @@ def _project(state: State, dt: jax.Array) -> tuple[State, jax.Array]:
 def _solve(blocks: _Blocks, pending, v, length):
     """Pool until no violator is left (``pending``: some row still has one), cutting
     the capacity whenever every row fits in the next one; then expand to particles."""
-    capacity = blocks.chain.shape[1]
+    rows, capacity = blocks.chain.shape
     smaller = int(capacity * (_FIRST_SHRINK if capacity == v.shape[1] else _SHRINK))
-    final = capacity <= _MIN_CAPACITY
+    final = rows * capacity <= _MIN_BLOCKS
 
     def go_on(carry):
         blocks, pending = carry
@@ -178,8 +187,10 @@ def _pool(blocks: _Blocks, length):
     index = jnp.arange(c)
     last = (count - 1)[:, None]
     valid = index < count[:, None]
-    chain_before = jnp.concatenate(
-        [jnp.take_along_axis(chain, last, axis=1), chain[:, :-1]], axis=1
+    chain_before = jnp.where(
+        index == 0,
+        jnp.take_along_axis(chain, last, axis=1),
+        jnp.pad(chain[:, :-1], ((0, 0), (1, 0))),
     )
     start = ~(valid & chain_before)
     segment = jnp.cumsum(start, axis=1, dtype=jnp.int32) - 1
@@ -195,11 +206,7 @@ def _pool(blocks: _Blocks, length):
 
     valid = index < pooled_count[:, None]
     mean = jnp.where(valid, total / jnp.where(valid, mass, 1.0), 0.0)
-    mean_next = jnp.where(
-        index == pooled_count[:, None] - 1,
-        mean[:, :1] + length,
-        jnp.roll(mean, -1, axis=1),
-    )
+    mean_next = _next(mean, mean[:, 0] + length, last=pooled_count - 1)
     chain = valid & (mean >= mean_next)
     pending = jnp.any(valid & (mean > mean_next))
     return _Blocks(total, mass, pooled_count, offset, chain), pending
