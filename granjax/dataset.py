@@ -103,6 +103,7 @@ def atomic_path(path):
     killed outright leaves its hidden temporary, removed by the next write)."""
     directory = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
+    os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode of a new file
     os.close(fd)
     try:
         yield tmp
@@ -120,6 +121,12 @@ def atomic_path(path):
             os.fsync(dir_fd)
         finally:
             os.close(dir_fd)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _remove_stale_temporaries(path: str) -> None:

@@ -42,6 +42,9 @@ def test_round_trip(tmp_path):
     assert back.collisions.dtype == np.int64 and back.collisions[1, 1] == 2**40
     assert back.attrs["seed"] == "none" and back.attrs["history"].endswith(": test")
     assert os.listdir(tmp_path) == ["a.nc"]
+    mask = os.umask(0)
+    os.umask(mask)
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~mask
 
 
 def test_existing_file_needs_overwrite(tmp_path):
