@@ -1,8 +1,8 @@
 """``granjax simulate``: statistics at a list of output times, written as netCDF.
 
 ``--times`` takes a comma-separated list ``T1,T2,...`` or a spaced form:
-``logspace:A,B,K`` (K times from A to B, equally spaced in log t, A > 0; the
-endpoints are exactly A and B) or ``linspace:A,B,K``. All input is checked
+``logspace:A,B,K`` (K >= 2 times from A to B, equally spaced in log t, A > 0;
+the endpoints are exactly A and B) or ``linspace:A,B,K``. All input is checked
 before any computation and before any file is touched. A checkpoint
 (default OUT.nc.checkpoint) is written after every output time of every
 realization chunk; ``--resume`` continues an interrupted run bit for bit; the
@@ -65,8 +65,8 @@ def parse_times(text: str) -> np.ndarray:
         return np.asarray(values)
     if kind not in ("logspace", "linspace"):
         raise InputError(f"--times: unknown form {kind!r} (use T1,T2,..., logspace:A,B,K or linspace:A,B,K)")
-    if len(values) != 3 or values[2] != int(values[2]) or values[2] < 1:
-        raise InputError(f"--times: {kind} needs A,B,K with an integer K >= 1; got {body!r}")
+    if len(values) != 3 or not values[2].is_integer() or values[2] < 2:
+        raise InputError(f"--times: {kind} needs A,B,K with an integer K >= 2; got {body!r}")
     start, stop, count = values[0], values[1], int(values[2])
     if kind == "logspace":
         if not start > 0 or not stop > 0:
