@@ -185,7 +185,7 @@ def test_parse_times():
     assert log.size == 13 and log[0] == 1.0 and log[-1] == 1000.0 and log[3] == pytest.approx(10 ** 0.75)
     np.testing.assert_array_equal(parse_times("linspace:0,2,3"), [0.0, 1.0, 2.0])
     for bad in ("1,x", "geomspace:1,2,3", "logspace:0,10,3", "logspace:1,10", "linspace:1,2,2.5",
-                "logspace:1,10,1", "logspace:1,10,inf", "linspace:0,1,nan", "1,,2"):
+                "logspace:1,10,1", "logspace:1,10,inf", "linspace:1,2,1e12", "linspace:0,1,nan", "1,,2"):
         with pytest.raises(InputError, match="--times"):
             parse_times(bad)
 

@@ -24,6 +24,10 @@ from ..simulate import SaveAt, simulate
 from . import common
 
 
+MAX_TIMES = 1_000_000
+"""Most output times a spaced --times form may ask for."""
+
+
 def register(commands) -> None:
     parser = commands.add_parser(
         "simulate", help="evolve to a list of output times and write the paper's statistics (.nc)",
@@ -65,8 +69,8 @@ def parse_times(text: str) -> np.ndarray:
         return np.asarray(values)
     if kind not in ("logspace", "linspace"):
         raise InputError(f"--times: unknown form {kind!r} (use T1,T2,..., logspace:A,B,K or linspace:A,B,K)")
-    if len(values) != 3 or not values[2].is_integer() or values[2] < 2:
-        raise InputError(f"--times: {kind} needs A,B,K with an integer K >= 2; got {body!r}")
+    if len(values) != 3 or not values[2].is_integer() or not 2 <= values[2] <= MAX_TIMES:
+        raise InputError(f"--times: {kind} needs A,B,K with an integer 2 <= K <= {MAX_TIMES}; got {body!r}")
     start, stop, count = values[0], values[1], int(values[2])
     if kind == "logspace":
         if not start > 0 or not stop > 0:
