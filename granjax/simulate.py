@@ -119,6 +119,8 @@ def simulate(model, state: State, times, observables="all", boxes=None, save_sta
     resumed = None
     if checkpoint is not None:
         checkpoint = os.fspath(checkpoint)
+        if output is not None and os.path.abspath(checkpoint) == os.path.abspath(output):
+            raise InputError(f"{checkpoint}: the checkpoint and the output must be different paths")
         if os.path.exists(checkpoint):
             if not resume:
                 raise InputError(
@@ -216,6 +218,7 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
             measured = _measure(plan, current)
             measured["collisions"] = counts
             _store(plan, results, unit, measured)
+            bar.set_postfix_str(f"t={times[j]:g}, realizations {rows.start}-{rows.stop - 1}", refresh=False)
             if checkpoint is not None:
                 _checkpoint.save(checkpoint, _checkpoint.Checkpoint(
                     plan.parameters, unit + 1, np.asarray(current.position), np.asarray(current.velocity),

@@ -156,6 +156,12 @@ def test_model_and_state_types(state):
         sim.simulate(StickyGas(), np.zeros((2, 4)), TIMES)
 
 
+def test_checkpoint_and_output_must_differ(tmp_path, state):
+    with pytest.raises(InputError, match="different paths"):
+        sim.simulate(StickyGas(), state, TIMES, output=tmp_path / "a.nc", checkpoint=tmp_path / "a.nc")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_times_before_the_initial_time():
     later = state_from_arrays(np.arange(4.0), np.zeros(4), 4.0, time=2.0)
     with pytest.raises(InputError, match="initial time 2"):
@@ -173,7 +179,8 @@ def test_existing_output_is_refused_before_computing(tmp_path, state, monkeypatc
 
 def test_progress_bar_only_when_asked(state, capsys):
     sim.simulate(StickyGas(), state, TIMES, "rho2", progress=True, realization_chunk=2)
-    assert "6/6" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "6/6" in err and "t=2, realizations 2-2" in err
     sim.simulate(StickyGas(), state, TIMES, "rho2", progress=False)
     sim.simulate(StickyGas(), state, TIMES, "rho2")  # default: a bar only on a terminal
     assert capsys.readouterr().err == ""
