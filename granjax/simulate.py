@@ -55,7 +55,7 @@ _COORDINATE_ATTRS = dict(
     _observables.COORDINATE_ATTRS,
     realization=dict(long_name="global realization index (random initial condition: drawn from "
                                "fold_in(PRNGKey(seed), realization))", units="1"),
-    time=dict(long_name="time since the start of the dynamics", units="t0", axis="T"),
+    time=dict(long_name="time", units="t0", axis="T"),
     particle=dict(long_name="particle label (ring order at the initial time)", units="1"),
 )
 
