@@ -12,7 +12,8 @@ from granjax import checkpoint
 from granjax.cli import main
 from granjax.dataset import open_dataset
 from granjax.errors import InelasticCollapseError, InputError
-from granjax.models import StickyGas, evolve
+from granjax.models import GranularGas, StickyGas, evolve
+from granjax.restitution import velocity_dependent
 from granjax.state import initial_state
 from test_simulate import assert_same_bits
 
@@ -74,6 +75,19 @@ def test_resume_after_a_crash_is_bit_identical(tmp_path, monkeypatch, state, ref
     assert_same_bits(reference, open_dataset(out))
     assert resumed.attrs["resumed"] == ("true" if k else "false")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
+
+
+def test_granular_resume_is_bit_identical(tmp_path, monkeypatch):
+    model = GranularGas(velocity_dependent(0.5, 0.1, 3.0))
+    state = initial_state(3, 8, 8.0, 3)
+    kwargs = dict(observables="rho2,C_vv", boxes=4, save_state=True, realization_chunk=CHUNK)
+    reference = sim.simulate(model, state, TIMES, **kwargs)
+    crash_after(monkeypatch, len(TIMES) + 1)
+    with pytest.raises(Crash):
+        sim.simulate(model, state, TIMES, checkpoint=tmp_path / "ck", **kwargs)
+    monkeypatch.setattr(sim, "evolve", evolve)
+    assert_same_bits(reference, sim.simulate(model, state, TIMES, checkpoint=tmp_path / "ck", resume=True, **kwargs))
+    assert reference.collisions[:, -1].min() > 0
 
 
 def test_two_crashes_then_resume(tmp_path, monkeypatch, state, reference):
