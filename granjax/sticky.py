@@ -59,10 +59,10 @@ def evolve(state: State, t: float) -> tuple[State, jax.Array]:
         raise InputError(f"t must be a number; got {t!r}") from None
     if not np.isfinite(t):
         raise InputError(f"t must be finite; got {t}")
-    latest = float(np.max(np.asarray(state.time)))
-    if t < latest:
-        raise InputError(f"t = {t:g} is earlier than the state time {latest:g}")
-    return _project(state, t - state.time)
+    times = np.asarray(state.time)
+    if np.any(times > t):
+        raise InputError(f"t = {t:g} is earlier than the state time {times.max():g}")
+    return _advance(state, t - times)
 
 
 def step(state: State, dt) -> tuple[State, jax.Array]:
@@ -76,7 +76,15 @@ def step(state: State, dt) -> tuple[State, jax.Array]:
         )
     if not np.all(np.isfinite(dt)) or np.any(dt < 0):
         raise InputError("dt must be finite and non-negative")
-    return _project(state, jnp.broadcast_to(jnp.asarray(dt), (state.realizations,)))
+    return _advance(state, np.broadcast_to(dt, (state.realizations,)))
+
+
+def _advance(state: State, dt: np.ndarray) -> tuple[State, jax.Array]:
+    """Project with host-side ``dt`` (R,) >= 0; rows with dt = 0 stay as they are."""
+    if not np.any(dt > 0):
+        merges = jnp.zeros(state.realizations, jnp.int64)
+        return State(state.position, state.velocity, state.time + dt, state.length), merges
+    return _project(state, jnp.asarray(dt), keep_still=bool(np.any(dt == 0)))
 
 
 def same_cluster_as_next(state: State) -> jax.Array:
@@ -109,48 +117,49 @@ def _cluster_count(x, v, length):
 
 
 class _Blocks(NamedTuple):
-    """Blocks of consecutive particles, compacted to the front of each row.
+    """Blocks of ring-consecutive particles, compacted to the front of each row.
 
-    total: (R, C) sum of the members' free-streamed positions (members at the row
-    start that belong to the last block counted + L). mass: (R, C) member count.
-    count: (R,) number of valid blocks. offset: (R,) number of particles at the row
-    start that belong to the last block (across the wrap). chain: (R, C) block b is
-    to be pooled with block b + 1 (the last valid block: with block 0).
+    total: (R, C) sum of the members' free-streamed positions, in the frame of the
+    block's first member (members past the wrap counted + L). first: (R, C) int32
+    label of the block's first member; ``first[:, 0]`` particles at the row start
+    belong to the last block, across the wrap. count: (R,) number of valid blocks.
+    chain: (R, C) block b is to be pooled with block b + 1 (the last one: with 0).
     """
 
     total: jax.Array
-    mass: jax.Array
+    first: jax.Array
     count: jax.Array
-    offset: jax.Array
     chain: jax.Array
 
 
-@jax.jit
-def _project(state: State, dt: jax.Array) -> tuple[State, jax.Array]:
+@functools.partial(jax.jit, static_argnames="keep_still")
+def _project(state: State, dt: jax.Array, keep_still: bool) -> tuple[State, jax.Array]:
+    """Project every row; ``keep_still``: rows with dt = 0 are returned unchanged
+    (otherwise every dt must be positive)."""
     x, v, length = state.position, state.velocity, state.length
     r, n = x.shape
     y = x + dt[:, None] * v
-    y_next = _next(y, y[:, 0] + length)
     bonds = _bonds(x, v, length)
     # Members of a cluster pool whatever the rounding of y (wrap cluster: y_0 + L).
     blocks = _Blocks(
         total=y,
-        mass=jnp.ones_like(y),
-        count=jnp.full(r, n),
-        offset=jnp.zeros(r, jnp.int64),
-        chain=(y >= y_next) | bonds,
+        first=jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32), (r, n)),
+        count=jnp.full(r, n, jnp.int32),
+        chain=(y >= _next(y, y[:, 0] + length)) | bonds,
     )
     new_x, new_v, clusters = _solve(blocks, jnp.bool_(True), v, length)
-    moved = dt > 0
-    new_x = jnp.where(moved[:, None], new_x, x)
-    new_v = jnp.where(moved[:, None], new_v, v)
-    merges = jnp.where(moved, n - jnp.sum(bonds, axis=1, dtype=jnp.int64) - clusters, 0)
-    return State(new_x, new_v, state.time + dt, length), merges
+    merges = n - jnp.sum(bonds, axis=1, dtype=jnp.int32) - clusters
+    if keep_still:
+        moved = dt > 0
+        new_x = jnp.where(moved[:, None], new_x, x)
+        new_v = jnp.where(moved[:, None], new_v, v)
+        merges = jnp.where(moved, merges, 0)
+    return State(new_x, new_v, state.time + dt, length), merges.astype(jnp.int64)
 
 
 def _solve(blocks: _Blocks, pending, v, length):
-    """Pool until no violator is left (``pending``: some row still has one), cutting
-    the capacity whenever every row fits in the next one; then expand to particles."""
+    """Pool until no violator is left (``pending``: some row may still have one),
+    cutting the capacity whenever every row fits in a smaller one; then expand."""
     rows, capacity = blocks.chain.shape
     smaller = int(capacity * (_FIRST_SHRINK if capacity == v.shape[1] else _SHRINK))
     final = rows * capacity <= _MIN_BLOCKS
@@ -160,7 +169,7 @@ def _solve(blocks: _Blocks, pending, v, length):
         return pending if final else pending & (jnp.max(blocks.count) > smaller)
 
     blocks, pending = jax.lax.while_loop(
-        go_on, lambda carry: _pool(carry[0], length), (blocks, pending)
+        go_on, lambda carry: _pool(carry[0], v.shape[1], length), (blocks, pending)
     )
     if final:
         return _expand(blocks, v, length)
@@ -175,14 +184,19 @@ def _solve(blocks: _Blocks, pending, v, length):
 def _cut(blocks: _Blocks, capacity: int) -> _Blocks:
     return blocks._replace(
         total=blocks.total[:, :capacity],
-        mass=blocks.mass[:, :capacity],
+        first=blocks.first[:, :capacity],
         chain=blocks.chain[:, :capacity],
     )
 
 
-def _pool(blocks: _Blocks, length):
+def _mass(first, count, n):
+    """Members per block, (R, C) (garbage past ``count``)."""
+    return _next(first, first[:, 0] + n, last=count - 1) - first
+
+
+def _pool(blocks: _Blocks, n, length):
     """One pass: pool every maximal chained run of blocks (cyclically per row)."""
-    total, mass, count, offset, chain = blocks
+    total, first, count, chain = blocks
     r, c = total.shape
     index = jnp.arange(c)
     last = (count - 1)[:, None]
@@ -194,57 +208,62 @@ def _pool(blocks: _Blocks, length):
     )
     start = ~(valid & chain_before)
     segment = jnp.cumsum(start, axis=1, dtype=jnp.int32) - 1
-    pooled_count = jnp.take_along_axis(segment, last, axis=1)[:, 0] + 1
-    # Blocks before the first start join the last segment across the wrap.
-    head = segment < 0
-    segment = jnp.where(head, pooled_count[:, None] - 1, segment)
-    total = total + jnp.where(head, length * mass, 0.0)
-    offset = offset + jnp.sum(jnp.where(head, mass, 0.0), axis=1).astype(offset.dtype)
-    flat = (segment + c * jnp.arange(r, dtype=jnp.int32)[:, None]).reshape(-1)
-    total = jax.ops.segment_sum(total.reshape(-1), flat, r * c).reshape(r, c)
-    mass = jax.ops.segment_sum(mass.reshape(-1), flat, r * c).reshape(r, c)
+    pooled = jnp.take_along_axis(segment, last, axis=1)[:, 0] + 1
+    # Blocks before the first start (the head) join the last segment across the wrap.
+    segment = jnp.where(segment < 0, pooled[:, None] - 1, segment)
+    rows = c * jnp.arange(r, dtype=jnp.int32)
+    flat = (segment + rows[:, None]).reshape(-1)
+    total = jax.ops.segment_sum(total.reshape(-1), flat, r * c)
+    leaders = jnp.where(start & valid, segment + rows[:, None], r * c).reshape(-1)
+    new_first = jnp.zeros(r * c, jnp.int32).at[leaders].set(first.reshape(-1), mode="drop")
+    new_first = new_first.reshape(r, c)
+    head_mass = new_first[:, 0] - first[:, 0]
+    total = total.at[rows + pooled - 1].add(length * head_mass).reshape(r, c)
 
-    valid = index < pooled_count[:, None]
-    mean = jnp.where(valid, total / jnp.where(valid, mass, 1.0), 0.0)
-    mean_next = _next(mean, mean[:, 0] + length, last=pooled_count - 1)
-    chain = valid & (mean >= mean_next)
-    pending = jnp.any(valid & (mean > mean_next))
-    return _Blocks(total, mass, pooled_count, offset, chain), pending
+    valid = index < pooled[:, None]
+    mass = _mass(new_first, pooled, n)
+    # Materialized once: XLA would otherwise recompute the division in each use.
+    mean = jax.lax.optimization_barrier(
+        jnp.where(valid, total / jnp.where(valid, mass, 1), 0.0)
+    )
+    chain = valid & (mean >= _next(mean, mean[:, 0] + length, last=pooled - 1))
+    # Ties count as pending too: pooling them is exact, and they are rare.
+    return _Blocks(total, new_first, pooled, chain), jnp.any(chain)
 
 
 def _expand(blocks: _Blocks, v, length):
     """Block means back to one slot per particle, rows re-centred by multiples of
-    L; a block's velocity is the mean of its members' velocities ``v``."""
-    total, mass, count, offset, _ = blocks
+    L; a block's velocity is the mean of its members' velocities ``v``.
+    Returns positions, velocities (R, N) and the block count (R,)."""
+    total, first, count, _ = blocks
     r, c = total.shape
     n = v.shape[1]
     index = jnp.arange(c)
     last = (count - 1)[:, None]
     valid = index < count[:, None]
-    position = jnp.where(valid, total / jnp.where(valid, mass, 1.0), 0.0)
-    # A single cluster is placed in the coordinates of particle 0, off the wrap.
+    mass = jnp.where(valid, _mass(first, count, n), 1)
+    position = jnp.where(valid, total / mass, 0.0)
+    offset = first[:, 0]
+    # A single cluster is placed in the frame of particle 0, off the wrap.
     whole = count == 1
     position = jnp.where((whole & (offset > 0))[:, None], position - length, position)
     offset = jnp.where(whole, 0, offset)
     wraps = offset > 0
     wrapped_last = jnp.take_along_axis(position, last, axis=1)[:, 0] - length
-    first = jnp.where(wraps, wrapped_last, position[:, 0])
-    position = position - (jnp.floor(first / length) * length)[:, None]
+    origin = jnp.where(wraps, wrapped_last, position[:, 0])
+    position = position - (jnp.floor(origin / length) * length)[:, None]
     # Wrap cluster: head + L == tail exactly (tail in [L, 2L), so tail - L is exact).
     tail = jnp.take_along_axis(position, last, axis=1)[:, 0]
     tail = (tail - length) + length
     head = tail - length
     position = jnp.where(wraps[:, None] & (index == last), tail[:, None], position)
 
-    members = mass.astype(jnp.int32)
-    first_particle = offset[:, None] + jnp.cumsum(members, axis=1) - members
-    flat = jnp.where(valid, first_particle + n * jnp.arange(r)[:, None], r * n)
+    flat = jnp.where(valid, first + n * jnp.arange(r)[:, None], r * n)
     starts = jnp.zeros(r * n, jnp.int32).at[flat.reshape(-1)].add(1, mode="drop")
     block = jnp.cumsum(starts.reshape(r, n), axis=1, dtype=jnp.int32) - 1
     block = jnp.where(block < 0, last, block)
     flat_block = (block + c * jnp.arange(r)[:, None]).reshape(-1)
-    velocity = jax.ops.segment_sum(v.reshape(-1), flat_block, r * c).reshape(r, c)
-    velocity = velocity / jnp.where(valid, mass, 1.0)
+    velocity = jax.ops.segment_sum(v.reshape(-1), flat_block, r * c).reshape(r, c) / mass
     x = jnp.take_along_axis(position, block, axis=1)
     x = jnp.where(jnp.arange(n) < offset[:, None], head[:, None], x)
     return x, jnp.take_along_axis(velocity, block, axis=1), count
