@@ -139,7 +139,7 @@ def _project(state: State, dt: jax.Array, keep_still: bool) -> tuple[State, jax.
     x, v, length = state.position, state.velocity, state.length
     r, n = x.shape
     y = x + dt[:, None] * v
-    bonds = _bonds(x, v, length)
+    bonds = jax.lax.optimization_barrier(_bonds(x, v, length))
     # Members of a cluster pool whatever the rounding of y (wrap cluster: y_0 + L).
     blocks = _Blocks(
         total=y,
