@@ -35,7 +35,7 @@ def run(config: dict, output_dir) -> list:
         label = "0cvb_inset" if gas == "sticky" else "cvb_inset"
         figure = plot.scaling_figure(
             curves, collapsed, xlabel="x (boxes)", ylabel=r"$C_{vv}(x,t)$", inset_xlabel=r"$x/\mathcal{L}$",
-            inset_ylabel=r"$t^2 C_{vv}$", scale=("linear", "linear"), inset_scale=("linear", "linear"),
+            inset_ylabel=r"$t^2 C_{vv}$", scale=("linear", "linear"), inset_scale=("linear", "linear"), legend_position="center",
             title=f"cvb ({label}): {ex.describe_gas(gas_config)}",
             note=ex.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )

@@ -11,7 +11,7 @@ NAME = "dcorr"
 ORDER = 9
 TINY, QUICK, FULL = ex.COMPARISON["tiny"], ex.COMPARISON["quick"], ex.COMPARISON["full"]
 expected_cost = ex.COMPARISON_COST
-FIT_WINDOW = (3.0, 30.0)  # in k L, and k <= 1 (a box)
+FIT_WINDOW = (2.0, 10.0)  # in k L, and k <= 1 (a box)
 
 
 def collapse(k, s, t, length):
@@ -27,7 +27,7 @@ def run(config: dict, output_dir) -> list:
         scaled_k = np.concatenate([c.x for c in collapsed])
         scaled_s = np.concatenate([c.y for c in collapsed])
         exponent, error, amplitude = ex.fit_power_law(scaled_k, scaled_s, *FIT_WINDOW)
-        collapsed.append(plot.power_law_guide(scaled_k[scaled_k > 0], -2.0, (FIT_WINDOW[0], amplitude * FIT_WINDOW[0] ** exponent),
+        collapsed.append(plot.power_law_guide((FIT_WINDOW[0] / 2, FIT_WINDOW[1] * 2), -2.0, (FIT_WINDOW[0], amplitude * FIT_WINDOW[0] ** exponent),
                                               f"slope -2; fit {ex.format_fit(exponent, error)}"))
         label = "0dcorr0G" if gas == "sticky" else "dcorr"
         figure = plot.scaling_figure(
@@ -41,6 +41,6 @@ def run(config: dict, output_dir) -> list:
         written.append(ex.write(mean[["S_rhorho", "S_rhorho_stderr", "S_rhorho_raw", "coarsening_length"]],
                                 output_dir, f"dcorr_{gas}.nc", S_rhorho_exponent=exponent,
                                 S_rhorho_exponent_stderr=error, expected_exponent=-2.0,
-                                fit_window="3 <= k L <= 30, k <= 1, all output times pooled, log-binned"))
+                                fit_window="2 <= k L <= 10, k <= 1, all output times pooled, log-binned"))
         written.append(plot.save(figure, output_dir / f"dcorr_{gas}.png"))
     return written

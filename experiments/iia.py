@@ -33,14 +33,11 @@ def run(config: dict, output_dir) -> list:
             curves.append(plot.Curve(SCALED_S, predicted / length, style=dict(color, marker="none")))
             ratios.append(plot.Curve(SCALED_S, predicted / measured, style=color))
         deviation = float(np.mean(np.abs(np.log(np.array(predicted_all) / np.array(measured_all)))))
-        curves.append(plot.power_law_guide(SCALED_S[SCALED_S >= 3], -2.0,
-                                           (10.0, float(np.interp(10.0, SCALED_S, curves[-2].y))),
-                                           r"$(s\mathcal{L})^{-2}$"))
         ratios.append(plot.Curve(SCALED_S, np.ones_like(SCALED_S), style=plot.GUIDE_STYLE))
         figure = plot.scaling_figure(
             curves, ratios, xlabel=r"$s\mathcal{L}$", ylabel=r"$\tilde C(s)/\mathcal{L}$ (points: measured, lines: IIA)",
             inset_xlabel=r"$s\mathcal{L}$", inset_ylabel="IIA / measured", inset_scale=("log", "linear"),
-            inset_position="lower left",
+            inset_position="upper right", legend_position="lower left",
             title=f"iia: {ex.describe_gas(gas_config)}\nmean |log(IIA / measured)| = {deviation:.3f}",
             note=ex.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )

@@ -12,14 +12,15 @@ from granjax import plot
 NAME = "mntdel0.001"
 ORDER = 3
 
-# fit_from: <rho^2> exponents are fitted from t = fit_from (to 0.5 / delta for the granular gas).
+# fit_from: the sticky <rho^2> exponent is fitted on fit_from <= t; the granular ones on
+# granular_fit_from <= t <= t_1 (after joining the sticky curve, before leaving it).
 TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 7)), delta=0.1, sigmas=(3.0, math.inf),
-            r0=0.5, seed=0, fit_from=3.0)
-# Quick: delta 0.02 instead of the paper's 0.001 (t_1 ~ 1/delta within t <= 1000).
-QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 1000, 16)), delta=0.02,
-             sigmas=(3.0, 4.0, 5.0, 10.0, math.inf), r0=0.5, seed=0, fit_from=10.0)
+            r0=0.5, seed=0, fit_from=3.0, granular_fit_from=3.0)
+# Quick: delta 0.01 instead of the paper's 0.001 (t_1 ~ 1-7 / delta within t <= 2000).
+QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 2000, 18)), delta=0.01,
+             sigmas=(3.0, 4.0, 5.0, 10.0, math.inf), r0=0.5, seed=0, fit_from=10.0, granular_fit_from=30.0)
 FULL = dict(length=ex.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(1, 1e4, 25)), delta=0.001,
-            sigmas=(3.0, 4.0, 5.0, 10.0, math.inf), r0=0.5, seed=0, fit_from=10.0)
+            sigmas=(3.0, 4.0, 5.0, 10.0, math.inf), r0=0.5, seed=0, fit_from=10.0, granular_fit_from=30.0)
 
 expected_cost = (
     "per realization to t = 1e4 at N = 20000, delta 0.001: ~2.0e9 collisions at sigma 3 down to ~7e8 at "
@@ -34,18 +35,20 @@ def run(config: dict, output_dir) -> list:
         cases[f"sigma = {sigma:g}"] = ex.granular_gas(config["r0"], config["delta"], sigma)
     stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",))
     times = stacked["time"].values
-    exponents = {case: ex.fit_power_law(times, stacked["rho2"].sel(case=case).values, config["fit_from"],
-                                        0.5 / config["delta"] if case != "sticky" else times[-1])
-                 for case in stacked["case"].values}
     t1 = ex.crossover_times(stacked)
-    suffix = {case: f" (t^{ex.format_fit(*exponents[case][:2])}" + (
+    exponents = {"sticky": ex.fit_power_law(times, stacked["rho2"].sel(case="sticky").values, config["fit_from"],
+                                            times[-1])}
+    for case, crossing in t1.items():
+        end = crossing.mean if np.isfinite(crossing.mean) else times[-1]
+        exponents[case] = ex.fit_power_law(times, stacked["rho2"].sel(case=case).values,
+                                           config["granular_fit_from"], end)
+    suffix = {case: f" (slope {ex.format_fit(*exponents[case][:2])}" + (
         f", t_1 = {ex.format_fit(t1[case].mean, t1[case].stderr)})" if case in t1 else ")") for case in exponents}
-    sticky_amplitude = exponents["sticky"][2]
     curves = ex.rho2_curves(stacked, suffix)
-    curves.append(plot.power_law_guide(times[times >= 3], 2 / 3,
-                                       (times[-1], sticky_amplitude * times[-1] ** (2 / 3)), r"$t^{2/3}$"))
+    sticky_exponent, _, sticky_amplitude = exponents["sticky"]
+    curves.append(ex.rho2_guide(times, config["fit_from"], sticky_amplitude, sticky_exponent))
     figure = plot.scaling_figure(
-        curves, xlabel="t", ylabel=r"$\langle\rho^2\rangle$",
+        curves, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", legend_position="lower right",
         title=f"mntdel0.001: granular gas, delta = {config['delta']:g}, r0 = {config['r0']:g}; sticky dotted",
         note=ex.run_note(config, "L = 20000, delta = 0.001 (quick: larger delta, so t_1 is reached)"),
     )
@@ -53,7 +56,9 @@ def run(config: dict, output_dir) -> list:
     data = ex.write(stacked, output_dir, "mntdel0.001.nc", fit_cases=", ".join(cases),
                     rho2_exponent=np.array([exponents[c][0] for c in cases]),
                     rho2_exponent_stderr=np.array([exponents[c][1] for c in cases]),
-                    fit_window=f"{config['fit_from']:g} <= t <= 0.5 / delta (sticky: to the last time)", crossover_threshold=0.9,
+                    fit_window=f"granular: {config['granular_fit_from']:g} <= t <= t_1; "
+                               f"sticky: t >= {config['fit_from']:g}",
+                    crossover_threshold=0.9,
                     t1=np.array([t1[c].mean for c in t1]), t1_stderr=np.array([t1[c].stderr for c in t1]),
                     t1_cases=", ".join(t1))
     return [data, plot.save(figure, output_dir / "mntdel0.001.png")]

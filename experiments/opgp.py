@@ -31,6 +31,7 @@ def run(config: dict, output_dir) -> list:
     figure = plot.scaling_figure(
         panels["sticky"], panels["granular"], xlabel="x (boxes)", ylabel="O(x,t) (sticky)",
         inset_xlabel="x", inset_ylabel="O(x,t) (granular)", scale=("linear", "log"), inset_scale=("linear", "log"),
+        legend_position="lower left",
         title=f"opgp (0opgp): sticky gas; inset {ex.describe_gas(granular_config)}",
         note=ex.run_note(sticky_config) + " | granular: " + ex.run_note(granular_config, "delta 0.001, t = 200-1600"),
     )

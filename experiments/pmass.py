@@ -11,6 +11,10 @@ NAME = "pmass"
 ORDER = 5
 TINY, QUICK, FULL = ex.COMPARISON["tiny"], ex.COMPARISON["quick"], ex.COMPARISON["full"]
 expected_cost = ex.COMPARISON_COST
+# fit of the collapse, all output times pooled: rho / t^(2/3) in FIT_WINDOW and rho >= FIT_RHO_MIN
+# (the granular gas has an excess of boxes with a few particles, cluster edges, at small rho)
+FIT_WINDOW = (0.02, 0.7)
+FIT_RHO_MIN = 4
 
 
 def collapse(rho, p, t, length):
@@ -22,24 +26,24 @@ def run(config: dict, output_dir) -> list:
     for gas, (mean, gas_config) in zip(("sticky", "granular"), ex.comparison_ensembles(config, output_dir)):
         times = mean["time"].values
         curves, collapsed = ex.time_curves(mean, "P_rho", "rho", collapse, log_binned=True)
-        last = mean["P_rho"].isel(time=-1)
-        exponent, error, amplitude = ex.fit_power_law(last["rho"].values, last.values, 2.0,
-                                                      max(0.3 * times[-1] ** (2 / 3), 5.0))
-        anchor = amplitude * 2.0**exponent  # the fit at rho = 2, last time
-        rho = last["rho"].values[(last.values > 0) & (last["rho"].values >= 1)]
-        curves.append(plot.power_law_guide(rho, -0.5, (2.0, anchor),
-                                           f"slope -1/2; fit at t = {times[-1]:g}: {ex.format_fit(exponent, error)}"))
-        z = np.concatenate([curve.x for curve in collapsed])
-        inset_guide = plot.power_law_guide(z[z > 0], -0.5, (2.0 * times[-1] ** (-2 / 3), anchor * times[-1] ** (4 / 3)))
+        pooled = [(z, y) for curve, scaled in zip(curves, collapsed) for rho, z, y in zip(curve.x, scaled.x, scaled.y)
+                  if rho >= FIT_RHO_MIN]
+        exponent, error, amplitude = ex.fit_power_law(*np.array(pooled).T, *FIT_WINDOW)
+        last = curves[-1]
+        middle = len(last.x) // 2
+        curves.append(plot.power_law_guide(np.concatenate([c.x for c in curves]), -0.5,
+                                           (last.x[middle], 3 * last.y[middle]), "slope -1/2"))
+        collapsed.append(plot.power_law_guide(FIT_WINDOW, exponent, (FIT_WINDOW[0], amplitude * FIT_WINDOW[0] ** exponent),
+                                              f"fit {ex.format_fit(exponent, error)}"))
         label = "0pmass2" if gas == "sticky" else "pd"
         figure = plot.scaling_figure(
-            curves, collapsed + [inset_guide], xlabel=r"$\rho$", ylabel=r"$P(\rho,t)$",
+            curves, collapsed, xlabel=r"$\rho$", ylabel=r"$P(\rho,t)$",
             inset_xlabel=r"$\rho/t^{2/3}$", inset_ylabel=r"$t^{4/3}P(\rho,t)$", inset_position="lower left",
             title=f"pmass ({label}): {ex.describe_gas(gas_config)}",
             note=ex.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
         written.append(ex.write(mean[["P_rho", "P_rho_stderr", "P_rho_overflow"]], output_dir, f"pmass_{gas}.nc",
                                 P_rho_exponent=exponent, P_rho_exponent_stderr=error, expected_exponent=-0.5,
-                                fit_window="2 <= rho <= max(0.3 t^(2/3), 5) at the last time"))
+                                fit_window="0.02 <= rho / t^(2/3) <= 0.7 and rho >= 4, log-binned, all output times pooled"))
         written.append(plot.save(figure, output_dir / f"pmass_{gas}.png"))
     return written

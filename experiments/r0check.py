@@ -12,11 +12,13 @@ ORDER = 4
 
 TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 5)), delta=0.1, sigma=3.0,
             r0s=(0.1, 0.8), seed=0)
-# Quick: delta 0.04 (t_1 ~ 100-200) instead of 0.004.
-QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 1000, 16)), delta=0.04, sigma=3.0,
+# Quick: delta 0.01 (t_1 ~ 200-300) instead of 0.004, on a smaller ring.
+QUICK = dict(length=3000, realizations=4, times=tuple(np.geomspace(1, 2000, 18)), delta=0.01, sigma=3.0,
              r0s=(0.1, 0.5, 0.8), seed=0)
 FULL = dict(length=ex.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(1, 1e4, 25)), delta=0.004,
             sigma=3.0, r0s=(0.1, 0.5, 0.8), seed=0)
+
+LATE_T_DELTA = 3.0
 
 expected_cost = (
     "per realization to t = 1e4 at N = 20000, sigma 3, delta 0.004: ~6e8 collisions at r0 0.5 "
@@ -36,6 +38,11 @@ def run(config: dict, output_dir) -> list:
     t1_values = np.array([t1[case].mean for case in t1])
     mean_t1, std_t1 = ex.mean_and_spread(t1_values)
     spread = std_t1 / mean_t1
+    # r0 sets t_c (how fast clusters form) and so the threshold crossing; the claim is
+    # about the curves after it: their spread over r0 at t delta >= LATE_T_DELTA
+    granular = stacked["rho2"].sel(case=[case for case in stacked["case"].values if case != "sticky"])
+    late = granular.sel(time=times * config["delta"] >= LATE_T_DELTA)
+    late_spread = float((late.std("case") / late.mean("case")).mean()) if late.sizes["time"] else float("nan")
     curves = ex.rho2_curves(stacked, {case: f", t_1 = {ex.format_fit(value.mean, value.stderr)}" for case, value in t1.items()})
     ratios = [plot.Curve(times * config["delta"], stacked["rho2"].sel(case=case).values / sticky,
                          style=dict(color=f"C{index}"))
@@ -46,11 +53,13 @@ def run(config: dict, output_dir) -> list:
         curves, ratios, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", inset_xlabel=r"$t\,\delta$",
         inset_ylabel=r"$\langle\rho^2\rangle / \langle\rho^2\rangle_{sticky}$", inset_scale=("log", "linear"),
         inset_position="lower right",
-        title=f"r0check: delta = {config['delta']:g}, sigma = {config['sigma']:g}; "
-              f"t_1 spread over r0: {spread:.0%}",
-        note=ex.run_note(config, "L = 20000, delta = 0.004 (quick: delta 0.04)"),
+        title=f"r0check: delta = {config['delta']:g}, sigma = {config['sigma']:g}; relative spread over r0 of "
+              f"<rho^2> at t delta >= {LATE_T_DELTA:g}: {late_spread:.0%}\n(of the 0.9-crossing times t_1: {spread:.0%}; "
+              f"r0 sets t_c, which shifts the crossing)",
+        note=ex.run_note(config, "L = 20000, delta = 0.004"),
     )
     data = ex.write(stacked, output_dir, "r0check.nc", crossover_threshold=0.9, t1=t1_values,
                     t1_stderr=np.array([t1[case].stderr for case in t1]),
-                    t1_cases=", ".join(t1), t1_relative_spread=spread)
+                    t1_cases=", ".join(t1), t1_relative_spread=spread,
+                    late_rho2_relative_spread=late_spread, late_t_delta=LATE_T_DELTA)
     return [data, plot.save(figure, output_dir / "r0check.png")]

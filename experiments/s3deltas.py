@@ -13,8 +13,8 @@ ORDER = 2
 # fit_from: the sticky <rho^2> exponent is fitted on fit_from <= t <= the last time.
 TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 7)), deltas=(0.05, 0.1), sigma=3.0,
             r0=0.5, seed=0, fit_from=3.0)
-# Quick: 20x larger delta than the paper, so that t_1 ~ 3-7 / delta falls inside t <= 1000.
-QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 1000, 16)), deltas=(0.02, 0.04, 0.08),
+# Quick: 10x larger delta than the paper, so that t_1 ~ 3-7 / delta falls inside t <= 2000.
+QUICK = dict(length=3000, realizations=4, times=tuple(np.geomspace(1, 2000, 18)), deltas=(0.01, 0.02, 0.04),
              sigma=3.0, r0=0.5, seed=0, fit_from=10.0)
 FULL = dict(length=ex.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(1, 1e4, 25)),
             deltas=(0.001, 0.002, 0.004), sigma=3.0, r0=0.5, seed=0, fit_from=10.0)
@@ -42,15 +42,14 @@ def run(config: dict, output_dir) -> list:
                  for case in granular}
     quality = theory.collapse_quality(list(collapsed.values())) if len(granular) > 1 else float("nan")
 
-    suffix = {"sticky": f" (fit: t^{ex.format_fit(exponent, error)})"}
+    suffix = {"sticky": f" (fitted slope {ex.format_fit(exponent, error)})"}
     suffix.update({case: f", t_1 delta = {ex.format_fit(*t1_delta[case])}" for case in granular})
     curves = ex.rho2_curves(stacked, suffix)
-    curves.append(plot.power_law_guide(times[times >= 3], theory.STICKY_RHO2_EXPONENT,
-                                       (times[-1], amplitude * times[-1] ** (2 / 3)), r"$t^{2/3}$"))
+    curves.append(ex.rho2_guide(times, config["fit_from"], amplitude, exponent))
     inset = [plot.Curve(*collapsed[case], style=dict(color=f"C{index + 1}")) for index, case in enumerate(granular)]
     figure = plot.scaling_figure(
         curves, inset, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", inset_xlabel=r"$t\,\delta$",
-        inset_ylabel=r"$\delta^{2/3}\langle\rho^2\rangle$", inset_position="lower right",
+        inset_ylabel=r"$\delta^{2/3}\langle\rho^2\rangle$", inset_position="upper left", legend_position="lower right",
         title=f"S3deltas: granular gas, sigma = {config['sigma']:g}, r0 = {config['r0']:g}; sticky dotted\n"
               f"collapse quality (mean squared log deviation) {quality:.3f}",
         note=ex.run_note(config, "L = 20000, delta = 0.001-0.004 (quick: larger delta, so t_1 ~ 1/delta is reached)"),

@@ -12,11 +12,13 @@ from granjax import plot
 NAME = "xt"
 ORDER = 1
 
-# window starts scale as 1 / delta: the paper's (0, 600, 8000) at delta 0.004 (t_1 ~ 1500).
+# window starts scale as 1 / delta: the paper's (0, 600, 8000) at delta 0.004 (t_1 ~ 1500);
+# tiny keeps t delta with delta 0.1.
 TINY = dict(length=200, realizations=1, delta=0.1, r0=0.5, sigma=math.inf, starts=(0.0, 24.0, 320.0),
             duration=7.0, step=1.0, window=100, seed=0)
-QUICK = dict(length=2000, realizations=1, delta=0.04, r0=0.5, sigma=math.inf, starts=(0.0, 60.0, 800.0),
-             duration=7.0, step=0.25, window=300, seed=0)
+# quick: the paper's parameters and windows on a 5x smaller ring (~1e8 collisions in all)
+QUICK = dict(length=4000, realizations=1, delta=0.004, r0=0.5, sigma=math.inf, starts=(0.0, 600.0, 8000.0),
+             duration=7.0, step=0.25, window=400, seed=0)
 FULL = dict(length=ex.PAPER_LENGTH, realizations=1, delta=0.004, r0=0.5, sigma=math.inf,
             starts=(0.0, 600.0, 8000.0), duration=7.0, step=0.1, window=500, seed=0)
 
@@ -42,8 +44,7 @@ def run(config: dict, output_dir) -> list:
                        density[first:first + len(frame)]))
         first += len(frame)
     figure = plot.spacetime_figure(panels, note=ex.run_note(
-        config, f"L = 20000, delta = 0.004, t = 0-7, 600-607, 8000-8007 (windows scale as 1/delta; "
-                f"here delta = {config['delta']:g})"))
+        config, "L = 20000, delta = 0.004, t = 0-7, 600-607, 8000-8007 (window starts scale as 1/delta)"))
     figure.suptitle(f"xt: granular gas, r0 = {config['r0']:g}, delta = {config['delta']:g}, sigma = inf; "
                     f"first {window} boxes", fontsize=9)
     path = ex.write(data.assign(box_density=(("time", "box"), density)), output_dir, "xt.nc",

@@ -129,12 +129,22 @@ def run_experiments(
 # What the experiment modules share: models, ensembles, output, labels.
 
 
+# The engine's rate backstop counts collisions per particle per unit time, so
+# one tight nearly elastic cluster (gaps ~1e-12, v_rel ~ delta) trips the
+# default 1e6 on the small rings of quick runs (seen at L = 4000, sigma 3,
+# delta 0.004, t ~ 150, with few contact predictions: no collapse). The
+# contact-share guard, the sharper signal (DESIGN 3.3), stays at its default.
+MAX_COLLISION_RATE = 1e9
+
+
 def granular_gas(r0: float, delta: float, sigma: float):
-    """The paper's granular gas with the exact engine and default options."""
+    """The paper's granular gas on the exact engine (rate backstop at
+    :data:`MAX_COLLISION_RATE`; recorded in every dataset's attributes)."""
+    from .events import EventOptions
     from .models import GranularGas
     from .restitution import velocity_dependent
 
-    return GranularGas(velocity_dependent(r0, delta, sigma))
+    return GranularGas(velocity_dependent(r0, delta, sigma), EventOptions(max_collision_rate=MAX_COLLISION_RATE))
 
 
 def sticky_gas():
@@ -191,7 +201,8 @@ def write(dataset, output_dir: Path, filename: str, **attrs) -> Path:
 def run_note(config: dict, paper: str = "") -> str:
     """The line each figure carries about what kind of run it shows."""
     mode = config["mode"]
-    size = f"L = {config['length']}, {config['realizations']} realizations"
+    count = config["realizations"]
+    size = f"L = {config['length']}, {count} realization{'' if count == 1 else 's'}"
     if mode == "full":
         return f"full run: {size}"
     return f"{mode.upper()} run ({size}; small L, short times, few realizations)" + (
@@ -201,16 +212,16 @@ def run_note(config: dict, paper: str = "") -> str:
 # The sticky and granular runs that the Sec. IV figures (P, E, O, C, S, IIA)
 # share. The paper's Sec. IV compares the sticky gas with the granular gas at
 # intermediate times t_c < t < t_1: sigma 3, r0 0.5, delta 0.001, granular
-# times 200-1600 (t * delta = 0.2-1.6). Quick mode keeps t * delta with a 10x
-# larger delta on a 10x smaller ring.
+# times 200-1600 (t * delta = 0.2-1.6). Quick mode keeps t * delta with a 4x
+# larger delta on a 5x smaller ring.
 COMPARISON = dict(
     tiny=dict(
         sticky=dict(length=200, realizations=2, times=(5.0, 20.0), seed=1),
         granular=dict(length=200, realizations=2, times=(5.0, 20.0), r0=0.5, delta=0.05, sigma=3.0, seed=2),
     ),
     quick=dict(
-        sticky=dict(length=20000, realizations=4, times=(30.0, 100.0, 300.0, 1000.0, 3000.0), seed=1),
-        granular=dict(length=2000, realizations=8, times=(20.0, 40.0, 80.0, 160.0), r0=0.5, delta=0.01,
+        sticky=dict(length=PAPER_LENGTH, realizations=16, times=(30.0, 100.0, 300.0, 1000.0, 3000.0), seed=1),
+        granular=dict(length=4000, realizations=8, times=(50.0, 100.0, 200.0, 400.0), r0=0.5, delta=0.004,
                       sigma=3.0, seed=2),
     ),
     full=dict(
@@ -277,12 +288,12 @@ def fit_power_law(x, y, lo: float, hi: float) -> tuple[float, float, float]:
     return fit.exponent, fit.exponent_stderr, fit.amplitude
 
 
-def cusp_exponent(x, correlation, x_max: float) -> float:
-    """theta of C(x) = a + b x^theta fitted on 1 <= x <= x_max (theta on a grid
+def cusp_exponent(x, correlation, lo: float, hi: float) -> float:
+    """theta of C(x) = a + b x^theta fitted on lo <= x <= hi (theta on a grid
     0.2..2 by 0.01, a and b by linear least squares): the Porod law is theta = 1,
     the late-time granular gas theta ~ 0.8 (their 2007 PRL)."""
-    x, correlation = np.asarray(x, float), np.asarray(correlation, float)
-    keep = (x >= 1) & (x <= x_max) & np.isfinite(correlation)
+    x, correlation = np.ravel(np.asarray(x, float)), np.ravel(np.asarray(correlation, float))
+    keep = (x >= lo) & (x <= hi) & np.isfinite(correlation)
     if keep.sum() < 4:
         return math.nan
     x, correlation = x[keep], correlation[keep]
@@ -294,13 +305,17 @@ def cusp_exponent(x, correlation, x_max: float) -> float:
 
 
 def fit_exponential(x, y, lo: float, hi: float) -> tuple[float, float, float, float]:
-    """(a, a_error, b, b_error) of y = a exp(-b x) fitted as a line in log y over lo <= x <= hi."""
+    """(a, a_error, b, b_error) of y = a exp(-b x) fitted as a line in log y over
+    lo <= x <= hi; two points give the line through them (errors NaN)."""
     x, y = np.ravel(np.asarray(x, float)), np.ravel(np.asarray(y, float))
     keep = (x >= lo) & (x <= hi) & (y > 0) & np.isfinite(x) & np.isfinite(y)
-    if keep.sum() < 3:
+    if keep.sum() < 2:
         return (math.nan,) * 4
-    (slope, intercept), covariance = np.polyfit(x[keep], np.log(y[keep]), 1, cov=True)
-    slope_error, intercept_error = np.sqrt(np.diag(covariance))
+    if keep.sum() == 2:
+        (slope, intercept), slope_error, intercept_error = np.polyfit(x[keep], np.log(y[keep]), 1), math.nan, math.nan
+    else:
+        (slope, intercept), covariance = np.polyfit(x[keep], np.log(y[keep]), 1, cov=True)
+        slope_error, intercept_error = np.sqrt(np.diag(covariance))
     a = math.exp(intercept)
     return a, a * float(intercept_error), -float(slope), float(slope_error)
 
@@ -332,6 +347,17 @@ def rho2_curves(stacked, label_suffix: dict | None = None) -> list:
         curves.append(Curve(stacked["time"].values, stacked["rho2"].sel(case=case).values,
                             f"{case}{label_suffix.get(case, '')}", style=style))
     return curves
+
+
+def rho2_guide(times, fit_from: float, amplitude: float, exponent: float):
+    """The t^(2/3) guide line, drawn 1.25x above the fitted sticky curve at the
+    middle of the fit window (so both stay visible)."""
+    from .plot import power_law_guide
+    from .theory import STICKY_RHO2_EXPONENT
+
+    middle = math.sqrt(fit_from * times[-1])
+    return power_law_guide(times[times >= fit_from / 3], STICKY_RHO2_EXPONENT,
+                           (middle, 1.25 * amplitude * middle**exponent), r"$t^{2/3}$")
 
 
 def crossover_times(stacked, threshold: float = 0.9) -> dict:

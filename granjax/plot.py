@@ -7,11 +7,13 @@ with any backend and in threads.
 from __future__ import annotations
 
 import dataclasses
+import textwrap
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 GUIDE_STYLE = dict(color="black", linestyle="--", linewidth=1.0, marker="none")
 NOTE_STYLE = dict(fontsize=7, color="firebrick", style="italic")
@@ -58,6 +60,7 @@ def scaling_figure(
     scale: tuple[str, str] = ("log", "log"),
     inset_scale: tuple[str, str] = ("log", "log"),
     inset_position: str = "upper right",
+    legend_position: str = "best",
     title: str = "",
     note: str = "",
 ) -> Figure:
@@ -65,7 +68,7 @@ def scaling_figure(
     (the scaling collapse); ``note`` (e.g. "QUICK run ...") under the axes."""
     figure = Figure(figsize=(6.4, 4.8), layout="constrained")
     axes = figure.add_subplot()
-    draw(axes, curves, scale)
+    draw(axes, curves, scale, legend_position=legend_position)
     axes.set_xlabel(xlabel)
     axes.set_ylabel(ylabel)
     if title:
@@ -76,8 +79,7 @@ def scaling_figure(
         inset.set_xlabel(inset_xlabel, fontsize=8)
         inset.set_ylabel(inset_ylabel, fontsize=8)
         inset.tick_params(labelsize=7)
-    if note:
-        figure.text(0.01, 0.002, note, ha="left", va="bottom", **NOTE_STYLE)
+    add_note(figure, note)
     return figure
 
 
@@ -89,10 +91,21 @@ _INSET_BOUNDS = {
 }
 
 
-def draw(axes, curves: Sequence[Curve], scale=("log", "log"), legend_size: float = 8) -> None:
+def add_note(figure: Figure, note: str, width: int = 110) -> None:
+    """Put ``note`` (what kind of run this is) under the axes, wrapped; the
+    constrained layout makes room for it."""
+    if note:
+        figure.supxlabel(textwrap.fill(note, width), **NOTE_STYLE)
+
+
+def draw(axes, curves: Sequence[Curve], scale=("log", "log"), legend_size: float = 8,
+         legend_position: str = "best") -> None:
     """Draw ``curves`` on ``axes``; values a log axis cannot show are left out."""
     axes.set_xscale(scale[0])
     axes.set_yscale(scale[1])
+    for axis, kind in zip((axes.xaxis, axes.yaxis), scale):
+        if kind == "log":
+            axis.set_minor_formatter(NullFormatter())
     for index, curve in enumerate(curves):
         x, y = np.asarray(curve.x, float), np.asarray(curve.y, float)
         keep = _visible(x, y, scale)
@@ -103,7 +116,7 @@ def draw(axes, curves: Sequence[Curve], scale=("log", "log"), legend_size: float
         else:
             axes.plot(x[keep], y[keep], label=curve.label or None, **style)
     if any(curve.label for curve in curves):
-        axes.legend(fontsize=legend_size, frameon=False)
+        axes.legend(fontsize=legend_size, frameon=False, loc=legend_position)
 
 
 def _visible(x, y, scale) -> np.ndarray:
@@ -128,8 +141,7 @@ def spacetime_figure(panels: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndar
         axes.set_ylabel("t")
         figure.colorbar(image, ax=axes, label=r"$\rho$", pad=0.01)
     axes.set_xlabel("x (box)")
-    if note:
-        figure.text(0.01, 0.002, note, ha="left", va="bottom", **NOTE_STYLE)
+    add_note(figure, note)
     return figure
 
 

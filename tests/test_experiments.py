@@ -100,15 +100,15 @@ def test_tiny_run_writes_netcdf_and_png(tiny_gallery, name):
 FITTED = {
     "S3deltas.nc": ("sticky_rho2_exponent", "sticky_rho2_exponent_stderr", "t1_times_delta", "collapse_quality"),
     "mntdel0.001.nc": ("rho2_exponent", "rho2_exponent_stderr", "t1"),
-    "r0check.nc": ("t1", "t1_relative_spread"),
+    "r0check.nc": ("t1", "t1_relative_spread", "late_rho2_relative_spread"),
     "pmass_sticky.nc": ("P_rho_exponent", "P_rho_exponent_stderr"),
     "epgp_granular.nc": ("empty_length_exponent", "empty_length_exponent_stderr"),
     "opgp_sticky.nc": ("exponential_width",),
-    "crho_sticky.nc": ("cusp_theta_mean",),
+    "crho_sticky.nc": ("cusp_theta",),
     "dcorr_sticky.nc": ("S_rhorho_exponent", "S_rhorho_exponent_stderr"),
     "cvb_granular.nc": ("f4_amplitude", "f4_rate"),
     "iia_sticky.nc": ("mean_abs_log_deviation",),
-    "latetime.nc": ("E_exponent", "O_exponent", "theta_from_S", "cusp_theta"),
+    "latetime.nc": ("E_exponent", "O_exponent", "cusp_theta", "cusp_theta_mean"),
 }
 
 
@@ -148,7 +148,7 @@ def test_fit_helpers_recover_known_laws():
     exponent, error, amplitude = ex.fit_power_law(x, 3.0 * x**-0.5, 2.0, 100.0)
     assert exponent == pytest.approx(-0.5) and amplitude == pytest.approx(3.0) and error < 1e-8
     assert all(math.isnan(v) for v in ex.fit_power_law(x, x, 500.0, 600.0))
-    assert ex.cusp_exponent(x, 0.3 + 0.01 * x**0.8, 100.0) == pytest.approx(0.8)
+    assert ex.cusp_exponent(x, 0.3 + 0.01 * x**0.8, 1.0, 100.0) == pytest.approx(0.8)
     a, _, b, _ = ex.fit_exponential(x / 10, 3.0 * np.exp(-1.25 * x / 10), 0.1, 2.0)
     assert (a, b) == pytest.approx((3.0, 1.25))
     assert ex.format_fit(0.6667, 0.0123) == "0.67 ± 0.01"
