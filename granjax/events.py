@@ -1,0 +1,387 @@
+"""Exact, batched event-driven dynamics of the granular gas on a ring.
+
+Physics: N unit masses on a ring of length L stream freely until neighbours
+i, j = i + 1 (mod N) meet; then, with r = r(u_i - u_j) from
+:mod:`granjax.restitution`,
+``u_i' = u_i (1 - r)/2 + u_j (1 + r)/2`` and ``u_j' = u_j (1 - r)/2 + u_i (1 + r)/2``.
+Pair p is (p, p + 1); pair N - 1 is the wrap pair (N - 1, 0). Order never
+changes, and every event is processed exactly, in (time, pair index) order.
+
+Algorithm (DESIGN 3.2), all realizations advance one event per step in flat
+batch arrays:
+
+- particle rows ``[x - origin, v, t_last]``: lazy free streaming; ``origin`` is
+  floor(x) at the start of the call (exact integers), so gaps resolve to the
+  rounding of O(1) numbers instead of O(L) ones; times are relative to the
+  start of the call for the same reason;
+- a pair-time tree: pair times in blocks of 32, block minima (and the pair that
+  attains them) in blocks of 16, and so on until at most 64 nodes are left,
+  which are scanned. An event rewrites three pair times and three nodes a level;
+- a collision puts both particles at their midpoint; the collided pair cannot
+  meet again before a neighbour changes one of their velocities (it is
+  receding, or comoving for r = 0), so its time is set to infinity;
+- a pair predicted at gap <= 0 and closing collides at once (never lost); such
+  predictions are counted (``contact_predictions``), which is also the collapse
+  signal (see :class:`EventOptions`);
+- ``events_per_turn`` events are unrolled per ``lax.while_loop`` turn; the loop
+  carry is updated in place. Events later than the stop time are never
+  processed; at the end every particle is streamed to the stop time.
+
+The result is a deterministic function of (state, t): the same sequence of stop
+times gives the same bits, whatever the number of devices (realizations are
+split over local devices by :mod:`granjax.sharding`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import sharding
+from .errors import InelasticCollapseError, InputError
+from .restitution import VelocityDependent
+from .state import State
+from .x64 import require_x64
+
+ENGINES = ("auto", "jax", "native")
+
+OK, CONTACT_COLLAPSE, RATE_COLLAPSE = 0, 1, 2
+STATUS_NAMES = {OK: "ok", CONTACT_COLLAPSE: "contact collapse", RATE_COLLAPSE: "rate collapse"}
+
+_LEAF_BLOCK, _NODE_BLOCK, _TOP = 32, 16, 64
+
+
+@dataclasses.dataclass(frozen=True)
+class EventOptions:
+    """Options of the granular engine.
+
+    engine: "jax" (this module), "native" (:mod:`granjax.native`, an XLA FFI
+        engine, when built), or "auto" (the fastest exact engine available).
+    events_per_turn: events unrolled per ``while_loop`` turn (speed only).
+    Collapse guard. Collisions are counted per realization in windows of
+    ``guard_window`` collisions; at the end of a window the realization stops
+    (status "contact collapse") if the window had more than
+    ``max_contact_share`` contact predictions (a neighbour pair predicted at
+    gap <= 0, i.e. in contact to rounding) per collision: in inelastic collapse
+    a collision sets off more than one such contact on average, while healthy
+    dense clusters stay at or below ~0.4 (~0.05 on average). It also stops
+    (status "rate collapse") if the window's rate exceeded
+    ``max_collision_rate`` collisions per particle per unit time: a backstop
+    against any runaway that keeps time from advancing. Averaged over a unit
+    time healthy clusters reach ~30 (N = 20000), but a cluster's bursts of
+    10^4 collisions reach 1e6-1e7 at N = 1000 (the default leaves a factor 100);
+    in collapse time stalls and the rate is unbounded (a 50-particle gas with
+    r = 0.05 does 10^4 collisions without time advancing). ``inf`` switches a
+    signal off. Smaller windows are noisier: with 10^3 collisions a healthy
+    cluster's share exceeded 1 (N = 1000, r0 0.5, sigma 3, delta 0.001, t ~ 14);
+    with 10^4 it stayed below 0.5 (four realizations to t = 40).
+    elastic_tolerance: None (the exact model) or eps > 0: a collision with
+        1 - r < eps is treated as elastic (r = 1), an approximation.
+    """
+
+    engine: str = "auto"
+    events_per_turn: int = 8
+    guard_window: int = 10_000
+    max_contact_share: float = 1.0
+    max_collision_rate: float = 1e9
+    elastic_tolerance: float | None = None
+
+    def __post_init__(self):
+        if self.engine not in ENGINES:
+            raise InputError(f"engine must be one of {ENGINES}; got {self.engine!r}")
+        _positive_int("events_per_turn", self.events_per_turn)
+        _positive_int("guard_window", self.guard_window)
+        for name in ("max_contact_share", "max_collision_rate"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not value > 0:
+                raise InputError(f"{name} must be a number > 0 (inf switches it off); got {value!r}")
+        tol = self.elastic_tolerance
+        if tol is not None and (not isinstance(tol, (int, float)) or not 0 < tol <= 1):
+            raise InputError(f"elastic_tolerance must be None or a number in (0, 1]; got {tol!r}")
+
+    def describe(self) -> dict:
+        """Plain scalars for netCDF attributes (elastic_tolerance -1: exact)."""
+        return dict(
+            engine=self.engine,
+            events_per_turn=int(self.events_per_turn),
+            guard_window=int(self.guard_window),
+            max_contact_share=float(self.max_contact_share),
+            max_collision_rate=float(self.max_collision_rate),
+            elastic_tolerance=-1.0 if self.elastic_tolerance is None else float(self.elastic_tolerance),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class EventResult:
+    """What :func:`run` returns, per realization (R,).
+
+    state: the state at ``time_reached`` (= t where status is OK).
+    collisions: collisions during the call (int64).
+    contact_predictions: pair predictions that found gap <= 0 (int64).
+    status: OK, CONTACT_COLLAPSE or RATE_COLLAPSE (see STATUS_NAMES).
+    time_reached: absolute time each realization was advanced to.
+    """
+
+    state: State
+    collisions: jax.Array
+    contact_predictions: jax.Array
+    status: jax.Array
+    time_reached: jax.Array
+
+    @property
+    def ok(self) -> bool:
+        return bool(np.all(np.asarray(self.status) == OK))
+
+
+def evolve(state: State, t: float, restitution: VelocityDependent,
+           options: EventOptions | None = None) -> tuple[State, jax.Array]:
+    """Advance every realization exactly from ``state.time`` to absolute time ``t``.
+
+    Returns the state at t (every particle streamed to t) and the number of
+    collisions per realization during the call, (R,) int64. Raises
+    :class:`InelasticCollapseError` when the collapse guard stops a realization.
+    """
+    result = run(state, t, restitution, options)
+    status = np.asarray(result.status)
+    if np.any(status != OK):
+        r = int(np.nonzero(status != OK)[0][0])
+        time = float(result.time_reached[r])
+        collisions = int(result.collisions[r])
+        raise InelasticCollapseError(
+            f"inelastic collapse ({STATUS_NAMES[int(status[r])]}) in realization {r} at "
+            f"t = {time:.6g} after {collisions} collisions in this call "
+            f"({int(result.contact_predictions[r])} contact predictions)",
+            realization=r, time=time, collisions=collisions)
+    return result.state, result.collisions
+
+
+def run(state: State, t: float, restitution: VelocityDependent,
+        options: EventOptions | None = None) -> EventResult:
+    """Advance like :func:`evolve` but report collapse in ``status`` instead of raising.
+
+    Realizations stopped by the guard are returned streamed to the time of
+    their last collision (``time_reached``); the others reach t.
+    """
+    require_x64()
+    options = options if options is not None else EventOptions()
+    if _engine(options) == "native":
+        from . import native
+
+        return native.run(state, t, restitution, options)
+    if not isinstance(restitution, VelocityDependent):
+        raise InputError(f"restitution must be a VelocityDependent; got {type(restitution).__name__}")
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise InputError(f"t must be a number; got {t!r}") from None
+    start = np.asarray(state.time)
+    if not math.isfinite(t) or np.any(t < start):
+        raise InputError(f"t must be finite and >= state.time (max {start.max():.6g}); got {t}")
+    tolerance = 0.0 if options.elastic_tolerance is None else float(options.elastic_tolerance)
+    guard = jnp.asarray([options.guard_window, options.max_contact_share,
+                         options.max_collision_rate, tolerance], jnp.float64)
+    stop = t - state.time
+    x, v, reached, collisions, contacts, status = sharding.map_realizations(
+        _kernel, (state.position, state.velocity, stop), (restitution, guard),
+        static=dict(length=float(state.length), events_per_turn=int(options.events_per_turn),
+                    tolerant=options.elastic_tolerance is not None))
+    time = jnp.where(status == OK, t, state.time + reached)
+    return EventResult(State(x, v, time, state.length), collisions, contacts, status, time)
+
+
+def _engine(options: EventOptions) -> str:
+    if options.engine == "jax":
+        return "jax"
+    try:
+        from . import native
+
+        usable = native.available()
+    except (ImportError, AttributeError):
+        usable = False
+    if options.engine == "native" and not usable:
+        raise InputError("engine 'native' requested but granjax.native is not built or not available")
+    return "native" if usable else "jax"
+
+
+def _positive_int(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InputError(f"{name} must be an integer >= 1; got {value!r}")
+
+
+# ---------------------------------------------------------------- the kernel
+
+
+def predict(fa, va, ta, fb, vb, tb, offset):
+    """Next collision time of particles a and b (b to the right of a).
+
+    Particle rows hold position relative to an origin (``offset`` = origin_b -
+    origin_a, plus L across the wrap), velocity and time of last update. Both
+    are streamed to the later of their times t0; a closing pair at gap > 0
+    meets at t0 + gap / closing speed, at gap <= 0 at once (t0); a pair that is
+    not closing never meets (inf). Returns (time, gap <= 0).
+    """
+    t0 = jnp.maximum(ta, tb)
+    gap = offset + ((fb + vb * (t0 - tb)) - (fa + va * (t0 - ta)))
+    closing = va - vb
+    contact = gap <= 0
+    meet = jnp.where(contact, t0, t0 + gap / jnp.where(closing > 0, closing, 1.0))
+    return jnp.where(closing > 0, meet, jnp.inf), contact
+
+
+def collide(vi, vj, restitution, tolerance=None):
+    """Post-collision velocities of the left particle i and the right one j."""
+    r = restitution(vi - vj)
+    if tolerance is not None:
+        r = jnp.where(1.0 - r < tolerance, 1.0, r)
+    keep, give = (1.0 - r) / 2, (1.0 + r) / 2
+    return vi * keep + vj * give, vj * keep + vi * give
+
+
+def _first_min(values):
+    """Minimum along the last axis and the first index that attains it."""
+    low = jnp.min(values, axis=-1)
+    return low, jnp.argmax(values == low[..., None], axis=-1)
+
+
+def _tree_fanouts(n):
+    fanouts, size = [], n
+    while size > _TOP:
+        fanouts.append(_LEAF_BLOCK if not fanouts else _NODE_BLOCK)
+        size = -(-size // fanouts[-1])
+    return fanouts
+
+
+def _build_tree(pair_times, fanouts):
+    """Levels of (values, pairs) flattened over realizations; level 0 is the pairs."""
+    rows = pair_times.shape[0]
+    values = [pair_times]
+    pairs = [jnp.broadcast_to(jnp.arange(pair_times.shape[1]), pair_times.shape)]
+    for fan in fanouts:
+        nodes = -(-values[-1].shape[1] // fan)
+        pad = nodes * fan - values[-1].shape[1]
+        vals = jnp.pad(values[-1], ((0, 0), (0, pad)), constant_values=jnp.inf)
+        args = jnp.pad(pairs[-1], ((0, 0), (0, pad)))
+        values[-1], pairs[-1] = vals, args
+        low, first = _first_min(vals.reshape(rows, nodes, fan))
+        values.append(low)
+        pairs.append(jnp.take_along_axis(args.reshape(rows, nodes, fan), first[..., None], -1)[..., 0])
+    return [a.reshape(-1) for a in values], [a.reshape(-1) for a in pairs]
+
+
+def _update_tree(values, pairs, changed, fanouts, rows):
+    """Recompute the nodes above the changed pair indices ``changed`` (R, 3)."""
+    row = jnp.arange(rows)[:, None]
+    for level, fan in enumerate(fanouts):
+        changed = changed // fan
+        size = values[level].shape[0] // rows
+        children = (row * size + changed * fan)[..., None] + jnp.arange(fan)
+        low, first = _first_min(values[level][children])
+        best = jnp.take_along_axis(pairs[level][children], first[..., None], -1)[..., 0]
+        parent = row * (values[level + 1].shape[0] // rows) + changed
+        values[level + 1] = values[level + 1].at[parent].set(low)
+        pairs[level + 1] = pairs[level + 1].at[parent].set(best)
+    return values, pairs
+
+
+def _next_event(values, pairs, rows):
+    top = values[-1].reshape(rows, -1)
+    low, first = _first_min(top)
+    return low, pairs[-1].reshape(rows, -1)[jnp.arange(rows), first]
+
+
+@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant"))
+def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant):
+    """Event loop on (R, N) positions/velocities to relative times ``stop`` (R,).
+
+    Returns positions, velocities, relative time reached, collisions, contact
+    predictions and status, all per realization.
+    """
+    rows, n = x.shape
+    window, max_share, max_rate = guard[0], guard[1], guard[2]
+    tolerance = guard[3] if tolerant else None
+    fanouts = _tree_fanouts(n)
+
+    origin = jnp.floor(x)
+    offset = jnp.roll(origin, -1, axis=1) - origin
+    offset = offset.at[:, -1].add(length)
+    zero = jnp.zeros_like(x)
+    initial, initial_contact = predict(x - origin, v, zero, jnp.roll(x - origin, -1, axis=1),
+                                       jnp.roll(v, -1, axis=1), zero, offset)
+    values, pairs = _build_tree(initial, fanouts)
+    particles = jnp.stack([x - origin, v, zero], axis=-1).reshape(rows * n, 3)
+    offset = offset.reshape(-1)
+    base = (jnp.arange(rows) * n)[:, None]
+    pair_base = (jnp.arange(rows) * (values[0].shape[0] // rows))[:, None]
+    neighbourhood = jnp.arange(-1, 3)
+    counts = jnp.zeros(rows, jnp.int64)
+
+    def event(carry):
+        particles, values, pairs, collisions, contacts, clock, status = carry
+        when, p = _next_event(values, pairs, rows)
+        active = (when <= stop) & (status == OK)
+        labels = (p[:, None] + neighbourhood) % n
+        gathered = particles[base + labels]
+        left, a, b, right = (gathered[:, k] for k in range(4))
+        d = offset[base + labels[:, :3]]
+        at_i = a[:, 0] + a[:, 1] * (when - a[:, 2])
+        at_j = b[:, 0] + b[:, 1] * (when - b[:, 2])
+        half_gap = (d[:, 1] + (at_j - at_i)) / 2
+        vi, vj = collide(a[:, 1], b[:, 1], restitution, tolerance)
+        new_a = jnp.stack([at_i + half_gap, vi, when], -1)
+        new_b = jnp.stack([at_j - half_gap, vj, when], -1)
+        if n == 2:
+            left, right = new_b, new_a
+        t_left, c_left = predict(left[:, 0], left[:, 1], left[:, 2], new_a[:, 0], vi, when, d[:, 0])
+        t_right, c_right = predict(new_b[:, 0], vj, when, right[:, 0], right[:, 1],
+                                   right[:, 2], d[:, 2])
+        written = base + labels[:, 1:3]
+        new_rows = jnp.where(active[:, None, None], jnp.stack([new_a, new_b], 1), gathered[:, 1:3])
+        particles = particles.at[written].set(new_rows, unique_indices=True)
+        changed = labels[:, :3]
+        slots = pair_base + changed
+        new_times = jnp.stack([t_left, jnp.full_like(t_left, jnp.inf), t_right], -1)
+        values = list(values)
+        values[0] = values[0].at[slots].set(jnp.where(active[:, None], new_times, values[0][slots]))
+        values, pairs = _update_tree(values, list(pairs), changed, fanouts, rows)
+        collisions = collisions + active
+        contacts = contacts + active * (c_left.astype(jnp.int64) + c_right)
+        clock = jnp.where(active, when, clock)
+        return particles, values, pairs, collisions, contacts, clock, status
+
+    def turn(carry):
+        core, window_collisions, window_contacts, window_start = carry
+        before = core[3]
+        for _ in range(events_per_turn):
+            core = event(core)
+        particles, values, pairs, collisions, contacts, clock, status = core
+        window_collisions = window_collisions + (collisions - before)
+        window_contacts = window_contacts + (contacts - carry[0][4])
+        full = window_collisions >= window
+        too_many_contacts = window_contacts > max_share * window_collisions
+        too_fast = window_collisions > max_rate * n * (clock - window_start)
+        verdict = jnp.where(too_many_contacts, CONTACT_COLLAPSE, jnp.where(too_fast, RATE_COLLAPSE, OK))
+        status = jnp.where(full & (status == OK), verdict, status)
+        core = particles, values, pairs, collisions, contacts, clock, status
+        return (core, jnp.where(full, 0, window_collisions), jnp.where(full, 0, window_contacts),
+                jnp.where(full, clock, window_start))
+
+    def pending(carry):
+        core = carry[0]
+        when, _ = _next_event(core[1], core[2], rows)
+        return jnp.any((when <= stop) & (core[6] == OK))
+
+    status = jnp.full(rows, OK, jnp.int32)
+    core = (particles, values, pairs, counts, jnp.sum(initial_contact, axis=1, dtype=jnp.int64),
+            jnp.zeros(rows), status)
+    core, *_ = jax.lax.while_loop(pending, turn, (core, counts, counts, jnp.zeros(rows)))
+    particles, _, _, collisions, contacts, clock, status = core
+    reached = jnp.where(status == OK, stop, clock)
+    f, v, last = (particles[:, k].reshape(rows, n) for k in range(3))
+    x = jax.lax.cummax(origin + (f + v * (reached[:, None] - last)), axis=1)
+    x = jnp.minimum(x, x[:, :1] + length)
+    return x, v, reached, collisions, contacts, status

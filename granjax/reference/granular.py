@@ -1,0 +1,85 @@
+"""Reference granular engine: numpy and heapq, one event at a time, one realization.
+
+Same physics and contact handling as :mod:`granjax.events`, written for
+reading, not speed: absolute positions and times, lazy free streaming, a heap of
+(time, pair) entries with stale ones skipped, ties broken by pair index. A pair
+closing at gap <= 0 collides at once; colliding particles are placed at their
+midpoint; a pair that just collided cannot meet again until a neighbour
+collides with one of them.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+
+
+def evolve(x, v, length, t, restitution, max_collisions=10**7):
+    """Advance one realization from time 0 to ``t``.
+
+    x: (N,) sorted positions in [0, length); v: (N,) velocities;
+    restitution: a :class:`granjax.restitution.VelocityDependent`, evaluated
+    here from its parameters with plain floats.
+    Returns (x, v, collisions) at t, x unwrapped (non-decreasing, as State).
+    """
+    x = np.array(x, np.float64)
+    v = np.array(v, np.float64)
+    n = len(x)
+    r_of = coefficient(**restitution.describe())
+    last = np.zeros(n)
+    due = np.full(n, math.inf)
+    heap = []
+
+    def position(k, time):
+        return x[k] + v[k] * (time - last[k])
+
+    def schedule(p):
+        a, b = p, (p + 1) % n
+        t0 = max(last[a], last[b])
+        gap = position(b, t0) + (length if b == 0 else 0.0) - position(a, t0)
+        closing = v[a] - v[b]
+        due[p] = math.inf if closing <= 0 else (t0 if gap <= 0 else t0 + gap / closing)
+        if due[p] < math.inf:
+            heapq.heappush(heap, (due[p], p))
+
+    for p in range(n):
+        schedule(p)
+    collisions = 0
+    while heap and heap[0][0] <= t:
+        when, p = heapq.heappop(heap)
+        if when != due[p]:
+            continue
+        if collisions == max_collisions:
+            raise RuntimeError(f"more than {max_collisions} collisions before t = {t}")
+        i, j = p, (p + 1) % n
+        wrap = length if j == 0 else 0.0
+        xi, xj = position(i, when), position(j, when) + wrap
+        middle = 0.5 * (xi + xj)
+        x[i], x[j] = middle, middle - wrap
+        r = r_of(v[i] - v[j])
+        v[i], v[j] = v[i] * (1 - r) / 2 + v[j] * (1 + r) / 2, v[j] * (1 - r) / 2 + v[i] * (1 + r) / 2
+        last[i] = last[j] = when
+        collisions += 1
+        due[p] = math.inf
+        schedule((p - 1) % n)
+        schedule((p + 1) % n)
+    return x + v * (t - last), v, collisions
+
+
+def coefficient(r0, delta, sigma):
+    """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 with plain floats."""
+
+    def r(v_rel):
+        u = abs(v_rel)
+        if math.isinf(sigma):
+            return 1.0 if u < delta else r0
+        if delta == 0 or u == math.inf:
+            return r0
+        try:
+            return (1 - r0) * math.exp(-((u / delta) ** sigma)) + r0
+        except OverflowError:
+            return r0
+
+    return r

@@ -1,0 +1,62 @@
+"""r(v_rel) of granjax.restitution: values, edge cases, validation."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from granjax import InputError
+from granjax.restitution import constant, elastic, velocity_dependent
+
+
+def r_of(model, v_rel):
+    return np.asarray(model(jnp.asarray(v_rel, jnp.float64)))
+
+
+def test_step_model_is_elastic_strictly_below_delta_and_r0_at_delta():
+    model = velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf)
+    below = np.nextafter(0.004, 0.0)
+    assert np.array_equal(r_of(model, [0.0, below, -below, 0.004, -0.004, 1.0]),
+                          [1.0, 1.0, 1.0, 0.5, 0.5, 0.5])
+
+
+def test_finite_sigma_matches_the_formula_and_is_even():
+    model = velocity_dependent(r0=0.3, delta=0.002, sigma=3.0)
+    v = np.array([0.0, 0.001, 0.002, 0.003, 0.05])
+    expected = 0.7 * np.exp(-np.abs(v / 0.002) ** 3) + 0.3
+    np.testing.assert_allclose(r_of(model, v), expected, rtol=1e-14)
+    np.testing.assert_array_equal(r_of(model, -v), r_of(model, v))
+    assert r_of(model, 0.0) == 1.0
+    assert abs(r_of(model, 0.002) - (0.7 / math.e + 0.3)) < 1e-15
+
+
+def test_constant_and_elastic_ignore_the_velocity():
+    v = [0.0, 1e-300, 1e-3, -2.0, 1e300]
+    np.testing.assert_array_equal(r_of(constant(0.05), v), 0.05)
+    np.testing.assert_array_equal(r_of(elastic(), v), 1.0)
+
+
+@pytest.mark.parametrize("sigma", [0.2, 3.0, 50.0])
+def test_huge_ratio_gives_r0_without_nan(sigma):
+    model = velocity_dependent(r0=0.5, delta=1e-12, sigma=sigma)
+    values = r_of(model, [1e300, -1e300, np.inf, 1e3])
+    assert np.all(np.isfinite(values))
+    np.testing.assert_allclose(values, 0.5, atol=1e-300)
+
+
+def test_tiny_ratio_gives_one_without_nan():
+    model = velocity_dependent(r0=0.5, delta=1.0, sigma=0.2)
+    np.testing.assert_allclose(r_of(model, 1e-50), 1.0 - 0.5e-10, rtol=1e-15)
+    assert r_of(model, 1e-300) == 1.0 and r_of(model, 0.0) == 1.0
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(r0=-0.1), dict(r0=1.1), dict(r0=math.nan), dict(delta=-1e-3), dict(delta=math.inf),
+    dict(delta=math.nan), dict(sigma=0.0), dict(sigma=-1.0), dict(sigma=math.nan), dict(r0="a"),
+])
+def test_bad_parameters_raise_input_error(kwargs):
+    with pytest.raises(InputError):
+        velocity_dependent(**kwargs)
+    with pytest.raises(InputError):
+        constant(1.5)
