@@ -56,6 +56,10 @@ def build() -> Path:
     """Compile the kernel if no cached build matches; return the library's path."""
     if os.environ.get("GRANJAX_NATIVE", "1") == "0":
         raise NativeUnavailable("disabled by GRANJAX_NATIVE=0")
+    ffi = getattr(jax, "ffi", None)
+    if not all(hasattr(ffi, name) for name in ("ffi_call", "include_dir", "register_ffi_target")):
+        raise NativeUnavailable(f"jax {jax.__version__} lacks the jax.ffi API the native engine "
+                                "needs; upgrade jax")
     compiler = _compiler()
     include = jax.ffi.include_dir()
     digest = hashlib.sha256()
