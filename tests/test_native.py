@@ -192,3 +192,15 @@ def test_c_baseline_heaps_agree(tmp_path):
     assert runs[0]["collisions"] == runs[2]["collisions"] > 0
     assert runs[1]["collisions"] == runs[3]["collisions"] > 0
     assert all(run["status"] == 0 for run in runs)
+
+
+def test_benchmark_counts_the_timed_interval():
+    from granjax.bench.granular import GUARD_WINDOW, benchmark
+
+    line = benchmark(100, 3, 2.0, engine="native", warmup_t=1.0)
+    warm, _ = native.evolve(granjax.initial_state(0, 100, 100.0, 3), 1.0, paper(3.0),
+                            events.EventOptions(guard_window=GUARD_WINDOW))
+    _, collisions = native.evolve(warm, 3.0, paper(3.0), events.EventOptions(guard_window=GUARD_WINDOW))
+    assert line["engine"] == "native" and line["t_start"] == 1.0
+    assert line["collisions"] == int(np.sum(collisions)) > 0
+    assert line["events_per_second"] > 0 and json.dumps(line)
