@@ -1,0 +1,63 @@
+"""Realizations split over 4 host devices give the one-device results."""
+
+import os
+import pathlib
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+
+from granjax import events, initial_state
+from granjax.restitution import velocity_dependent
+from granjax.sharding import map_realizations
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+OPTIONS = events.EventOptions(engine="jax", events_per_turn=2)
+SCRIPT = textwrap.dedent("""
+    import sys
+    import jax, numpy as np
+    import granjax
+    from granjax import events, initial_state
+    from granjax.restitution import velocity_dependent
+    granjax.enable_x64()
+    assert jax.local_device_count() == 4, jax.local_devices()
+    state = initial_state(seed=3, n=300, length=300.0, realizations=6)
+    options = events.EventOptions(engine="jax", events_per_turn=2)
+    result = events.run(state, 8.0, velocity_dependent(0.5, 0.001, 3.0), options)
+    np.savez(sys.argv[1], x=result.state.position, v=result.state.velocity,
+             collisions=result.collisions, contacts=result.contact_predictions,
+             status=result.status, time=result.time_reached)
+""")
+
+
+def test_four_devices_equal_one_device(tmp_path):
+    out = tmp_path / "sharded.npz"
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    subprocess.run([sys.executable, "-c", SCRIPT, str(out)], check=True, env=env, cwd=ROOT,
+                   timeout=300)
+    sharded = np.load(out)
+    state = initial_state(seed=3, n=300, length=300.0, realizations=6)
+    single = events.run(state, 8.0, velocity_dependent(0.5, 0.001, 3.0), OPTIONS)
+    np.testing.assert_array_equal(sharded["collisions"], single.collisions)
+    np.testing.assert_array_equal(sharded["contacts"], single.contact_predictions)
+    np.testing.assert_array_equal(sharded["status"], single.status)
+    np.testing.assert_array_equal(sharded["time"], single.time_reached)
+    np.testing.assert_allclose(sharded["x"], single.state.position, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sharded["v"], single.state.velocity, rtol=0, atol=1e-12)
+    assert np.all(np.asarray(single.collisions) > 300)
+
+
+def test_one_device_is_a_plain_call():
+    calls = []
+
+    def double(a, b, *, scale):
+        calls.append(a.shape)
+        return (a * scale + b,)
+
+    (out,) = map_realizations(double, (jax.numpy.ones((3, 2)),), (1.0,), dict(scale=2.0),
+                              devices=jax.local_devices()[:1])
+    np.testing.assert_array_equal(out, 3.0)
+    assert calls == [(3, 2)]
