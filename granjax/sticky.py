@@ -14,8 +14,12 @@ Algorithm (pool adjacent violators, vectorized): each pass pools every maximal
 run of blocks with non-increasing means at once with one segment sum (exact: the
 pooled mean of a descending run still violates its neighbours); passes repeat
 until no violator is left. Pooled blocks are compacted to the front, and once
-every realization fits in half the capacity the block arrays are cut in half.
-Block counts roughly halve each pass, so a projection costs O(N).
+every realization fits in a smaller capacity (0.6 N after the first pass, then
+halving) the block arrays are cut. Block counts roughly halve each pass, so a
+projection costs O(N): from the random initial condition, N = 1e6, the passes
+visit 2.3-3.5 N blocks in all for t = 10 .. 1e4 (10-14 passes) and about 5 N near
+t ~ 1, where two thirds of the particles are still single (4-5 full passes). Exact ties pool too: particles that meet
+exactly at the output time are merged.
 
 Clusters are stored one slot per particle: members share position and velocity
 bitwise, and a cluster across the wrap has ``position[N-1] == position[0] + L``
@@ -90,7 +94,7 @@ def _advance(state: State, dt: np.ndarray) -> tuple[State, jax.Array]:
 def same_cluster_as_next(state: State) -> jax.Array:
     """(R, N) bool: particle i is in the cluster of particle i + 1 (for i = N-1:
     of particle 0, across the wrap), i.e. has the same position and velocity."""
-    return _bonds(state.position, state.velocity, state.length)
+    return _same_cluster_as_next(state.position, state.velocity, state.length)
 
 
 def cluster_count(state: State) -> jax.Array:
@@ -109,6 +113,11 @@ def _next(a, wrapped, last=None):
     last = a.shape[1] - 1 if last is None else last[:, None]
     shifted = jnp.pad(a[:, 1:], ((0, 0), (0, 1)))
     return jnp.where(index == last, wrapped[:, None], shifted)
+
+
+@functools.partial(jax.jit, static_argnames="length")
+def _same_cluster_as_next(x, v, length):
+    return _bonds(x, v, length)
 
 
 @functools.partial(jax.jit, static_argnames="length")
@@ -189,6 +198,12 @@ def _cut(blocks: _Blocks, capacity: int) -> _Blocks:
     )
 
 
+def _row_starts(r, stride):
+    """Flat index of the first element of each row, (R, 1)."""
+    dtype = jnp.int32 if r * stride < 2**31 else jnp.int64
+    return (stride * jnp.arange(r, dtype=dtype))[:, None]
+
+
 def _mass(first, count, n):
     """Members per block, (R, C) (garbage past ``count``)."""
     return _next(first, first[:, 0] + n, last=count - 1) - first
@@ -211,14 +226,14 @@ def _pool(blocks: _Blocks, n, length):
     pooled = jnp.take_along_axis(segment, last, axis=1)[:, 0] + 1
     # Blocks before the first start (the head) join the last segment across the wrap.
     segment = jnp.where(segment < 0, pooled[:, None] - 1, segment)
-    rows = c * jnp.arange(r, dtype=jnp.int32)
-    flat = (segment + rows[:, None]).reshape(-1)
+    rows = _row_starts(r, c)
+    flat = (segment + rows).reshape(-1)
     total = jax.ops.segment_sum(total.reshape(-1), flat, r * c)
-    leaders = jnp.where(start & valid, segment + rows[:, None], r * c).reshape(-1)
+    leaders = jnp.where(start & valid, segment + rows, r * c).reshape(-1)
     new_first = jnp.zeros(r * c, jnp.int32).at[leaders].set(first.reshape(-1), mode="drop")
     new_first = new_first.reshape(r, c)
     head_mass = new_first[:, 0] - first[:, 0]
-    total = total.at[rows + pooled - 1].add(length * head_mass).reshape(r, c)
+    total = total.at[rows[:, 0] + pooled - 1].add(length * head_mass).reshape(r, c)
 
     valid = index < pooled[:, None]
     mass = _mass(new_first, pooled, n)
@@ -258,11 +273,11 @@ def _expand(blocks: _Blocks, v, length):
     head = tail - length
     position = jnp.where(wraps[:, None] & (index == last), tail[:, None], position)
 
-    flat = jnp.where(valid, first + n * jnp.arange(r)[:, None], r * n)
+    flat = jnp.where(valid, first + _row_starts(r, n), r * n)
     starts = jnp.zeros(r * n, jnp.int32).at[flat.reshape(-1)].add(1, mode="drop")
     block = jnp.cumsum(starts.reshape(r, n), axis=1, dtype=jnp.int32) - 1
     block = jnp.where(block < 0, last, block)
-    flat_block = (block + c * jnp.arange(r)[:, None]).reshape(-1)
+    flat_block = (block + _row_starts(r, c)).reshape(-1)
     velocity = jax.ops.segment_sum(v.reshape(-1), flat_block, r * c).reshape(r, c) / mass
     x = jnp.take_along_axis(position, block, axis=1)
     x = jnp.where(jnp.arange(n) < offset[:, None], head[:, None], x)
