@@ -8,6 +8,7 @@ from granjax import sticky
 from granjax.errors import InputError
 from granjax.reference import sticky as reference
 from granjax.state import (
+    State,
     initial_state,
     kinetic_energy,
     momentum,
@@ -61,8 +62,18 @@ def test_matches_reference_from_the_initial_condition(n):
 def test_matches_reference_at_other_densities_and_from_clustered_states():
     state = initial_state(seed=7, n=300, length=37.5, realizations=3)
     clustered, _ = sticky.evolve(state, 2.0)
+    assert np.all(np.asarray(sticky.same_cluster_as_next(clustered))[:, -1])  # across the wrap
     for t in [2.5, 10.0, 200.0]:
         assert_matches_reference(clustered, t)
+
+
+def test_capacity_cuts_are_exact(monkeypatch):
+    # Production sizes cut the block arrays several times; force that at small N
+    # (a shape no other test uses, so the patched limit is the one compiled).
+    monkeypatch.setattr(sticky, "_MIN_BLOCKS", 40)
+    state = initial_state(seed=13, n=1531, length=1531.0, realizations=3)
+    for t in [0.01, 1.0, 30.0, 1e4]:
+        assert_matches_reference(state, t)
 
 
 def test_all_particles_end_in_one_cluster():
@@ -191,6 +202,13 @@ def test_zero_time_step_changes_nothing():
     np.testing.assert_array_equal(same.position, clustered.position)
     np.testing.assert_array_equal(same.velocity, clustered.velocity)
     np.testing.assert_array_equal(merges, [0, 0])
+    # One row already at t: it stays bitwise, the other moves on.
+    mixed = State(clustered.position, clustered.velocity, jnp.asarray([30.0, 10.0]), 100.0)
+    new, merges = sticky.evolve(mixed, 30.0)
+    np.testing.assert_array_equal(new.position[0], clustered.position[0])
+    np.testing.assert_array_equal(new.velocity[0], clustered.velocity[0])
+    assert int(merges[0]) == 0 and int(merges[1]) > 0
+    np.testing.assert_array_equal(new.time, [30.0, 30.0])
 
 
 def test_bad_times_are_rejected():
