@@ -30,7 +30,8 @@ def register(commands) -> None:
     demo = commands.add_parser(
         "demo", help="a short sticky and granular run: DIR/demo.nc and DIR/demo.png",
         description="Simulate the sticky gas and the granular gas (N = L = 1000, 4 realizations, "
-        "t up to 300, delta = 0.02) and plot <rho^2>(t) with the t^(2/3) law and the E(x, t) collapse.",
+        "t up to 1000, r0 = 0.5, delta = 0.01, sigma = 3) and plot <rho^2>(t) with the t^(2/3) law and "
+        "the E(x, t) collapse.",
     )
     demo.add_argument("--output", metavar="DIR", default="results/demo", help="output folder (default results/demo)")
     demo.set_defaults(handler=demo_command)
@@ -61,7 +62,7 @@ def plot_command(args) -> int:
     return 0
 
 
-DEMO = dict(length=1000, realizations=4, times=(1.0, 3.0, 10.0, 30.0, 100.0, 300.0), r0=0.5, delta=0.02,
+DEMO = dict(length=1000, realizations=4, times=(1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0), r0=0.5, delta=0.01,
             sigma=3.0, seed=0)
 
 
@@ -93,25 +94,26 @@ def run_demo(output_dir: Path, config: dict = DEMO) -> tuple[Path, Path]:
 
 def demo_figure(dataset, config: dict):
     """<rho^2>(t) of both gases with the sticky t^(2/3) law; inset: the E(x, t) collapse."""
-    from ..plot import Curve, power_law_guide, scaling_figure
+    from ..ensemble import ensemble_mean
+    from ..experiments import fit_power_law, rho2_guide, time_curves
+    from ..plot import Curve, scaling_figure
+    from ..theory import empty_interval_collapse
 
-    mean = dataset.mean("realization")
-    times = mean["time"].values
+    times = dataset["time"].values
     curves, collapsed = [], []
-    for index, model in enumerate(mean["model"].values):
-        rho2 = mean["rho2"].sel(model=model).values
-        curves.append(Curve(times, rho2, str(model), style=dict(color=f"C{index}")))
-        for t in times[times >= 10]:
-            empty = mean["E"].sel(model=model, time=t)
-            x = empty["run_length"].values
-            collapsed.append(Curve(x / t ** (2 / 3), t ** (2 / 3) * empty.values,
-                                   style=dict(color=f"C{index}", linestyle="none")))
-    curves.append(power_law_guide(times[times >= 10], 2 / 3, (times[-1], mean["rho2"].sel(model="sticky").values[-1]),
-                                  r"$t^{2/3}$"))
+    for index, model in enumerate(dataset["model"].values):
+        mean = ensemble_mean(dataset.sel(model=model))
+        color = dict(color=f"C{index}")
+        curves.append(Curve(times, mean["rho2"].values, str(model), style=color))
+        _, scaled = time_curves(mean.sel(time=times[times >= 10]), "E", "run_length",
+                                lambda x, e, t, length: empty_interval_collapse(x, e, t), log_binned=True)
+        collapsed += [Curve(curve.x, curve.y, style=dict(color, linestyle="none")) for curve in scaled]
+    exponent, _, amplitude = fit_power_law(times, curves[0].y, 10.0, times[-1])
+    curves.append(rho2_guide(times, 10.0, amplitude, exponent))
     return scaling_figure(
         curves, collapsed, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", inset_xlabel=r"$x/t^{2/3}$",
-        inset_ylabel=r"$t^{2/3}E(x,t)$", inset_position="lower right",
+        inset_ylabel=r"$t^{2/3}E(x,t)$", inset_position="upper left", legend_position="lower right",
         title=f"demo: sticky vs granular (r0 = {config['r0']}, delta = {config['delta']}, sigma = {config['sigma']})",
-        note=f"demo run: L = {config['length']}, {config['realizations']} realizations; "
-             "the granular gas leaves the sticky curve at t ~ 1/delta",
+        note=f"demo run: L = {config['length']}, {config['realizations']} realizations; the granular gas joins "
+             "the sticky curve after clustering starts (t_c) and leaves it at t ~ 1/delta",
     )
