@@ -29,6 +29,11 @@ def paper(sigma, delta=0.001):
     return granjax.velocity_dependent(0.5, delta, sigma)
 
 
+def evolve(state, t, restitution, **options):
+    """events.evolve on the native engine (raises on collapse)."""
+    return events.evolve(state, t, restitution, events.EventOptions(engine="native", **options))
+
+
 @pytest.mark.parametrize("n", [50, 200, 500])
 @pytest.mark.parametrize("sigma", [3.0, INF])
 def test_matches_reference(n, sigma):
@@ -59,16 +64,15 @@ def test_matches_jax_engine(sigma):
 
 def test_engine_native_routes_here():
     state = granjax.initial_state(1, 100, 100.0, 2)
-    options = events.EventOptions(engine="native")
-    via_events, collisions = events.evolve(state, 3.0, paper(3.0), options)
-    direct, expected = native.evolve(state, 3.0, paper(3.0), options)
-    np.testing.assert_array_equal(collisions, expected)
-    np.testing.assert_array_equal(via_events.position, direct.position)
+    via_events = events.run(state, 3.0, paper(3.0), events.EventOptions(engine="native"))
+    direct = native.run(state, 3.0, paper(3.0), threads=1)
+    np.testing.assert_array_equal(via_events.collisions, direct.collisions)
+    np.testing.assert_array_equal(via_events.state.position, direct.state.position)
 
 
 # Dense clusters sort their velocities in bursts (10^4 collisions within 2e-5
 # time units here) that trip the default 10^4-collision guard window.
-PATIENT = events.EventOptions(guard_window=10**6)
+PATIENT = dict(guard_window=10**6)
 
 
 def test_invariants_over_a_clustering_run():
@@ -77,7 +81,7 @@ def test_invariants_over_a_clustering_run():
     p0 = np.asarray(momentum(state))
     energy = np.asarray(kinetic_energy(state))
     for t in (5.0, 20.0, 60.0, 120.0):
-        state, collisions = native.evolve(state, t, restitution, PATIENT)
+        state, collisions = evolve(state, t, restitution, **PATIENT)
         assert np.all(np.asarray(state.time) == t)
         assert np.all(np.asarray(ring_order_preserved(state)))
         np.testing.assert_allclose(momentum(state), p0, rtol=0, atol=1e-10)
@@ -102,7 +106,7 @@ def test_two_particles_across_the_wrap():
     wrap); after an even number of exchanges both are back where they started."""
     state = granjax.state_from_arrays([0.0, 1.0], [1.0, -1.0], 10.0)
     for t, expected in ((0.49, 0), (0.5, 1), (5.49, 1), (5.5, 2), (20.0, 4)):
-        end, collisions = native.evolve(state, t, granjax.elastic())
+        end, collisions = evolve(state, t, granjax.elastic())
         assert int(collisions[0]) == expected, t
     np.testing.assert_allclose(end.velocity[0], [1.0, -1.0])
     np.testing.assert_allclose(end.position[0] % 10.0, [0.0, 1.0], atol=1e-12)
@@ -110,9 +114,9 @@ def test_two_particles_across_the_wrap():
 
 def test_stops_exactly_at_t_and_resumes():
     state = granjax.initial_state(2, 200, 200.0, 2)
-    half, first = native.evolve(state, 4.0, paper(INF))
+    half, first = evolve(state, 4.0, paper(INF))
     assert np.all(np.asarray(half.time) == 4.0)
-    whole, second = native.evolve(half, 4.0, paper(INF))
+    whole, second = evolve(half, 4.0, paper(INF))
     np.testing.assert_array_equal(second, 0)
     np.testing.assert_array_equal(whole.velocity, half.velocity)
 
@@ -135,7 +139,7 @@ def test_under_jit():
 def test_collapse_is_reported_not_hung():
     state = granjax.initial_state(0, 50, 50.0, 2)
     with pytest.raises(granjax.InelasticCollapseError) as caught:
-        native.evolve(state, 10.0, granjax.constant(0.05))
+        evolve(state, 10.0, granjax.constant(0.05))
     assert caught.value.time < 10.0 and caught.value.collisions > 0
     result = native.run(state, 10.0, granjax.constant(0.05))
     assert np.all(np.asarray(result.status) != events.OK)
@@ -146,8 +150,7 @@ def test_collapse_is_reported_not_hung():
 
 def test_elastic_tolerance():
     state = granjax.initial_state(6, 200, 200.0, 2)
-    everything = events.EventOptions(elastic_tolerance=1.0)
-    end, collisions = native.evolve(state, 10.0, paper(3.0), everything)
+    end, collisions = evolve(state, 10.0, paper(3.0), elastic_tolerance=1.0)
     assert np.all(collisions > 0)
     np.testing.assert_allclose(kinetic_energy(end), kinetic_energy(state), rtol=1e-12)
     some = events.EventOptions(elastic_tolerance=1e-2)
@@ -160,11 +163,11 @@ def test_elastic_tolerance():
 def test_bad_input():
     state = granjax.initial_state(0, 20, 20.0, 1)
     with pytest.raises(granjax.InputError):
-        native.evolve(state, -1.0, paper(3.0))
+        evolve(state, -1.0, paper(3.0))
     with pytest.raises(granjax.InputError):
-        native.evolve(state, math.nan, paper(3.0))
+        evolve(state, math.nan, paper(3.0))
     with pytest.raises(granjax.InputError):
-        native.evolve(state, 1.0, paper(3.0), threads=0)
+        native.run(state, 1.0, paper(3.0), threads=0)
 
 
 def _python(code, **env):
@@ -198,9 +201,8 @@ def test_benchmark_counts_the_timed_interval():
     from granjax.bench.granular import GUARD_WINDOW, benchmark
 
     line = benchmark(100, 3, 2.0, engine="native", warmup_t=1.0)
-    warm, _ = native.evolve(granjax.initial_state(0, 100, 100.0, 3), 1.0, paper(3.0),
-                            events.EventOptions(guard_window=GUARD_WINDOW))
-    _, collisions = native.evolve(warm, 3.0, paper(3.0), events.EventOptions(guard_window=GUARD_WINDOW))
+    warm, _ = evolve(granjax.initial_state(0, 100, 100.0, 3), 1.0, paper(3.0), guard_window=GUARD_WINDOW)
+    _, collisions = evolve(warm, 3.0, paper(3.0), guard_window=GUARD_WINDOW)
     assert line["engine"] == "native" and line["t_start"] == 1.0
     assert line["collisions"] == int(np.sum(collisions)) > 0
     assert line["events_per_second"] > 0 and json.dumps(line)

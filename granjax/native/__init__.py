@@ -2,17 +2,20 @@
 
 Same physics, contact handling, (time, pair index) event order, collapse guard
 and stop-exactly-at-t semantics as :mod:`granjax.events`, with the same
-floating-point operations in the same order (``granular_core.h``); it differs
-from the jax engine only where XLA's ``exp``/``pow`` differ from the C
-library's in the last bit (sigma finite), which chaos later amplifies. Each
-realization runs the sequential algorithm with a 4-ary heap; realizations are
-split over ``threads`` std::threads (default: every core this process may use),
-and the result does not depend on the thread count.
+floating-point operations in the same order (``granular_core.h``); the two
+differ in the last bit only where XLA fuses a multiply-add or evaluates
+``exp``/``pow`` differently from the C library, which chaos later amplifies.
+Each realization runs the sequential algorithm with a 4-ary heap; realizations
+are split over ``threads`` std::threads (default: every core this process may
+use), and the result does not depend on the thread count.
 
-It is a ``jax.ffi.ffi_call`` (works under ``jax.jit``) registered for the CPU
-platform only: inputs are placed on one CPU device (the kernel's own threads use
-every core, so no sharding over host devices is needed). The kernel is compiled
-on first use (:mod:`granjax.native._build`); :func:`available` is False, with
+Use it through :func:`granjax.events.evolve` / :func:`granjax.events.run` with
+``EventOptions(engine="native")`` (or "auto"); :func:`run` here also takes the
+thread count. It is a ``jax.ffi.ffi_call`` (works under ``jax.jit``: see
+:func:`evolve_arrays`) registered for the CPU platform only: inputs are placed
+on one CPU device (the kernel's own threads use every core, so no sharding over
+host devices is needed). The kernel is compiled on first use
+(:mod:`granjax.native._build`); :func:`available` is False, with
 :func:`unavailable_reason` saying why, where that cannot be done.
 """
 
@@ -26,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import InelasticCollapseError, InputError
+from ..errors import InputError
 from ..restitution import VelocityDependent
 from ..state import State
 from ..x64 import require_x64
@@ -89,25 +92,6 @@ def run(state: State, t: float, restitution: VelocityDependent, options=None, *,
         guard_window=int(options.guard_window), max_contact_share=float(options.max_contact_share),
         max_collision_rate=float(options.max_collision_rate))
     return EventResult(State(x, v, time, state.length), collisions, contacts, status, time)
-
-
-def evolve(state: State, t: float, restitution: VelocityDependent, options=None, *,
-           threads: int | None = None) -> tuple[State, jax.Array]:
-    """As :func:`granjax.events.evolve`: the state at ``t`` and the collisions per
-    realization, (R,) int64; raises :class:`InelasticCollapseError` on collapse."""
-    from ..events import OK, STATUS_NAMES
-
-    result = run(state, t, restitution, options, threads=threads)
-    status = np.asarray(result.status)
-    if np.any(status != OK):
-        r = int(np.nonzero(status != OK)[0][0])
-        time, collisions = float(result.time_reached[r]), int(result.collisions[r])
-        raise InelasticCollapseError(
-            f"inelastic collapse ({STATUS_NAMES.get(int(status[r]), 'out of memory')}) in realization "
-            f"{r} at t = {time:.6g} after {collisions} collisions in this call "
-            f"({int(result.contact_predictions[r])} contact predictions; native engine)",
-            realization=r, time=time, collisions=collisions)
-    return result.state, result.collisions
 
 
 @functools.partial(jax.jit, static_argnames=(
