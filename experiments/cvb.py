@@ -24,8 +24,8 @@ def run(config: dict, output_dir) -> list:
     for gas, (mean, gas_config) in zip(("sticky", "granular"), ex.comparison_ensembles(config, output_dir)):
         times = mean["time"].values
         length = mean["coarsening_length"].values
-        curves, collapsed = ex.time_curves(mean, "C_vv", "x", collapse, minimum=0.0,
-                                           maximum=MAX_SCALED * length)
+        curves, collapsed = ex.time_curves(mean, "C_vv", "x", collapse, minimum=1.0,
+                                           maximum=MAX_SCALED * length, log_binned=True)
         a, a_error, b, b_error = ex.fit_exponential(collapsed[-1].x, collapsed[-1].y, *FIT_WINDOW)
         fitted = f"fit (t = {times[-1]:g}): ({ex.format_fit(a, a_error)}) exp(-({ex.format_fit(b, b_error)}) x/L)"
         collapsed.append(plot.function_guide([0, MAX_SCALED], lambda z: a * np.exp(-b * z), fitted))
@@ -34,14 +34,14 @@ def run(config: dict, output_dir) -> list:
                                                  plot.GUIDE_STYLE))
         label = "0cvb_inset" if gas == "sticky" else "cvb_inset"
         figure = plot.scaling_figure(
-            curves, collapsed, xlabel="x (boxes)", ylabel=r"$C_{vv}(x,t)$", inset_xlabel=r"$x/\mathcal{L}$",
+            curves, collapsed, xlabel="x (boxes)", ylabel=r"$C_{vv}(x,t)$, x >= 1 (x = 0: the box variance)", inset_xlabel=r"$x/\mathcal{L}$",
             inset_ylabel=r"$t^2 C_{vv}$", scale=("linear", "linear"), inset_scale=("linear", "linear"), legend_position="center",
             title=f"cvb ({label}): {ex.describe_gas(gas_config)}",
             note=ex.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
         written.append(ex.write(mean[["C_vv", "C_vv_stderr", "coarsening_length"]], output_dir, f"cvb_{gas}.nc",
                                 f4_amplitude=a, f4_amplitude_stderr=a_error, f4_rate=b, f4_rate_stderr=b_error,
-                                fit_window="0.1 <= x / L <= 1.5 at the last time",
+                                fit_window="0.1 <= x / L <= 1.5 at the last time, log-binned in x",
                                 paper_granular_fit="3.0 exp(-1.25 x / L)"))
         written.append(plot.save(figure, output_dir / f"cvb_{gas}.png"))
     return written
