@@ -21,7 +21,6 @@ def collapse(k, s, t, length):
 def run(config: dict, output_dir) -> list:
     written = []
     for gas, (mean, gas_config) in zip(("sticky", "granular"), ex.comparison_ensembles(config, output_dir)):
-        length = mean["coarsening_length"].values
         curves, collapsed = ex.time_curves(mean, "S_rhorho", "k", collapse, minimum=1e-12, maximum=1.0,
                                            log_binned=True)
         scaled_k = np.concatenate([c.x for c in collapsed])

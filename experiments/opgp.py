@@ -17,7 +17,6 @@ def run(config: dict, output_dir) -> list:
     (sticky, sticky_config), (granular, granular_config) = ex.comparison_ensembles(config, output_dir)
     panels, written = {}, []
     for gas, mean in (("sticky", sticky), ("granular", granular)):
-        times = mean["time"].values
         curves, _ = ex.time_curves(mean, "O", "run_length", maximum=12)
         widths = []
         for curve in curves:

@@ -24,7 +24,6 @@ def collapse(rho, p, t, length):
 def run(config: dict, output_dir) -> list:
     written = []
     for gas, (mean, gas_config) in zip(("sticky", "granular"), ex.comparison_ensembles(config, output_dir)):
-        times = mean["time"].values
         curves, collapsed = ex.time_curves(mean, "P_rho", "rho", collapse, log_binned=True)
         pooled = [(z, y) for curve, scaled in zip(curves, collapsed) for rho, z, y in zip(curve.x, scaled.x, scaled.y)
                   if rho >= FIT_RHO_MIN]

@@ -153,15 +153,15 @@ def sticky_gas():
     return StickyGas()
 
 
-def ensemble(model, config: dict, times, observables="all", seed: int | None = None, save_state: bool = False):
-    """Simulate ``config["realizations"]`` realizations with N = L = ``config["length"]``
-    (density 1, box length 1, as in the paper) and return the raw dataset."""
+def ensemble(model, config: dict, times, observables="all", save_state: bool = False):
+    """Simulate ``config["realizations"]`` realizations (seed ``config["seed"]``)
+    with N = L = ``config["length"]`` (density 1, box length 1, as in the paper)
+    and return the raw dataset."""
     from .simulate import simulate
     from .state import initial_state
 
     length = int(config["length"])
-    state = initial_state(config.get("seed", 0) if seed is None else seed, length, float(length),
-                          int(config["realizations"]))
+    state = initial_state(config["seed"], length, float(length), int(config["realizations"]))
     return simulate(model, state, np.asarray(times, dtype=np.float64), observables=observables,
                     save_state=save_state)
 

@@ -2,7 +2,6 @@
 helpers, and the run / plot / demo subcommands."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,6 +200,16 @@ def test_quicklook_and_plot_command(tmp_path, capsys):
     assert capsys.readouterr().out.strip() == str(path.with_suffix(".png"))
     assert path.with_suffix(".png").read_bytes()[:8] == PNG_SIGNATURE
     assert len(plot.quicklook(synthetic_dataset()).axes) == 3
+
+
+def test_quicklook_of_a_simulate_dataset():
+    from granjax import StickyGas, initial_state
+    from granjax.simulate import simulate
+
+    data = simulate(StickyGas(), initial_state(0, 100, 100.0, 2), (1.0, 5.0))
+    figure = plot.quicklook(data)
+    assert [axes.get_title() for axes in figure.axes] == [
+        "rho2", "kinetic_energy", "P_rho", "E", "O", "C_rhorho", "S_rhorho", "C_vv"]
 
 
 def test_plot_command_rejects_bad_input(tmp_path, capsys):
