@@ -15,9 +15,9 @@ run of blocks with non-increasing means at once with one segment sum (exact: the
 pooled mean of a descending run still violates its neighbours); passes repeat
 until no violator is left. Pooled blocks are compacted to the front, and once
 every realization fits in a smaller capacity (0.6 N after the first pass, then
-halving) the block arrays are cut. Block counts roughly halve each pass, so a
+0.3 of the last) the block arrays are cut. Block counts roughly halve each pass, so a
 projection costs O(N): from the random initial condition, N = 1e6, the passes
-visit 2.3-3.5 N blocks in all for t = 10 .. 1e4 (10-14 passes) and about 5 N near
+visit 2.8-4.7 N blocks in all for t = 10 .. 1e4 (8-14 passes) and about 5 N near
 t ~ 1, where two thirds of the particles are still single (4-5 full passes). Exact ties pool too: particles that meet
 exactly at the output time are merged.
 
@@ -44,9 +44,10 @@ from .x64 import require_x64
 # one size (a pass there costs little more than the loop overhead).
 _MIN_BLOCKS = 1 << 16
 # Each cut shrinks the block capacity by this factor. The first pass leaves about
-# N/2 blocks, a few more than N/2 for large dt.
+# N/2 blocks, a few more than N/2 for large dt. Later cuts skip a level or two:
+# measured as fast as halving at N = 1e6, with half the levels to compile.
 _FIRST_SHRINK = 0.6
-_SHRINK = 0.5
+_SHRINK = 0.3
 
 
 def evolve(state: State, t: float) -> tuple[State, jax.Array]:
