@@ -13,7 +13,7 @@ TINY, QUICK, FULL = ex.COMPARISON["tiny"], ex.COMPARISON["quick"], ex.COMPARISON
 expected_cost = ex.COMPARISON_COST
 # fit of the collapse, all output times pooled: rho / t^(2/3) in FIT_WINDOW and rho >= FIT_RHO_MIN
 # (the granular gas has an excess of boxes with a few particles, cluster edges, at small rho)
-FIT_WINDOW = (0.02, 0.7)
+FIT_WINDOW = (0.02, 0.3)  # f1(z) ~ z^(-1/2) only for z << 1
 FIT_RHO_MIN = 4
 
 
@@ -43,6 +43,6 @@ def run(config: dict, output_dir) -> list:
         )
         written.append(ex.write(mean[["P_rho", "P_rho_stderr", "P_rho_overflow"]], output_dir, f"pmass_{gas}.nc",
                                 P_rho_exponent=exponent, P_rho_exponent_stderr=error, expected_exponent=-0.5,
-                                fit_window="0.02 <= rho / t^(2/3) <= 0.7 and rho >= 4, log-binned, all output times pooled"))
+                                fit_window="0.02 <= rho / t^(2/3) <= 0.3 and rho >= 4, log-binned, all output times pooled"))
         written.append(plot.save(figure, output_dir / f"pmass_{gas}.png"))
     return written

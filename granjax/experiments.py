@@ -220,7 +220,7 @@ COMPARISON = dict(
         granular=dict(length=200, realizations=2, times=(5.0, 20.0), r0=0.5, delta=0.05, sigma=3.0, seed=2),
     ),
     quick=dict(
-        sticky=dict(length=PAPER_LENGTH, realizations=16, times=(30.0, 100.0, 300.0, 1000.0, 3000.0), seed=1),
+        sticky=dict(length=PAPER_LENGTH, realizations=48, times=(30.0, 100.0, 300.0, 1000.0, 3000.0), seed=1),
         granular=dict(length=4000, realizations=8, times=(50.0, 100.0, 200.0, 400.0), r0=0.5, delta=0.004,
                       sigma=3.0, seed=2),
     ),
