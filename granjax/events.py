@@ -77,16 +77,19 @@ class EventOptions:
     10^4 collisions reach 1e6-1e7 at N = 1000 (the default leaves a factor 100);
     in collapse time stalls and the rate is unbounded (a 50-particle gas with
     r = 0.05 does 10^4 collisions without time advancing). ``inf`` switches a
-    signal off. Smaller windows are noisier: with 10^3 collisions a healthy
-    cluster's share exceeded 1 (N = 1000, r0 0.5, sigma 3, delta 0.001, t ~ 14);
-    with 10^4 it stayed below 0.5 (four realizations to t = 40).
+    signal off. Small windows see single bursts: when two clusters meet at
+    v_rel >> delta, r = r0 drives the merged cluster towards collapse until
+    r(v_rel) -> 1 stops it, tens of thousands of collisions at gaps near
+    rounding. Measured (r0 0.5, sigma 3, delta 0.001): windows of 10^3
+    collisions exceeded share 1 at N = 1000, t ~ 14; windows of 10^4 at
+    N = 20000, t = 27.785 (a burst of 9e4 collisions, share 0.11 overall).
     elastic_tolerance: None (the exact model) or eps > 0: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation.
     """
 
     engine: str = "auto"
     events_per_turn: int = 8
-    guard_window: int = 10_000
+    guard_window: int = 100_000
     max_contact_share: float = 1.0
     max_collision_rate: float = 1e9
     elastic_tolerance: float | None = None
@@ -257,41 +260,39 @@ def _tree_fanouts(n):
 
 
 def _build_tree(pair_times, fanouts):
-    """Levels of (values, pairs) flattened over realizations; level 0 is the pairs."""
+    """Minima of blocks, of blocks of blocks, ...: level 0 is the pair times,
+    each level padded with inf to a whole number of its parents' blocks and
+    flattened over realizations."""
     rows = pair_times.shape[0]
     values = [pair_times]
-    pairs = [jnp.broadcast_to(jnp.arange(pair_times.shape[1]), pair_times.shape)]
     for fan in fanouts:
         nodes = -(-values[-1].shape[1] // fan)
-        pad = nodes * fan - values[-1].shape[1]
-        vals = jnp.pad(values[-1], ((0, 0), (0, pad)), constant_values=jnp.inf)
-        args = jnp.pad(pairs[-1], ((0, 0), (0, pad)))
-        values[-1], pairs[-1] = vals, args
-        low, first = _first_min(vals.reshape(rows, nodes, fan))
-        values.append(low)
-        pairs.append(jnp.take_along_axis(args.reshape(rows, nodes, fan), first[..., None], -1)[..., 0])
-    return [a.reshape(-1) for a in values], [a.reshape(-1) for a in pairs]
+        values[-1] = jnp.pad(values[-1], ((0, 0), (0, nodes * fan - values[-1].shape[1])),
+                             constant_values=jnp.inf)
+        values.append(jnp.min(values[-1].reshape(rows, nodes, fan), axis=-1))
+    return [level.reshape(-1) for level in values]
 
 
-def _update_tree(values, pairs, changed, fanouts, rows):
-    """Recompute the nodes above the changed pair indices ``changed`` (R, 3)."""
-    row = jnp.arange(rows)[:, None]
+def _update_tree(values, changed, fanouts, rows):
+    """Recompute the nodes above the changed pair indices ``changed`` (R, k)."""
+    row = jnp.arange(rows, dtype=changed.dtype)[:, None]
     for level, fan in enumerate(fanouts):
         changed = changed // fan
-        size = values[level].shape[0] // rows
-        children = (row * size + changed * fan)[..., None] + jnp.arange(fan)
-        low, first = _first_min(values[level][children])
-        best = jnp.take_along_axis(pairs[level][children], first[..., None], -1)[..., 0]
+        children = (row * (values[level].shape[0] // rows) + changed * fan)[..., None] + jnp.arange(fan)
         parent = row * (values[level + 1].shape[0] // rows) + changed
-        values[level + 1] = values[level + 1].at[parent].set(low)
-        pairs[level + 1] = pairs[level + 1].at[parent].set(best)
-    return values, pairs
+        values[level + 1] = values[level + 1].at[parent].set(jnp.min(values[level][children], axis=-1))
+    return values
 
 
-def _next_event(values, pairs, rows):
-    top = values[-1].reshape(rows, -1)
-    low, first = _first_min(top)
-    return low, pairs[-1].reshape(rows, -1)[jnp.arange(rows), first]
+def _next_event(values, fanouts, rows):
+    """Earliest pair time per realization and its pair, first index on ties:
+    scan the top level, then descend through the first child equal to it."""
+    low, node = _first_min(values[-1].reshape(rows, -1))
+    row = jnp.arange(rows, dtype=node.dtype)
+    for level, fan in reversed(list(enumerate(fanouts))):
+        children = (row * (values[level].shape[0] // rows) + node * fan)[:, None] + jnp.arange(fan)
+        node = node * fan + jnp.argmax(values[level][children] == low[:, None], axis=-1)
+    return low, node
 
 
 @functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant"))
@@ -305,6 +306,10 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
     window, max_share, max_rate = guard[0], guard[1], guard[2]
     tolerance = guard[3] if tolerant else None
     fanouts = _tree_fanouts(n)
+    index = jnp.int32 if rows * n < 2**30 else jnp.int64
+    # pairs p - 1, p, p + 1 change; p shares a block with p - 1 or p + 1 unless
+    # the last block holds the wrap pair alone
+    changed_span = jnp.asarray([-1, 0, 1] if n % _LEAF_BLOCK == 1 else [-1, 1], index)
 
     origin = jnp.floor(x)
     offset = jnp.roll(origin, -1, axis=1) - origin
@@ -312,17 +317,18 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
     zero = jnp.zeros_like(x)
     initial, initial_contact = predict(x - origin, v, zero, jnp.roll(x - origin, -1, axis=1),
                                        jnp.roll(v, -1, axis=1), zero, offset)
-    values, pairs = _build_tree(initial, fanouts)
+    values = _build_tree(initial, fanouts)
     particles = jnp.stack([x - origin, v, zero], axis=-1).reshape(rows * n, 3)
     offset = offset.reshape(-1)
-    base = (jnp.arange(rows) * n)[:, None]
-    pair_base = (jnp.arange(rows) * (values[0].shape[0] // rows))[:, None]
-    neighbourhood = jnp.arange(-1, 3)
+    base = (jnp.arange(rows, dtype=index) * n)[:, None]
+    pair_base = (jnp.arange(rows, dtype=index) * (values[0].shape[0] // rows))[:, None]
+    neighbourhood = jnp.arange(-1, 3, dtype=index)
     counts = jnp.zeros(rows, jnp.int64)
 
     def event(carry):
-        particles, values, pairs, collisions, contacts, clock, status = carry
-        when, p = _next_event(values, pairs, rows)
+        particles, values, collisions, contacts, clock, status = carry
+        when, p = _next_event(values, fanouts, rows)
+        p = p.astype(index)
         active = (when <= stop) & (status == OK)
         labels = (p[:, None] + neighbourhood) % n
         gathered = particles[base + labels]
@@ -337,49 +343,45 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
         if n == 2:
             left, right = new_b, new_a
         t_left, c_left = predict(left[:, 0], left[:, 1], left[:, 2], new_a[:, 0], vi, when, d[:, 0])
-        t_right, c_right = predict(new_b[:, 0], vj, when, right[:, 0], right[:, 1],
-                                   right[:, 2], d[:, 2])
-        written = base + labels[:, 1:3]
+        t_right, c_right = predict(new_b[:, 0], vj, when, right[:, 0], right[:, 1], right[:, 2], d[:, 2])
         new_rows = jnp.where(active[:, None, None], jnp.stack([new_a, new_b], 1), gathered[:, 1:3])
-        particles = particles.at[written].set(new_rows, unique_indices=True)
-        changed = labels[:, :3]
-        slots = pair_base + changed
+        particles = particles.at[base + labels[:, 1:3]].set(new_rows, unique_indices=n > 2)
+        slots = pair_base + labels[:, :3]
         new_times = jnp.stack([t_left, jnp.full_like(t_left, jnp.inf), t_right], -1)
         values = list(values)
         values[0] = values[0].at[slots].set(jnp.where(active[:, None], new_times, values[0][slots]))
-        values, pairs = _update_tree(values, list(pairs), changed, fanouts, rows)
+        values = _update_tree(values, (p[:, None] + changed_span) % n, fanouts, rows)
         collisions = collisions + active
         contacts = contacts + active * (c_left.astype(jnp.int64) + c_right)
         clock = jnp.where(active, when, clock)
-        return particles, values, pairs, collisions, contacts, clock, status
+        return particles, values, collisions, contacts, clock, status
 
     def turn(carry):
         core, window_collisions, window_contacts, window_start = carry
-        before = core[3]
         for _ in range(events_per_turn):
             core = event(core)
-        particles, values, pairs, collisions, contacts, clock, status = core
-        window_collisions = window_collisions + (collisions - before)
-        window_contacts = window_contacts + (contacts - carry[0][4])
+        particles, values, collisions, contacts, clock, status = core
+        window_collisions = window_collisions + (collisions - carry[0][2])
+        window_contacts = window_contacts + (contacts - carry[0][3])
         full = window_collisions >= window
         too_many_contacts = window_contacts > max_share * window_collisions
         too_fast = window_collisions > max_rate * n * (clock - window_start)
         verdict = jnp.where(too_many_contacts, CONTACT_COLLAPSE, jnp.where(too_fast, RATE_COLLAPSE, OK))
         status = jnp.where(full & (status == OK), verdict, status)
-        core = particles, values, pairs, collisions, contacts, clock, status
+        core = particles, values, collisions, contacts, clock, status
         return (core, jnp.where(full, 0, window_collisions), jnp.where(full, 0, window_contacts),
                 jnp.where(full, clock, window_start))
 
     def pending(carry):
-        core = carry[0]
-        when, _ = _next_event(core[1], core[2], rows)
-        return jnp.any((when <= stop) & (core[6] == OK))
+        values, status = carry[0][1], carry[0][5]
+        when = jnp.min(values[-1].reshape(rows, -1), axis=-1)
+        return jnp.any((when <= stop) & (status == OK))
 
     status = jnp.full(rows, OK, jnp.int32)
-    core = (particles, values, pairs, counts, jnp.sum(initial_contact, axis=1, dtype=jnp.int64),
+    core = (particles, values, counts, jnp.sum(initial_contact, axis=1, dtype=jnp.int64),
             jnp.zeros(rows), status)
     core, *_ = jax.lax.while_loop(pending, turn, (core, counts, counts, jnp.zeros(rows)))
-    particles, _, _, collisions, contacts, clock, status = core
+    particles, _, collisions, contacts, clock, status = core
     reached = jnp.where(status == OK, stop, clock)
     f, v, last = (particles[:, k].reshape(rows, n) for k in range(3))
     x = jax.lax.cummax(origin + (f + v * (reached[:, None] - last)), axis=1)

@@ -234,10 +234,13 @@ def test_rate_cap_alone_also_stops_collapse():
 
 @pytest.mark.parametrize("name", list(DEFAULTS))
 def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name):
+    # windows ten times smaller than the default (noisier), so the guard is
+    # evaluated tens of times, through dense clusters
     state = initial_state(seed=7, n=1000, length=1000.0, realizations=2)
-    result = events.run(state, 40.0, DEFAULTS[name], JAX)
+    window = JAX.guard_window // 10
+    result = events.run(state, 40.0, DEFAULTS[name], dataclasses.replace(JAX, guard_window=window))
     np.testing.assert_array_equal(result.status, events.OK)
-    assert np.all(np.asarray(result.collisions) > 20 * JAX.guard_window)
+    assert np.all(np.asarray(result.collisions) > 20 * window)
     share = np.asarray(result.contact_predictions) / np.asarray(result.collisions)
     assert np.all(share < 0.5 * JAX.max_contact_share)
 
