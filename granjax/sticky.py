@@ -279,7 +279,8 @@ def _expand(blocks: _Blocks, v, length):
     block = jnp.cumsum(starts.reshape(r, n), axis=1, dtype=jnp.int32) - 1
     block = jnp.where(block < 0, last, block)
     flat_block = (block + _row_starts(r, c)).reshape(-1)
-    velocity = jax.ops.segment_sum(v.reshape(-1), flat_block, r * c).reshape(r, c) / mass
-    x = jnp.take_along_axis(position, block, axis=1)
+    velocity = jax.ops.segment_sum(v.reshape(-1), flat_block, r * c) / mass.reshape(-1)
+    # Flat gathers: take_along_axis would build (row, column) index pairs.
+    x = position.reshape(-1)[flat_block].reshape(r, n)
     x = jnp.where(jnp.arange(n) < offset[:, None], head[:, None], x)
-    return x, jnp.take_along_axis(velocity, block, axis=1), count
+    return x, velocity[flat_block].reshape(r, n), count
