@@ -29,6 +29,13 @@ def test_discover_finds_every_paper_figure_in_paper_order():
             assert experiment.config(mode)["mode"] == mode
 
 
+def test_full_configs_use_the_papers_ring():
+    for experiment in ex.discover().values():
+        config = experiment.config("full")
+        lengths = [config[gas]["length"] for gas in ("sticky", "granular")] if "sticky" in config else [config["length"]]
+        assert lengths == [ex.PAPER_LENGTH] * len(lengths), experiment.name
+
+
 def test_select_by_name_stem_or_all():
     found = ex.discover()
     assert [e.name for e in ex.select("all", found)] == list(PAPER_FIGURES)
