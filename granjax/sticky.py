@@ -222,15 +222,16 @@ def _pool(blocks: _Blocks, n, length):
         jnp.take_along_axis(chain, last, axis=1),
         jnp.pad(chain[:, :-1], ((0, 0), (1, 0))),
     )
-    start = ~(valid & chain_before)
-    segment = jnp.cumsum(start, axis=1, dtype=jnp.int32) - 1
+    # int32 from the start: a separate bool -> int32 conversion costs a full pass.
+    start = jnp.where(valid & chain_before, 0, 1).astype(jnp.int32)
+    segment = jnp.cumsum(start, axis=1) - 1
     pooled = jnp.take_along_axis(segment, last, axis=1)[:, 0] + 1
     # Blocks before the first start (the head) join the last segment across the wrap.
     segment = jnp.where(segment < 0, pooled[:, None] - 1, segment)
     rows = _row_starts(r, c)
     flat = (segment + rows).reshape(-1)
     total = jax.ops.segment_sum(total.reshape(-1), flat, r * c)
-    leaders = jnp.where(start & valid, segment + rows, r * c).reshape(-1)
+    leaders = jnp.where((start > 0) & valid, segment + rows, r * c).reshape(-1)
     new_first = jnp.zeros(r * c, jnp.int32).at[leaders].set(first.reshape(-1), mode="drop")
     new_first = new_first.reshape(r, c)
     head_mass = new_first[:, 0] - first[:, 0]
