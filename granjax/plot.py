@@ -157,22 +157,26 @@ def save(figure: Figure, path) -> Path:
 # Quick look at a simulate dataset.
 
 _QUICKLOOK_PANELS = (
-    # variable, coordinate, x label, scales
-    ("rho2", "time", "t", ("log", "log")),
-    ("kinetic_energy", "time", "t", ("log", "log")),
-    ("P_rho", "rho", r"$\rho$", ("log", "log")),
-    ("E", "run_length", "x (boxes)", ("log", "log")),
-    ("O", "run_length", "x (boxes)", ("linear", "log")),
-    ("C_rhorho", "x", "x (boxes)", ("log", "linear")),
-    ("S_rhorho", "k", "k", ("log", "log")),
-    ("C_vv", "x", "x (boxes)", ("log", "linear")),
+    # variable, coordinate, x label, scales, log-binned in the coordinate
+    ("rho2", "time", "t", ("log", "log"), False),
+    ("kinetic_energy", "time", "t", ("log", "log"), False),
+    ("P_rho", "rho", r"$\rho$", ("log", "log"), True),
+    ("E", "run_length", "x (boxes)", ("log", "log"), True),
+    ("O", "run_length", "x (boxes)", ("linear", "log"), False),
+    ("C_rhorho", "x", "x (boxes), half ring", ("log", "linear"), True),
+    ("S_rhorho", "k", "k", ("log", "log"), True),
+    ("C_vv", "x", "x (boxes), half ring", ("log", "linear"), True),
 )
+_LEGEND_PANELS = ("rho2", "P_rho")
 
 
 def quicklook(dataset, max_times: int = 5) -> Figure:
     """A panel per observable the dataset holds: time series against t, the
-    others at up to ``max_times`` output times. Averages over ``realization``;
+    others at up to ``max_times`` output times (log-binned where the panel is
+    log in x; correlations on the half ring). Averages over ``realization``;
     a ``model`` dimension (as in the demo) is drawn as separate line styles."""
+    from .ensemble import log_bin
+
     if "realization" in dataset.dims:
         dataset = dataset.mean("realization")
     panels = [panel for panel in _QUICKLOOK_PANELS if panel[0] in dataset]
@@ -184,7 +188,7 @@ def quicklook(dataset, max_times: int = 5) -> Figure:
     figure = Figure(figsize=(4.0 * columns, 3.2 * rows), layout="constrained")
     times = dataset["time"].values
     shown = np.unique(np.linspace(0, len(times) - 1, min(max_times, len(times))).round().astype(int))
-    for index, (name, coordinate, xlabel, scale) in enumerate(panels, start=1):
+    for index, (name, coordinate, xlabel, scale, binned) in enumerate(panels, start=1):
         axes = figure.add_subplot(rows, columns, index)
         curves = []
         for number, model in enumerate(models):
@@ -193,11 +197,16 @@ def quicklook(dataset, max_times: int = 5) -> Figure:
             prefix = "" if model is None else f"{model} "
             if coordinate == "time":
                 curves.append(Curve(times, data.values, prefix.strip(), style={"color": f"C{number}", **dash}))
-            else:
-                for color, t in enumerate(shown):
-                    curves.append(Curve(data[coordinate].values, data.isel(time=t).values,
-                                        f"{prefix}t = {times[t]:g}", style={"color": f"C{color}", **dash}))
+                continue
+            x = data[coordinate].values.astype(float)
+            keep = x <= x.max() / 2 if coordinate == "x" else np.ones(x.shape, bool)
+            for color, t in enumerate(shown):
+                y = data.isel(time=t).values[keep]
+                points = log_bin(x[keep], y)[:2] if binned else (x[keep], y)
+                curves.append(Curve(*points, f"{prefix}t = {times[t]:g}", style={"color": f"C{color}", **dash}))
         draw(axes, curves, scale, legend_size=6)
+        if name not in _LEGEND_PANELS and axes.get_legend() is not None:
+            axes.get_legend().remove()
         axes.set_xlabel(xlabel)
         axes.set_title(name, fontsize=9)
     title = ", ".join(f"{key} = {dataset.attrs[key]}" for key in ("model", "r0", "delta", "sigma", "length")
