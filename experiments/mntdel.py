@@ -58,7 +58,7 @@ def run(config: dict, output_dir) -> list:
                     rho2_exponent_stderr=np.array([exponents[c][1] for c in cases]),
                     fit_window=f"granular: {config['granular_fit_from']:g} <= t <= t_1; "
                                f"sticky: t >= {config['fit_from']:g}",
-                    crossover_threshold=0.9,
+                    crossover_threshold=ex.CROSSOVER_THRESHOLD,
                     t1=np.array([t1[c].mean for c in t1]), t1_stderr=np.array([t1[c].stderr for c in t1]),
                     t1_cases=", ".join(t1))
     return [data, plot.save(figure, output_dir / "mntdel0.001.png")]

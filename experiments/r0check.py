@@ -47,18 +47,18 @@ def run(config: dict, output_dir) -> list:
     ratios = [plot.Curve(times * config["delta"], stacked["rho2"].sel(case=case).values / sticky,
                          style=dict(color=f"C{index}"))
               for index, case in enumerate(stacked["case"].values) if case != "sticky"]
-    ratios.append(plot.Curve(times * config["delta"], np.full_like(times, 0.9), "0.9: t_1",
+    ratios.append(plot.Curve(times * config["delta"], np.full_like(times, ex.CROSSOVER_THRESHOLD), f"{ex.CROSSOVER_THRESHOLD:g}: t_1",
                              style=plot.GUIDE_STYLE))
     figure = plot.scaling_figure(
         curves, ratios, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", inset_xlabel=r"$t\,\delta$",
         inset_ylabel=r"$\langle\rho^2\rangle / \langle\rho^2\rangle_{sticky}$", inset_scale=("log", "linear"),
         inset_position="lower right",
         title=f"r0check: delta = {config['delta']:g}, sigma = {config['sigma']:g}; relative spread over r0 of "
-              f"<rho^2> at t delta >= {LATE_T_DELTA:g}: {late_spread:.0%}\n(of the 0.9-crossing times t_1: {spread:.0%}; "
+              f"<rho^2> at t delta >= {LATE_T_DELTA:g}: {late_spread:.0%}\n(of the crossing times t_1: {spread:.0%}; "
               f"r0 sets t_c, which shifts the crossing)",
         note=ex.run_note(config, "L = 20000, delta = 0.004"),
     )
-    data = ex.write(stacked, output_dir, "r0check.nc", crossover_threshold=0.9, t1=t1_values,
+    data = ex.write(stacked, output_dir, "r0check.nc", crossover_threshold=ex.CROSSOVER_THRESHOLD, t1=t1_values,
                     t1_stderr=np.array([t1[case].stderr for case in t1]),
                     t1_cases=", ".join(t1), t1_relative_spread=spread,
                     late_rho2_relative_spread=late_spread, late_t_delta=LATE_T_DELTA)

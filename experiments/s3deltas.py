@@ -56,7 +56,7 @@ def run(config: dict, output_dir) -> list:
     )
     data = ex.write(stacked, output_dir, "S3deltas.nc", sticky_rho2_exponent=exponent,
                     sticky_rho2_exponent_stderr=error, expected_rho2_exponent=theory.STICKY_RHO2_EXPONENT,
-                    crossover_threshold=0.9, t1_cases=", ".join(granular),
+                    crossover_threshold=ex.CROSSOVER_THRESHOLD, t1_cases=", ".join(granular),
                     t1=np.array([t1[case].mean for case in granular]),
                     t1_stderr=np.array([t1[case].stderr for case in granular]),
                     t1_times_delta=np.array([t1_delta[case][0] for case in granular]),

@@ -360,7 +360,11 @@ def rho2_guide(times, fit_from: float, amplitude: float, exponent: float):
                            (middle, 1.25 * amplitude * middle**exponent), r"$t^{2/3}$")
 
 
-def crossover_times(stacked, threshold: float = 0.9) -> dict:
+CROSSOVER_THRESHOLD = 0.9
+"""t_1: where granular <rho^2> falls below this fraction of the sticky one."""
+
+
+def crossover_times(stacked, threshold: float = CROSSOVER_THRESHOLD) -> dict:
     """{case: :class:`granjax.theory.CrossoverTime`} of each granular case of
     :func:`run_cases`: where its <rho^2> falls below ``threshold`` times the
     sticky one, realization by realization (mean NaN if it never does)."""
