@@ -33,7 +33,10 @@ def evolve(x, v, length: float, dt: float):
         if i > 0 and x[i] == x[i - 1] and v[i] == v[i - 1]:
             mass[-1] += 1
         else:
-            start.append(i), mass.append(1), p.append(x[i]), u.append(v[i])
+            start.append(i)
+            mass.append(1)
+            p.append(x[i])
+            u.append(v[i])
     if len(start) > 1 and x[-1] == x[0] + length and v[-1] == v[0]:
         mass[-1] += mass[0]
         start, mass, p, u = start[1:], mass[1:], p[1:], u[1:]
