@@ -53,9 +53,9 @@ def run(config: dict, output_dir) -> list:
         curves, ratios, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", inset_xlabel=r"$t\,\delta$",
         inset_ylabel=r"$\langle\rho^2\rangle / \langle\rho^2\rangle_{sticky}$", inset_scale=("log", "linear"),
         inset_position="lower right",
-        title=f"r0check: delta = {config['delta']:g}, sigma = {config['sigma']:g}; relative spread over r0 of "
-              f"<rho^2> at t delta >= {LATE_T_DELTA:g}: {late_spread:.0%}\n(of the crossing times t_1: {spread:.0%}; "
-              f"r0 sets t_c, which shifts the crossing)",
+        title=f"r0check: delta {config['delta']:g}, sigma {config['sigma']:g}; at t delta >= {LATE_T_DELTA:g} "
+              f"<rho^2> differs by {late_spread:.0%} over r0\n(crossing times t_1 spread {spread:.0%}: r0 sets t_c, "
+              f"which shifts them)",
         note=ex.run_note(config, "L = 20000, delta = 0.004"),
     )
     data = ex.write(stacked, output_dir, "r0check.nc", crossover_threshold=ex.CROSSOVER_THRESHOLD, t1=t1_values,

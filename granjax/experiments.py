@@ -291,7 +291,8 @@ def fit_power_law(x, y, lo: float, hi: float) -> tuple[float, float, float]:
 def cusp_exponent(x, correlation, lo: float, hi: float) -> float:
     """theta of C(x) = a + b x^theta fitted on lo <= x <= hi (theta on a grid
     0.2..2 by 0.01, a and b by linear least squares): the Porod law is theta = 1,
-    the late-time granular gas theta ~ 0.8 (their 2007 PRL)."""
+    the late-time granular gas theta ~ 0.8 (their 2007 PRL). NaN when the best
+    theta is an end of the grid: the data show no cusp of that form."""
     x, correlation = np.ravel(np.asarray(x, float)), np.ravel(np.asarray(correlation, float))
     keep = (x >= lo) & (x <= hi) & np.isfinite(correlation)
     if keep.sum() < 4:
@@ -301,7 +302,8 @@ def cusp_exponent(x, correlation, lo: float, hi: float) -> float:
     residuals = [np.linalg.lstsq(np.stack([np.ones_like(x), x**theta], 1), correlation, rcond=None)[1]
                  for theta in thetas]
     residuals = [float(r[0]) if len(r) else math.inf for r in residuals]
-    return float(thetas[int(np.argmin(residuals))])
+    best = int(np.argmin(residuals))
+    return float(thetas[best]) if 0 < best < len(thetas) - 1 else math.nan
 
 
 def fit_exponential(x, y, lo: float, hi: float) -> tuple[float, float, float, float]:

@@ -155,6 +155,7 @@ def test_fit_helpers_recover_known_laws():
     assert exponent == pytest.approx(-0.5) and amplitude == pytest.approx(3.0) and error < 1e-8
     assert all(math.isnan(v) for v in ex.fit_power_law(x, x, 500.0, 600.0))
     assert ex.cusp_exponent(x, 0.3 + 0.01 * x**0.8, 1.0, 100.0) == pytest.approx(0.8)
+    assert math.isnan(ex.cusp_exponent(x, 1.0 / x, 1.0, 100.0))  # no cusp: best theta at the grid's end
     a, _, b, _ = ex.fit_exponential(x / 10, 3.0 * np.exp(-1.25 * x / 10), 0.1, 2.0)
     assert (a, b) == pytest.approx((3.0, 1.25))
     assert ex.format_fit(0.6667, 0.0123) == "0.67 ± 0.01"
