@@ -13,13 +13,13 @@ compares ``y_{N-1}`` with ``y_0 + L``), so a block may run across the wrap.
 Algorithm (pool adjacent violators, vectorized): each pass pools every maximal
 run of blocks with non-increasing means at once with one segment sum (exact: the
 pooled mean of a descending run still violates its neighbours); passes repeat
-until no violator is left. Pooled blocks are compacted to the front, and once
+until no violator is left. Exact ties pool too: particles that meet exactly at
+the output time are merged. Pooled blocks are compacted to the front, and once
 every realization fits in a smaller capacity (0.6 N after the first pass, then
-0.3 of the last) the block arrays are cut. Block counts roughly halve each pass, so a
-projection costs O(N): from the random initial condition, N = 1e6, the passes
-visit 2.8-4.7 N blocks in all for t = 10 .. 1e4 (8-14 passes) and about 5 N near
-t ~ 1, where two thirds of the particles are still single (4-5 full passes). Exact ties pool too: particles that meet
-exactly at the output time are merged.
+0.3 of the last) the block arrays are cut. Block counts roughly halve each pass,
+so a projection costs O(N): from the random initial condition, N = 1e6, the
+passes visit 2.8-4.7 N blocks in all for t = 10 .. 1e4 (8-14 passes) and about
+5 N near t ~ 1, where two thirds of the particles are still single.
 
 Clusters are stored one slot per particle: members share position and velocity
 bitwise, and a cluster across the wrap has ``position[N-1] == position[0] + L``
