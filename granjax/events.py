@@ -318,8 +318,9 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
     initial, initial_contact = predict(x - origin, v, zero, jnp.roll(x - origin, -1, axis=1),
                                        jnp.roll(v, -1, axis=1), zero, offset)
     values = _build_tree(initial, fanouts)
-    particles = jnp.stack([x - origin, v, zero], axis=-1).reshape(rows * n, 3)
-    offset = offset.reshape(-1)
+    # row k: position relative to its origin, velocity, time of last update,
+    # origin of k + 1 minus origin of k (pair k's offset; read only)
+    particles = jnp.stack([x - origin, v, zero, offset], axis=-1).reshape(rows * n, 4)
     base = (jnp.arange(rows, dtype=index) * n)[:, None]
     pair_base = (jnp.arange(rows, dtype=index) * (values[0].shape[0] // rows))[:, None]
     neighbourhood = jnp.arange(-1, 3, dtype=index)
@@ -333,13 +334,13 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
         labels = (p[:, None] + neighbourhood) % n
         gathered = particles[base + labels]
         left, a, b, right = (gathered[:, k] for k in range(4))
-        d = offset[base + labels[:, :3]]
+        d = gathered[:, :3, 3]
         at_i = a[:, 0] + a[:, 1] * (when - a[:, 2])
         at_j = b[:, 0] + b[:, 1] * (when - b[:, 2])
         half_gap = (d[:, 1] + (at_j - at_i)) / 2
         vi, vj = collide(a[:, 1], b[:, 1], restitution, tolerance)
-        new_a = jnp.stack([at_i + half_gap, vi, when], -1)
-        new_b = jnp.stack([at_j - half_gap, vj, when], -1)
+        new_a = jnp.stack([at_i + half_gap, vi, when, d[:, 1]], -1)
+        new_b = jnp.stack([at_j - half_gap, vj, when, d[:, 2]], -1)
         if n == 2:
             left, right = new_b, new_a
         t_left, c_left = predict(left[:, 0], left[:, 1], left[:, 2], new_a[:, 0], vi, when, d[:, 0])
