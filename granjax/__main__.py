@@ -1,0 +1,5 @@
+import sys
+
+from granjax.cli import main
+
+sys.exit(main())

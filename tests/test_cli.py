@@ -1,0 +1,124 @@
+"""`granjax evolve` contract: the npz round trip and one-line errors for bad input."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import granjax as gj
+from granjax.cli import main
+
+
+def write_ic(path, x, v, length, **extra):
+    np.savez(path, x=x, v=v, length=length, **extra)
+    return str(path)
+
+
+@pytest.fixture
+def ic(tmp_path):
+    state = gj.initial_state(3, 40, 40.0, 2)
+    return write_ic(tmp_path / "ic.npz", np.asarray(state.position), np.asarray(state.velocity), 40.0), state
+
+
+def test_sticky_random_initial_condition_through_the_entry_point(tmp_path):
+    out = tmp_path / "out.npz"
+    proc = subprocess.run(
+        [sys.executable, "-m", "granjax", "evolve", "--model", "sticky", "--t", "50", "--n", "30",
+         "--length", "30", "--realizations", "3", "--seed", "5", "--output", str(out)],
+        capture_output=True, text=True, env={**os.environ, "JAX_PLATFORMS": "cpu"},
+    )
+    assert proc.returncode == 0, proc.stderr
+    with np.load(out) as data:
+        assert data["x"].shape == data["v"].shape == data["x0"].shape == data["v0"].shape == (3, 30)
+        assert data["collisions"].shape == (3,) and data["collisions"].dtype == np.int64
+        assert np.all((data["x"] >= 0) & (data["x"] < 30))
+        expected, merges = gj.evolve(gj.StickyGas(), gj.initial_state(5, 30, 30.0, 3), 50.0)
+        np.testing.assert_array_equal(data["x0"], np.asarray(gj.initial_state(5, 30, 30.0, 3).position))
+        np.testing.assert_allclose(data["x"], np.asarray(expected.wrapped_position()), atol=1e-12)
+        np.testing.assert_array_equal(data["collisions"], np.asarray(merges))
+
+
+@pytest.mark.parametrize("model", [["--model", "sticky"],
+                                   ["--model", "granular", "--r0", "0.5", "--delta", "0.01", "--sigma", "inf"],
+                                   ["--model", "granular", "--sigma", "3", "--engine", "jax"]])
+def test_input_file_round_trip(tmp_path, ic, model):
+    path, state = ic
+    out = tmp_path / "out.npz"
+    assert main(["evolve", *model, "--t", "2", "--input", path, "--output", str(out)]) == 0
+    with np.load(out) as data:
+        assert set(data.files) >= {"x", "v", "collisions"}
+        assert "x0" not in data.files
+        assert data["x"].shape == (2, 40) and np.all((data["x"] >= 0) & (data["x"] < 40))
+        np.testing.assert_allclose(data["v"].sum(axis=1), np.asarray(state.velocity).sum(axis=1), atol=1e-12)
+        assert np.all(data["collisions"] > 0)
+
+
+def bad_inputs(tmp_path):
+    x = np.sort(np.random.default_rng(0).uniform(0, 10, (2, 10)), axis=1)
+    v = np.random.default_rng(1).normal(size=(2, 10))
+    unsorted = x.copy()
+    unsorted[1, [2, 3]] = unsorted[1, [3, 2]]
+    nan = v.copy()
+    nan[0, 4] = np.nan
+    outside = x.copy()
+    outside[0, -1] = 10.0
+    cases = {
+        "shape": (write_ic(tmp_path / "shape.npz", x, v[:, :5], 10.0), "same shape"),
+        "unsorted": (write_ic(tmp_path / "unsorted.npz", unsorted, v, 10.0), "sorted"),
+        "range": (write_ic(tmp_path / "range.npz", outside, v, 10.0), "[0, length)"),
+        "nan": (write_ic(tmp_path / "nan.npz", x, nan, 10.0), "NaN"),
+        "missing": (str(np.savez(tmp_path / "missing.npz", x=x, v=v) or tmp_path / "missing.npz"), "missing key"),
+        "one particle": (write_ic(tmp_path / "one.npz", x[:, :1], v[:, :1], 10.0), "N = 2"),
+        "one-dimensional": (write_ic(tmp_path / "flat.npz", x[0], v[0], 10.0), "(R, N)"),
+        "no file": (str(tmp_path / "absent.npz"), "no such file"),
+    }
+    return cases
+
+
+@pytest.mark.parametrize("case", ["shape", "unsorted", "range", "nan", "missing", "one particle",
+                                  "one-dimensional", "no file"])
+@pytest.mark.parametrize("model", ["sticky", "granular"])
+def test_bad_input_file_is_one_line_and_writes_nothing(tmp_path, capsys, case, model):
+    path, message = bad_inputs(tmp_path)[case]
+    out = tmp_path / "out.npz"
+    assert main(["evolve", "--model", model, "--t", "1", "--input", path, "--output", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("granjax: error:") and "\n" not in err and message in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--t", "-1", "--n", "10", "--length", "10"], "time must be"),
+    (["--t", "nan", "--n", "10", "--length", "10"], "time must be"),
+    (["--t", "1", "--n", "1", "--length", "10"], "N = 2"),
+    (["--t", "1"], "initial condition"),
+    (["--t", "1", "--n", "10", "--length", "10", "--realizations", "0"], "realization"),
+])
+def test_bad_arguments_are_one_line(tmp_path, capsys, args, message):
+    out = tmp_path / "out.npz"
+    assert main(["evolve", "--model", "sticky", *args, "--output", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("granjax: error:") and "\n" not in err and message in err
+    assert not out.exists()
+
+
+def test_bad_restitution_is_one_line(tmp_path, capsys, ic):
+    out = tmp_path / "out.npz"
+    assert main(["evolve", "--model", "granular", "--r0", "1.5", "--t", "1", "--input", ic[0],
+                 "--output", str(out)]) == 2
+    assert "r0 must satisfy" in capsys.readouterr().err
+
+
+def test_bench_sticky_prints_one_json_line(capsys):
+    assert main(["bench", "sticky", "--n", "200", "--realizations", "2", "--t", "10"]) == 0
+    record = json.loads(capsys.readouterr().out.strip())
+    assert {"wall_seconds", "compile_seconds", "particles_per_second"} <= set(record)
+
+
+def test_bench_granular_prints_one_json_line(capsys):
+    assert main(["bench", "granular", "--n", "100", "--realizations", "2", "--t", "0.5", "--engine", "jax"]) == 0
+    record = json.loads(capsys.readouterr().out.strip())
+    assert {"events_per_second", "collisions", "wall_seconds", "compile_seconds"} <= set(record)
