@@ -10,13 +10,19 @@ changes, and every event is processed exactly, in (time, pair index) order.
 Algorithm (DESIGN 3.2), all realizations advance one event per step in flat
 batch arrays:
 
-- particle rows ``[x - origin, v, t_last]``: lazy free streaming; ``origin`` is
-  floor(x) at the start of the call (exact integers), so gaps resolve to the
-  rounding of O(1) numbers instead of O(L) ones; times are relative to the
-  start of the call for the same reason;
-- a pair-time tree: pair times in blocks of 32, block minima (and the pair that
-  attains them) in blocks of 16, and so on until at most 64 nodes are left,
-  which are scanned. An event rewrites three pair times and three nodes a level;
+- particle rows ``[x - origin, v, t_last, origin_next - origin]``: lazy free
+  streaming; ``origin`` is floor(x) at the start of the call (exact integers),
+  so gaps resolve to the rounding of O(1) numbers instead of O(L) ones
+  (contact predictions per collision, r0 0.5, sigma 3, delta 0.001: 1.3% at
+  N = 20000 to t = 28, 4% at N = 1000 to t = 40, against 19-29% measured with
+  absolute positions); times are relative to the start of the
+  call for the same reason. One gather reads particles i - 1 .. i + 2, one
+  scatter writes i and i + 1;
+- a min tree over pair times: blocks of 32 pair times, their minima in blocks
+  of 16, and so on until at most 64 nodes are left. The next event scans the
+  top and descends through the first child equal to the minimum, which is
+  (time, pair index) order; an event rewrites three pair times and two nodes
+  a level (three when N = 1 mod 32, where the wrap pair is alone in its block);
 - a collision puts both particles at their midpoint; the collided pair cannot
   meet again before a neighbour changes one of their velocities (it is
   receding, or comoving for r = 0), so its time is set to infinity;
@@ -147,7 +153,10 @@ def evolve(state: State, t: float, restitution: VelocityDependent,
 
     Returns the state at t (every particle streamed to t) and the number of
     collisions per realization during the call, (R,) int64. Raises
-    :class:`InelasticCollapseError` when the collapse guard stops a realization.
+    :class:`InelasticCollapseError` (naming the first stopped realization, its
+    time and collision count) when the collapse guard stops a realization.
+    ``options.engine`` "native", or "auto" where it is available, runs
+    :mod:`granjax.native` instead of this module's kernel.
     """
     result = run(state, t, restitution, options)
     status = np.asarray(result.status)

@@ -100,6 +100,8 @@ def test_wrap_pair_collision_and_unwrapped_order():
     (200, 2.0, velocity_dependent(r0=0.1, delta=0.2, sigma=3.0), 2),
     (500, 1.5, velocity_dependent(r0=0.8, delta=0.004, sigma=math.inf), 8),
     (333, 2.0, velocity_dependent(r0=0.3, delta=0.5, sigma=1.5), 2),
+    (97, 4.0, constant(0.7), 2),  # N = 1 mod 32: the wrap pair alone in its block
+    (2100, 1.5, velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), 2),  # two tree levels
 ])
 def test_matches_the_reference_engine(n, t, model, unroll):
     state = initial_state(seed=n, n=n, length=float(n), realizations=2)
