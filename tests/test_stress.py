@@ -1,0 +1,237 @@
+"""Numerical stress tests of the exact granular engines (issue 6 item 6).
+
+Small, fast versions of benchmarks/bench_stress.py (docs/stress.md has the
+measured table at large N and the discussion). Every case must end in one of two
+ways: a healthy run (finite state, ring order, momentum to rounding, energy not
+above its start, status OK), or an early stop by the collapse guard that names
+the realization, time and collision count. Never NaN, never a hang: each case
+is bounded by the guard's window (at most a few 1e5 collisions here).
+
+The paper could not run sigma = 1/5 or 1/4 ("particle overlap and inelastic
+collapse"); with the engines' local origins both run to t ~ 10-15 and then the
+guard stops them where clusters sit at rounding-level gaps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from granjax import events
+from granjax.errors import InelasticCollapseError
+from granjax.restitution import constant, velocity_dependent
+from granjax.state import initial_state, kinetic_energy, momentum, ring_order_preserved, state_from_arrays
+
+ENGINES = ["native", "jax"]
+NATIVE = events.EventOptions(engine="native")
+JAX = events.EventOptions(engine="jax")
+NO_CONTACT_GUARD = dict(max_contact_share=math.inf)  # the rate backstop stays on
+
+
+def options(engine, **changes):
+    return dataclasses.replace(NATIVE if engine == "native" else JAX, **changes)
+
+
+def check_invariants(start, result):
+    """Finite, ordered, momentum kept, energy not increased; per realization."""
+    x = np.asarray(result.state.position)
+    v = np.asarray(result.state.velocity)
+    assert np.all(np.isfinite(x)) and np.all(np.isfinite(v))
+    assert np.all(np.asarray(ring_order_preserved(result.state)))
+    scale = np.sum(np.abs(np.asarray(start.velocity)), axis=1)
+    drift = np.abs(np.asarray(momentum(result.state)) - np.asarray(momentum(start)))
+    assert np.all(drift <= 1e-12 * np.maximum(scale, 1.0)), drift
+    assert np.all(np.asarray(kinetic_energy(result.state)) <= np.asarray(kinetic_energy(start)) * (1 + 1e-12))
+    reached = np.asarray(result.time_reached)
+    assert np.all(np.isfinite(reached)) and np.all(reached >= np.asarray(start.time))
+    assert np.all(np.asarray(result.collisions) >= 0)
+    assert np.all(np.asarray(result.contact_predictions) >= 0)
+
+
+def ends_healthy_or_named(start, t, model, opts):
+    """run() and evolve() agree: OK everywhere, or an InelasticCollapseError
+    naming the first stopped realization with its time and collisions."""
+    result = events.run(start, t, model, opts)
+    check_invariants(start, result)
+    status = np.asarray(result.status)
+    assert set(status.tolist()) <= {events.OK, events.CONTACT_COLLAPSE, events.RATE_COLLAPSE}
+    if result.ok:
+        np.testing.assert_array_equal(result.time_reached, t)
+        end, collisions = events.evolve(start, t, model, opts)
+        np.testing.assert_array_equal(collisions, result.collisions)
+        return result, None
+    stopped = np.nonzero(status != events.OK)[0]
+    assert np.all(np.asarray(result.time_reached)[stopped] < t)
+    with pytest.raises(InelasticCollapseError) as caught:
+        events.evolve(start, t, model, opts)
+    error = caught.value
+    first = int(stopped[0])
+    assert error.realization == first
+    assert error.time == pytest.approx(float(result.time_reached[first]), rel=1e-6)
+    assert error.collisions == int(result.collisions[first]) > 0
+    message = str(error)
+    assert f"realization {first}" in message and "collisions" in message and "t = " in message
+    assert events.STATUS_NAMES[int(status[first])] in message
+    return result, error
+
+
+# ------------------------------------------------- sigma = 1/5 and 1/4 (viscoelastic)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("sigma", [0.2, 0.25])
+def test_small_sigma_runs_healthily_then_the_guard_stops_it_by_name(engine, sigma):
+    start = initial_state(seed=0, n=200, length=200.0, realizations=2)
+    model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
+    early, error = ends_healthy_or_named(start, 10.0, model, options(engine))
+    assert error is None and np.all(np.asarray(early.collisions) > 1000)
+    # measured: the guard stops both realizations near t = 17 (N = 200, seed 0)
+    late, error = ends_healthy_or_named(start, 30.0, model, options(engine))
+    assert error is not None and 10.0 < error.time < 30.0
+    assert error.collisions == options(engine).guard_window  # stopped at the first bad window
+
+
+@pytest.mark.parametrize("sigma", [0.2, 0.25])
+def test_small_sigma_burst_is_a_finite_contact_cascade(sigma):
+    # Realization 0 (seed 0, N = 200) stops at t ~ 17.1: an impact at
+    # v_rel ~ 0.5 >> delta on a ~27-particle cluster sets off ~1e6 collisions at
+    # gap <= 0, all at one instant (the clock does not move, so even the rate
+    # backstop alone stops it). It is finite: r -> 1 as v_rel -> 0 ends it, and
+    # with both signals off the run reaches t (measured 1.4e6 / 9.8e5 collisions).
+    start = initial_state(seed=0, n=200, length=200.0, realizations=2)
+    model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
+    result, error = ends_healthy_or_named(start, 30.0, model, options("native", **NO_CONTACT_GUARD))
+    assert error is not None and "rate collapse" in str(error)
+    assert int(result.status[1]) == events.OK
+    off = options("native", max_contact_share=math.inf, max_collision_rate=math.inf)
+    result, error = ends_healthy_or_named(start, 30.0, model, off)
+    assert error is None
+    share = np.asarray(result.contact_predictions) / np.asarray(result.collisions)
+    assert np.all(share > 1.0)  # rounding-dominated, as the guard said
+    assert np.all(np.asarray(result.collisions) < 3_000_000)
+
+
+def test_engines_agree_on_small_sigma_over_a_short_horizon():
+    start = initial_state(seed=3, n=200, length=200.0, realizations=2)
+    model = velocity_dependent(r0=0.5, delta=0.001, sigma=0.2)
+    ours = events.run(start, 4.0, model, NATIVE)
+    theirs = events.run(start, 4.0, model, JAX)
+    np.testing.assert_array_equal(ours.status, events.OK)
+    np.testing.assert_array_equal(ours.collisions, theirs.collisions)
+    np.testing.assert_allclose(ours.state.position, theirs.state.position, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_tiny_delta_at_small_sigma_collapses_and_is_stopped_early(engine):
+    # delta = 1e-12: r ~ r0 down to v_rel ~ 1e-13, a true inelastic collapse
+    start = initial_state(seed=0, n=200, length=200.0, realizations=2)
+    model = velocity_dependent(r0=0.5, delta=1e-12, sigma=0.2)
+    result, error = ends_healthy_or_named(start, 30.0, model, options(engine))
+    assert error is not None and error.time < 10.0
+    np.testing.assert_array_equal(result.status, events.CONTACT_COLLAPSE)
+    assert np.all(np.asarray(result.contact_predictions) > np.asarray(result.collisions))
+
+
+# ------------------------------------------------------------- delta = 1e-4
+
+
+@pytest.mark.parametrize("sigma", [3.0, math.inf])
+def test_small_delta_is_healthy_at_short_times(sigma):
+    start = initial_state(seed=0, n=500, length=500.0, realizations=2)
+    model = velocity_dependent(r0=0.5, delta=1e-4, sigma=sigma)
+    result, error = ends_healthy_or_named(start, 8.0, model, NATIVE)
+    assert error is None and np.all(np.asarray(result.collisions) > 1000)
+    result, _ = ends_healthy_or_named(start, 40.0, model, NATIVE)  # either ending is fine
+
+
+# ------------------------------------------------------- dense initial states
+
+
+def dense_state(length=20000.0, n_gas=100, n_cluster=100, gap=1e-13, seed=0, comoving=False):
+    """A uniform gas plus a cluster near x = L - 0.5 with nominal gaps ``gap``:
+    near L = 2e4 a double resolves 3.6e-12, so most cluster gaps are exactly 0."""
+    rng = np.random.default_rng(seed)
+    gas = np.sort(rng.uniform(0.0, length - 1.0, n_gas))
+    cluster = (length - 0.5) + gap * np.arange(n_cluster)
+    x = np.concatenate([gas, cluster])
+    v = rng.standard_normal(x.size)
+    if comoving:
+        v[n_gas:] = 0.25
+    v -= v.mean()
+    return state_from_arrays(np.stack([x, x]), np.stack([v, -v]), length)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("model", [velocity_dependent(0.5, 0.001, 3.0), velocity_dependent(0.5, 0.001, 0.2),
+                                   velocity_dependent(0.5, 0.001, math.inf)], ids=["sigma3", "sigma0.2", "step"])
+def test_dense_cluster_at_rounding_level_gaps_keeps_order_and_momentum(engine, model):
+    start = dense_state()
+    assert np.sum(np.diff(np.asarray(start.position[0])) == 0) > 50  # the gaps really are 0
+    result, _ = ends_healthy_or_named(start, 2.0, model, options(engine))
+    assert np.all(np.asarray(result.collisions) > 100)
+
+
+def test_dense_cluster_engines_agree_at_once():
+    start = dense_state()
+    model = velocity_dependent(0.5, 0.001, 3.0)
+    ours = events.run(start, 0.05, model, NATIVE)
+    theirs = events.run(start, 0.05, model, JAX)
+    np.testing.assert_array_equal(ours.collisions, theirs.collisions)
+    np.testing.assert_array_equal(ours.contact_predictions, theirs.contact_predictions)
+    np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_comoving_cluster_in_contact_never_collides_with_itself(engine):
+    # v_rel = 0 at gap 0: not closing, so no event and no contact collision loop
+    start = dense_state(comoving=True, n_gas=2)
+    x0 = np.asarray(start.position)
+    result = events.run(start, 0.1, velocity_dependent(0.5, 0.001, 0.2), options(engine))
+    check_invariants(start, result)
+    np.testing.assert_array_equal(result.status, events.OK)
+    # only the two gas particles, if anything, collide in 0.1; the cluster streams as one
+    assert np.all(np.asarray(result.collisions) <= 3)
+    v = np.asarray(result.state.velocity)[:, 2:]
+    assert np.all(v == v[:, :1])
+    gaps = np.diff(np.asarray(result.state.position)[:, 2:], axis=1)
+    np.testing.assert_allclose(gaps, np.diff(x0[:, 2:], axis=1), rtol=0, atol=1e-11)
+
+
+# ------------------------------------------- v_rel = 0 and huge (v_rel / delta)^sigma
+
+
+@pytest.mark.parametrize("sigma", [0.2, 0.25, 3.0, 1e6, math.inf])
+def test_restitution_at_zero_and_huge_relative_velocity(sigma):
+    model = velocity_dependent(0.5, 0.001, sigma)
+    u = np.array([0.0, 1e-300, 1e-3 * (1 - 1e-15), 1e3, 1e300, np.finfo(float).max])
+    r = np.asarray(model(u))
+    assert np.all(np.isfinite(r)) and np.all((0.5 <= r) & (r <= 1.0))
+    assert r[0] == 1.0 and r[1] == 1.0 and r[-1] == 0.5 and r[-2] == 0.5
+    tiny = velocity_dependent(0.5, 1e-300, sigma)
+    assert float(tiny(1.0)) == 0.5 and float(tiny(0.0)) == 1.0
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("sigma", [0.2, 3.0])
+def test_huge_scaled_velocity_is_exactly_the_constant_r0_gas(engine, sigma):
+    # (v_rel / delta)^sigma overflows to inf: r = r0 exactly, the same bits as delta = 0
+    start = initial_state(seed=2, n=200, length=200.0, realizations=2)
+    huge = events.run(start, 1.0, velocity_dependent(0.5, 1e-300, sigma), options(engine))
+    plain = events.run(start, 1.0, constant(0.5), options(engine))
+    check_invariants(start, huge)
+    np.testing.assert_array_equal(huge.collisions, plain.collisions)
+    np.testing.assert_array_equal(huge.state.velocity, plain.state.velocity)
+    np.testing.assert_array_equal(huge.state.position, plain.state.position)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_fast_particles_against_a_tiny_delta(engine):
+    # velocities ~1e6 against delta 1e-4: every collision at r = r0 (saturated), finite
+    start = initial_state(seed=4, n=200, length=200.0, realizations=2)
+    fast = dataclasses.replace(start, velocity=start.velocity * 1e6)
+    result, _ = ends_healthy_or_named(fast, 1e-6, velocity_dependent(0.5, 1e-4, 0.25), options(engine))
+    assert np.all(np.asarray(result.collisions) > 10)
