@@ -33,9 +33,12 @@ batch arrays:
   carry is updated in place. Events later than the stop time are never
   processed; at the end every particle is streamed to the stop time.
 
-The result is a deterministic function of (state, t): the same sequence of stop
-times gives the same bits, whatever the number of devices (realizations are
-split over local devices by :mod:`granjax.sharding`).
+The result is a deterministic function of (state, t) and the options: the
+same sequence of stop times gives the same bits. With ``portable_math`` (the
+default) a realization's bits also do not depend on the other realizations in
+the batch or on the number of devices (realizations are split over local
+devices by :mod:`granjax.sharding`); without it they do, at the last bit,
+which chaos amplifies.
 """
 
 from __future__ import annotations
@@ -91,6 +94,12 @@ class EventOptions:
     N = 20000, t = 27.785 (a burst of 9e4 collisions, share 0.11 overall).
     elastic_tolerance: None (the exact model) or eps > 0: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation.
+    portable_math: evaluate r(v_rel) with exp and log written in elementary
+        arithmetic (:func:`coefficient`), so each realization's bits do not
+        depend on how many realizations share a device (XLA's vectorized exp
+        and pow round differently for different batch shapes, and chaos turns
+        that into different collision counts after t ~ 10). Costs ~35% of the
+        speed on CPU; False uses ``restitution(v_rel)`` directly.
     """
 
     engine: str = "auto"
@@ -99,6 +108,7 @@ class EventOptions:
     max_contact_share: float = 1.0
     max_collision_rate: float = 1e9
     elastic_tolerance: float | None = None
+    portable_math: bool = True
 
     def __post_init__(self):
         if self.engine not in ENGINES:
@@ -112,6 +122,8 @@ class EventOptions:
         tol = self.elastic_tolerance
         if tol is not None and (not isinstance(tol, (int, float)) or not 0 < tol <= 1):
             raise InputError(f"elastic_tolerance must be None or a number in (0, 1]; got {tol!r}")
+        if not isinstance(self.portable_math, bool):
+            raise InputError(f"portable_math must be True or False; got {self.portable_math!r}")
 
     def describe(self) -> dict:
         """Plain scalars for netCDF attributes (elastic_tolerance -1: exact)."""
@@ -122,6 +134,7 @@ class EventOptions:
             max_contact_share=float(self.max_contact_share),
             max_collision_rate=float(self.max_collision_rate),
             elastic_tolerance=-1.0 if self.elastic_tolerance is None else float(self.elastic_tolerance),
+            portable_math=int(self.portable_math),
         )
 
 
@@ -201,7 +214,8 @@ def run(state: State, t: float, restitution: VelocityDependent,
     x, v, reached, collisions, contacts, status = sharding.map_realizations(
         _kernel, (state.position, state.velocity, stop), (restitution, guard),
         static=dict(length=float(state.length), events_per_turn=int(options.events_per_turn),
-                    tolerant=options.elastic_tolerance is not None))
+                    tolerant=options.elastic_tolerance is not None,
+                    portable=options.portable_math))
     time = jnp.where(status == OK, t, state.time + reached)
     return EventResult(State(x, v, time, state.length), collisions, contacts, status, time)
 
@@ -245,13 +259,69 @@ def predict(fa, va, ta, fb, vb, tb, offset):
     return jnp.where(closing > 0, meet, jnp.inf), contact
 
 
-def collide(vi, vj, restitution, tolerance=None):
+def collide(vi, vj, restitution, tolerance=None, portable=True):
     """Post-collision velocities of the left particle i and the right one j."""
-    r = restitution(vi - vj)
+    r = coefficient(restitution, vi - vj) if portable else restitution(vi - vj)
     if tolerance is not None:
         r = jnp.where(1.0 - r < tolerance, 1.0, r)
     keep, give = (1.0 - r) / 2, (1.0 + r) / 2
     return vi * keep + vj * give, vj * keep + vi * give
+
+
+def coefficient(restitution: VelocityDependent, v_rel):
+    """r(v_rel) of ``restitution``, the same formula as its ``__call__``, with
+    exp and log written in + - * / so every realization gets the same bits
+    whatever the batch shape (XLA's exp and pow round differently in vector
+    and scalar code, which chaos amplifies into realization-count-dependent
+    results). Agrees with ``restitution(v_rel)`` to a few ulp."""
+    if restitution.step:
+        return restitution(v_rel)
+    u = jnp.abs(v_rel)
+    delta = restitution.delta
+    ratio = u / jnp.where(delta > 0, delta, 1.0)
+    power = _exp(restitution.sigma * _log(ratio))
+    power = jnp.where((delta > 0) & (ratio > 0), power, jnp.where(delta > 0, 0.0, jnp.inf))
+    return (1.0 - restitution.r0) * _exp(-power) + restitution.r0
+
+
+_LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+
+
+def _exp(x):
+    """e^x for float64 x (0 below -745, inf above 709.8), ~1 ulp."""
+    k = jnp.round(x * (1 / math.log(2)))
+    k = jnp.clip(k, -1100.0, 1100.0)
+    r = (x - k * _LN2_HI) - k * _LN2_LO
+    total = jnp.full_like(r, 1 / math.factorial(13))
+    for n in range(12, -1, -1):
+        total = total * r + 1 / math.factorial(n)
+    half = jnp.floor(k / 2)
+    scaled = total * _pow2(half) * _pow2(k - half)
+    return jnp.where(x < -745.2, 0.0, jnp.where(x > 709.78, jnp.inf, scaled))
+
+
+def _pow2(k):
+    """2^k for integer-valued float64 k in [-550, 550], exactly."""
+    bits = (k.astype(jnp.int64) + 1023) << 52
+    return jax.lax.bitcast_convert_type(jnp.clip(bits, 1, 2046 << 52), jnp.float64)
+
+
+def _log(x):
+    """Natural log for positive normal float64 x, ~1 ulp (XLA on CPU treats
+    subnormals as zero; callers mask x <= 0)."""
+    x = jnp.where(x > 0, x, 1.0)
+    bits = jax.lax.bitcast_convert_type(x, jnp.int64)
+    exponent = ((bits >> 52) & 0x7FF) - 1023
+    mantissa = jax.lax.bitcast_convert_type((bits & ((1 << 52) - 1)) | (1023 << 52), jnp.float64)
+    big = mantissa > math.sqrt(2)
+    mantissa = jnp.where(big, mantissa / 2, mantissa)
+    k = (exponent + big).astype(jnp.float64)
+    s = (mantissa - 1) / (mantissa + 1)
+    s2 = s * s
+    series = jnp.zeros_like(s)
+    for n in range(23, 0, -2):
+        series = series * s2 + 1.0 / n
+    return k * _LN2_HI + (k * _LN2_LO + 2 * s * series)
 
 
 def _first_min(values):
@@ -304,8 +374,8 @@ def _next_event(values, fanouts, rows):
     return low, node
 
 
-@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant"))
-def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant):
+@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant", "portable"))
+def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant, portable):
     """Event loop on (R, N) positions/velocities to relative times ``stop`` (R,).
 
     Returns positions, velocities, relative time reached, collisions, contact
@@ -347,7 +417,7 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
         at_i = a[:, 0] + a[:, 1] * (when - a[:, 2])
         at_j = b[:, 0] + b[:, 1] * (when - b[:, 2])
         half_gap = (d[:, 1] + (at_j - at_i)) / 2
-        vi, vj = collide(a[:, 1], b[:, 1], restitution, tolerance)
+        vi, vj = collide(a[:, 1], b[:, 1], restitution, tolerance, portable)
         new_a = jnp.stack([at_i + half_gap, vi, when, d[:, 1]], -1)
         new_b = jnp.stack([at_j - half_gap, vj, when, d[:, 2]], -1)
         if n == 2:

@@ -169,6 +169,32 @@ def test_batched_equals_looped_and_same_seed_same_bits():
         np.testing.assert_allclose(alone.velocity[0], end.velocity[r], rtol=0, atol=1e-12)
 
 
+def test_batched_equals_looped_bit_for_bit_through_chaos():
+    # long enough for chaos to turn any last-bit difference into different counts
+    model = DEFAULTS["sigma 3"]
+    state = initial_state(seed=12, n=400, length=400.0, realizations=5)
+    end, collisions = advance(state, 30.0, model)
+    assert np.all(np.asarray(collisions) > 100 * 400)
+    for r in (0, 3):
+        alone, count = advance(jax.tree.map(lambda a: a[r:r + 1], state), 30.0, model)
+        assert int(count[0]) == int(collisions[r])
+        np.testing.assert_array_equal(alone.position[0], end.position[r])
+        np.testing.assert_array_equal(alone.velocity[0], end.velocity[r])
+
+
+def test_portable_coefficient_matches_the_restitution_model():
+    v = np.concatenate([np.linspace(-0.05, 0.05, 2001), [1e300, -1e300, np.inf, 0.0, 1e-300]])
+    models = [velocity_dependent(0.5, 0.001, 3.0), velocity_dependent(0.1, 0.004, 0.2),
+              velocity_dependent(0.5, 1e-12, 50.0), constant(0.3), elastic(), DEFAULTS["sigma inf"]]
+    for model in models:
+        portable = np.asarray(jax.jit(lambda u: events.coefficient(model, u))(v))
+        np.testing.assert_allclose(portable, np.asarray(model(jax.numpy.asarray(v))), rtol=0, atol=4e-16)
+    x = np.linspace(-700.0, 700.0, 10001)
+    np.testing.assert_allclose(np.asarray(jax.jit(events._exp)(x)), np.exp(x), rtol=5e-16)
+    y = np.logspace(-300, 300, 10001)
+    np.testing.assert_allclose(np.asarray(jax.jit(events._log)(y)), np.log(y), rtol=3e-16, atol=3e-16)
+
+
 def test_stop_and_continue_is_bit_identical_through_a_checkpoint():
     model = DEFAULTS["sigma inf"]
     state = initial_state(seed=2, n=200, length=200.0, realizations=2)
@@ -253,7 +279,7 @@ def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name)
 @pytest.mark.parametrize("kwargs", [
     dict(engine="gpu"), dict(events_per_turn=0), dict(guard_window=1.5), dict(max_contact_share=0),
     dict(max_collision_rate=-1.0), dict(elastic_tolerance=0.0), dict(elastic_tolerance=2.0),
-    dict(events_per_turn=True),
+    dict(events_per_turn=True), dict(portable_math="yes"),
 ])
 def test_bad_options_raise_input_error(kwargs):
     with pytest.raises(InputError):

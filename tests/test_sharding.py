@@ -1,4 +1,4 @@
-"""Realizations split over 4 host devices give the one-device results."""
+"""Realizations split over 4 host devices give the one-device results, bit for bit."""
 
 import os
 import pathlib
@@ -25,7 +25,7 @@ SCRIPT = textwrap.dedent("""
     assert jax.local_device_count() == 4, jax.local_devices()
     state = initial_state(seed=3, n=300, length=300.0, realizations=6)
     options = events.EventOptions(engine="jax", events_per_turn=2)
-    result = events.run(state, 8.0, velocity_dependent(0.5, 0.001, 3.0), options)
+    result = events.run(state, 30.0, velocity_dependent(0.5, 0.001, 3.0), options)
     np.savez(sys.argv[1], x=result.state.position, v=result.state.velocity,
              collisions=result.collisions, contacts=result.contact_predictions,
              status=result.status, time=result.time_reached)
@@ -40,14 +40,15 @@ def test_four_devices_equal_one_device(tmp_path):
                    timeout=300)
     sharded = np.load(out)
     state = initial_state(seed=3, n=300, length=300.0, realizations=6)
-    single = events.run(state, 8.0, velocity_dependent(0.5, 0.001, 3.0), OPTIONS)
+    single = events.run(state, 30.0, velocity_dependent(0.5, 0.001, 3.0), OPTIONS)
     np.testing.assert_array_equal(sharded["collisions"], single.collisions)
     np.testing.assert_array_equal(sharded["contacts"], single.contact_predictions)
     np.testing.assert_array_equal(sharded["status"], single.status)
     np.testing.assert_array_equal(sharded["time"], single.time_reached)
-    np.testing.assert_allclose(sharded["x"], single.state.position, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(sharded["v"], single.state.velocity, rtol=0, atol=1e-12)
-    assert np.all(np.asarray(single.collisions) > 300)
+    # t = 30 is far past the chaotic horizon: any last-bit difference would show
+    np.testing.assert_array_equal(sharded["x"], single.state.position)
+    np.testing.assert_array_equal(sharded["v"], single.state.velocity)
+    assert np.all(np.asarray(single.collisions) > 100 * 300)
 
 
 def test_one_device_is_a_plain_call():
