@@ -72,26 +72,24 @@ class EventOptions:
     engine: "jax" (this module), "native" (:mod:`granjax.native`, an XLA FFI
         engine, when built), or "auto" (the fastest exact engine available).
     events_per_turn: events unrolled per ``while_loop`` turn (speed only).
-    Collapse guard. Collisions are counted per realization in windows of
-    ``guard_window`` collisions; at the end of a window the realization stops
-    (status "contact collapse") if the window had more than
-    ``max_contact_share`` contact predictions (a neighbour pair predicted at
-    gap <= 0, i.e. in contact to rounding) per collision: in inelastic collapse
-    a collision sets off more than one such contact on average, while healthy
-    dense clusters stay at or below ~0.4 (~0.05 on average). It also stops
-    (status "rate collapse") if the window's rate exceeded
-    ``max_collision_rate`` collisions per particle per unit time: a backstop
-    against any runaway that keeps time from advancing. Averaged over a unit
-    time healthy clusters reach ~30 (N = 20000), but a cluster's bursts of
-    10^4 collisions reach 1e6-1e7 at N = 1000 (the default leaves a factor 100);
-    in collapse time stalls and the rate is unbounded (a 50-particle gas with
-    r = 0.05 does 10^4 collisions without time advancing). ``inf`` switches a
-    signal off. Small windows see single bursts: when two clusters meet at
-    v_rel >> delta, r = r0 drives the merged cluster towards collapse until
-    r(v_rel) -> 1 stops it, tens of thousands of collisions at gaps near
-    rounding. Measured (r0 0.5, sigma 3, delta 0.001): windows of 10^3
-    collisions exceeded share 1 at N = 1000, t ~ 14; windows of 10^4 at
-    N = 20000, t = 27.785 (a burst of 9e4 collisions, share 0.11 overall).
+    Collapse guard, two signals, evaluated per realization at the end of each
+    window of ``guard_window`` collisions (the realization stops there):
+    - "contact collapse": more than ``max_contact_share`` contact predictions
+      (a neighbour pair predicted at gap <= 0, in contact to rounding) per
+      collision in the window. In inelastic collapse (r = 0.05, N = 50) every
+      collision sets off ~1.5; healthy runs average 0.01-0.05 (r0 0.5, sigma
+      3, delta 0.001, N = 1000-20000). Small windows see single bursts: when
+      clusters meet at v_rel >> delta, r = r0 drives the merged cluster
+      towards collapse until r(v_rel) -> 1 stops it, ~1e5 collisions at gaps
+      near rounding; windows of 10^3 collisions exceeded share 1 at N = 1000
+      (t ~ 14) and windows of 10^4 at N = 20000 (t = 27.785, a burst with share
+      0.11 overall), hence the default of 10^5.
+    - "rate collapse": more than ``max_collision_rate`` collisions per particle
+      per unit time in the window, a backstop for any runaway that stalls the
+      clock (in collapse time stops advancing and the rate is unbounded).
+      Healthy clusters average ~30 (N = 20000) but bursts of 10^4 collisions
+      reach 1e6-1e7 at N = 1000; the default leaves a factor >= 100.
+    ``inf`` switches a signal off.
     elastic_tolerance: None (the exact model) or eps > 0: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation.
     portable_math: evaluate r(v_rel) with exp and log written in elementary
