@@ -235,3 +235,21 @@ def test_fast_particles_against_a_tiny_delta(engine):
     fast = dataclasses.replace(start, velocity=start.velocity * 1e6)
     result, _ = ends_healthy_or_named(fast, 1e-6, velocity_dependent(0.5, 1e-4, 0.25), options(engine))
     assert np.all(np.asarray(result.collisions) > 10)
+
+
+# ------------------------------------------------------- guard calibration
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "collapse-guard false positive on the paper's own parameters: r0 0.5, sigma 3, "
+    "delta 0.001, initial_state(seed=0, n=5000, length=5000, realizations=2), t = 40: "
+    "realization 1 stops with 'contact collapse' at t = 35.60 after 3.4e6 collisions "
+    "(both engines; jax at t = 35.52), one window of 1e5 collisions with 1-2 contact "
+    "predictions per collision (a finite burst: with max_contact_share = 2 or inf it "
+    "reaches t = 40, E = 0.019564, 3.87e6 collisions). At N = 20000, 3 of 8 "
+    "realizations (seed 0) stop before t = 100 (t = 56.8, 95.1, 65.9)"))
+def test_collapse_guard_is_silent_on_the_papers_parameters_at_n_5000():
+    start = initial_state(seed=0, n=5000, length=5000.0, realizations=2)
+    result = events.run(start, 40.0, velocity_dependent(0.5, 0.001, 3.0), NATIVE)
+    check_invariants(start, result)
+    np.testing.assert_array_equal(result.status, events.OK)
