@@ -76,14 +76,18 @@ class EventOptions:
     window of ``guard_window`` collisions (the realization stops there):
     - "contact collapse": more than ``max_contact_share`` contact predictions
       (a neighbour pair predicted at gap <= 0, in contact to rounding) per
-      collision in the window. In inelastic collapse (r = 0.05, N = 50) every
+      collision in a window that also ran faster than ``contact_rate_floor``
+      collisions per particle per unit time. In inelastic collapse (r = 0.05, N = 50) every
       collision sets off ~1.5; healthy runs average 0.01-0.05 (r0 0.5, sigma
       3, delta 0.001, N = 1000-20000). Small windows see single bursts: when
       clusters meet at v_rel >> delta, r = r0 drives the merged cluster
       towards collapse until r(v_rel) -> 1 stops it, ~1e5 collisions at gaps
       near rounding; windows of 10^3 collisions exceeded share 1 at N = 1000
-      (t ~ 14) and windows of 10^4 at N = 20000 (t = 27.785, a burst with share
-      0.11 overall), hence the default of 10^5.
+      (t ~ 14), windows of 10^4 at N = 20000 (t = 27.785, a burst with share
+      0.11 overall) and even windows of 10^5 at N = 5000 (seed 0, t = 35.46:
+      share 1-2 in a burst of 2.8e5 collisions, hence the rate floor: that
+      burst ran at <= 3.3e6 per particle per unit time, measured over 2e-6
+      time units, while collapse stalls the clock).
     - "rate collapse": more than ``max_collision_rate`` collisions per particle
       per unit time in the window, a backstop for any runaway that stalls the
       clock (in collapse time stops advancing and the rate is unbounded).
@@ -105,6 +109,7 @@ class EventOptions:
     guard_window: int = 100_000
     max_contact_share: float = 1.0
     max_collision_rate: float = 1e9
+    contact_rate_floor: float = 1e7
     elastic_tolerance: float | None = None
     portable_math: bool = True
 
@@ -117,6 +122,9 @@ class EventOptions:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not value > 0:
                 raise InputError(f"{name} must be a number > 0 (inf switches it off); got {value!r}")
+        floor = self.contact_rate_floor
+        if not isinstance(floor, (int, float)) or not 0 <= floor < math.inf:
+            raise InputError(f"contact_rate_floor must be a finite number >= 0; got {floor!r}")
         tol = self.elastic_tolerance
         if tol is not None and (not isinstance(tol, (int, float)) or not 0 < tol <= 1):
             raise InputError(f"elastic_tolerance must be None or a number in (0, 1]; got {tol!r}")
@@ -131,6 +139,7 @@ class EventOptions:
             guard_window=int(self.guard_window),
             max_contact_share=float(self.max_contact_share),
             max_collision_rate=float(self.max_collision_rate),
+            contact_rate_floor=float(self.contact_rate_floor),
             elastic_tolerance=-1.0 if self.elastic_tolerance is None else float(self.elastic_tolerance),
             portable_math=int(self.portable_math),
         )
@@ -207,7 +216,8 @@ def run(state: State, t: float, restitution: VelocityDependent,
         raise InputError(f"t must be finite and >= state.time (max {start.max():.6g}); got {t}")
     tolerance = 0.0 if options.elastic_tolerance is None else float(options.elastic_tolerance)
     guard = jnp.asarray([options.guard_window, options.max_contact_share,
-                         options.max_collision_rate, tolerance], jnp.float64)
+                         options.max_collision_rate, tolerance, options.contact_rate_floor],
+                        jnp.float64)
     stop = t - state.time
     x, v, reached, collisions, contacts, status = sharding.map_realizations(
         _kernel, (state.position, state.velocity, stop), (restitution, guard),
@@ -380,7 +390,7 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
     predictions and status, all per realization.
     """
     rows, n = x.shape
-    window, max_share, max_rate = guard[0], guard[1], guard[2]
+    window, max_share, max_rate, rate_floor = guard[0], guard[1], guard[2], guard[4]
     tolerance = guard[3] if tolerant else None
     fanouts = _tree_fanouts(n)
     index = jnp.int32 if rows * n < 2**30 else jnp.int64
@@ -442,8 +452,10 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
         window_collisions = window_collisions + (collisions - carry[0][2])
         window_contacts = window_contacts + (contacts - carry[0][3])
         full = window_collisions >= window
-        too_many_contacts = window_contacts > max_share * window_collisions
-        too_fast = window_collisions > max_rate * n * (clock - window_start)
+        elapsed = n * (clock - window_start)
+        too_fast = window_collisions > max_rate * elapsed
+        too_many_contacts = ((window_contacts > max_share * window_collisions)
+                             & (window_collisions > rate_floor * elapsed))
         verdict = jnp.where(too_many_contacts, CONTACT_COLLAPSE, jnp.where(too_fast, RATE_COLLAPSE, OK))
         status = jnp.where(full & (status == OK), verdict, status)
         core = particles, values, collisions, contacts, clock, status

@@ -273,13 +273,26 @@ def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name)
     assert np.all(share < 0.5 * JAX.max_contact_share)
 
 
+def test_contact_signal_ignores_a_slow_burst_of_contacts():
+    # a healthy burst with 1-2 contact predictions per collision in one window of
+    # 1e5 collisions (r0 0.5, sigma 3, delta 0.001, N = 5000, t = 35.46)
+    start = jax.tree.map(lambda a: a[1:2], initial_state(seed=0, n=5000, length=5000.0,
+                                                           realizations=2))
+    result = events.run(start, 36.0, DEFAULTS["sigma 3"], JAX)
+    np.testing.assert_array_equal(result.status, events.OK)
+    without_floor = events.run(start, 36.0, DEFAULTS["sigma 3"],
+                               dataclasses.replace(JAX, contact_rate_floor=0.0))
+    np.testing.assert_array_equal(without_floor.status, events.CONTACT_COLLAPSE)
+
+
 # ------------------------------------------------------------ validation
 
 
 @pytest.mark.parametrize("kwargs", [
     dict(engine="gpu"), dict(events_per_turn=0), dict(guard_window=1.5), dict(max_contact_share=0),
     dict(max_collision_rate=-1.0), dict(elastic_tolerance=0.0), dict(elastic_tolerance=2.0),
-    dict(events_per_turn=True), dict(portable_math="yes"),
+    dict(events_per_turn=True), dict(portable_math="yes"), dict(contact_rate_floor=-1.0),
+    dict(contact_rate_floor=math.inf),
 ])
 def test_bad_options_raise_input_error(kwargs):
     with pytest.raises(InputError):
