@@ -29,15 +29,18 @@ import time
 # name: (description, parameters). n = L (density 1); t = end time; chunks:
 # the run is split into that many equal calls (outputs), each call re-anchors the
 # local origins at floor(x) of the absolute positions; guard: "default" or "off"
-# (both signals off: a true runaway would then hit the subprocess timeout).
+# (both signals off: a true runaway would then hit the subprocess timeout) or
+# "share2" (max_contact_share = 2). LONG_CASES run only when named.
 CASES = {
     "paper": ("paper defaults, reference point", dict(n=20000, sigma=3.0, delta=1e-3, t=100.0)),
+    "paper_share2": ("paper defaults, max_contact_share 2", dict(n=20000, sigma=3.0, delta=1e-3, t=100.0, guard="share2")),
     "s5_d001": ("sigma 1/5, delta 0.001", dict(n=20000, sigma=0.2, delta=1e-3, t=30.0)),
     "s4_d001": ("sigma 1/4, delta 0.001", dict(n=20000, sigma=0.25, delta=1e-3, t=30.0)),
     "s5_d01": ("sigma 1/5, delta 0.01", dict(n=20000, sigma=0.2, delta=1e-2, t=30.0)),
     "s4_d01": ("sigma 1/4, delta 0.01", dict(n=20000, sigma=0.25, delta=1e-2, t=30.0)),
     "s5_d001_off": ("sigma 1/5, delta 0.001, guard off", dict(n=20000, sigma=0.2, delta=1e-3, t=30.0, guard="off")),
-    "s4_d001_off": ("sigma 1/4, delta 0.001, guard off", dict(n=20000, sigma=0.25, delta=1e-3, t=100.0, guard="off")),
+    "s4_d001_off": ("sigma 1/4, delta 0.001, guard off", dict(n=20000, sigma=0.25, delta=1e-3, t=30.0, guard="off")),
+    "s4_d001_off_long": ("sigma 1/4, delta 0.001, guard off, t = 60", dict(n=20000, sigma=0.25, delta=1e-3, t=60.0, guard="off")),
     "s3_d1e-4": ("sigma 3, delta 1e-4", dict(n=20000, sigma=3.0, delta=1e-4, t=30.0)),
     "inf_d1e-4": ("sigma inf, delta 1e-4", dict(n=20000, sigma=math.inf, delta=1e-4, t=30.0)),
     "s3_d1e-4_off": ("sigma 3, delta 1e-4, guard off", dict(n=20000, sigma=3.0, delta=1e-4, t=30.0, guard="off")),
@@ -47,12 +50,13 @@ CASES = {
     "n2e6_chunks": ("N = 2e6, t = 10 in 10 calls", dict(n=2000000, sigma=3.0, delta=1e-3, t=10.0, chunks=10)),
     "n2e5_s5": ("sigma 1/5, N = 2e5, t = 10", dict(n=200000, sigma=0.2, delta=1e-3, t=10.0)),
     "n2e6_s5": ("sigma 1/5, N = 2e6, t = 5", dict(n=2000000, sigma=0.2, delta=1e-3, t=5.0)),
-    "paper_long": ("paper defaults, t = 300", dict(n=20000, sigma=3.0, delta=1e-3, t=300.0)),
+    "paper_long": ("paper defaults, t = 300, max_contact_share 2", dict(n=20000, sigma=3.0, delta=1e-3, t=300.0, guard="share2")),
     "jax_s5": ("sigma 1/5, jax engine", dict(n=20000, sigma=0.2, delta=1e-3, t=5.0, engine="jax", compare=True)),
     "jax_paper": ("paper defaults, jax engine", dict(n=20000, sigma=3.0, delta=1e-3, t=5.0, engine="jax", compare=True)),
     "jax_n2e5": ("N = 2e5, jax engine, t = 2", dict(n=200000, sigma=3.0, delta=1e-3, t=2.0, engine="jax", compare=True)),
 }
-DEFAULT_CASES = [name for name in CASES if name != "paper_long"]
+LONG_CASES = ("paper_long", "s4_d001_off_long")
+DEFAULT_CASES = [name for name in CASES if name not in LONG_CASES]
 
 
 def run_case(name: str, seed: int) -> dict:
@@ -72,6 +76,8 @@ def run_case(name: str, seed: int) -> dict:
     options = events.EventOptions(engine=p["engine"])
     if p["guard"] == "off":
         options = events.EventOptions(engine=p["engine"], max_contact_share=math.inf, max_collision_rate=math.inf)
+    elif p["guard"] == "share2":
+        options = events.EventOptions(engine=p["engine"], max_contact_share=2.0)
     start = initial_state(seed, p["n"], float(p["n"]))
     jax.block_until_ready(start.position)
     record = dict(case=name, description=CASES[name][0], seed=seed,
@@ -106,6 +112,13 @@ def run_case(name: str, seed: int) -> dict:
         coincident_neighbours=int(np.sum(np.diff(x) == 0)),
         finite=bool(np.all(np.isfinite(x)) and np.all(np.isfinite(v))),
         guard_message=message)
+    # physics check: at t << 1/delta every granular gas follows the sticky gas (DESIGN 3.2)
+    from granjax import sticky
+    from granjax.observables import box_fields
+
+    glued, _ = sticky.evolve(start, reached)
+    rho2 = lambda s: float(np.mean(np.asarray(box_fields(s, p["n"])[0][0], np.float64) ** 2))
+    record.update(energy_sticky=float(kinetic_energy(glued)[0]), rho2=rho2(state), rho2_sticky=rho2(glued))
     if p["compare"]:  # the native engine on the same start and horizon
         other = events.run(start, p["t"], model, dataclasses_replace(options, engine="native"))
         record.update(
@@ -123,11 +136,11 @@ def dataclasses_replace(options, **changes):
 
 def table(records) -> str:
     head = ("| case | N | sigma | delta | t | engine | status (t reached) | collisions | wall s | coll/s "
-            "| contact share | E(t) | momentum drift | order | coincident | guard message |")
+            "| contact share | E(t) | E / sticky | rho2 / sticky | momentum drift | order | coincident | guard message |")
     rows = [head, "|" + " --- |" * (head.count("|") - 1)]
     for r in records:
         if "status" not in r:
-            rows.append(f"| {r['case']} | | | | | | {r.get('error', 'failed')} | | | | | | | | | |")
+            rows.append(f"| {r['case']} | | | | | | {r.get('error', 'failed')} | | | | | | | | | | | |")
             continue
         rate = f"{r['collisions_per_s']:.2e}" if r["collisions_per_s"] else "-"
         extra = ""
@@ -135,12 +148,12 @@ def table(records) -> str:
             extra = (f" (native: {r['native_collisions']} collisions, max dx {r['max_position_difference']:.1e}, "
                      f"max dv {r['max_velocity_difference']:.1e})")
         chunks = f" in {r['chunks']} calls" if r["chunks"] > 1 else ""
-        guard = " guard off" if r["guard"] == "off" else ""
+        guard = {"off": " guard off", "share2": " share 2"}.get(r["guard"], "")
         rows.append(
             f"| {r['case']} | {r['n']:.0e} | {r['sigma']:g} | {r['delta']:g} | {r['t']:g}{chunks} "
             f"| {r['engine']}{guard} | {r['status']} ({r['time_reached']:.5g}) | {r['collisions']:.3e} "
             f"| {r['wall_s']:.2f} | {rate} | {r['contact_share']:.3g} | {r['energy']:.4g} "
-            f"| {r['momentum_drift']:.1e} | {'yes' if r['order_preserved'] and r['finite'] else 'NO'} "
+            f"| {r['energy'] / r['energy_sticky']:.3f} | {r['rho2'] / r['rho2_sticky']:.3f} | {r['momentum_drift']:.1e} | {'yes' if r['order_preserved'] and r['finite'] else 'NO'} "
             f"| {r['coincident_neighbours']} | {(r['guard_message'] or '-') + extra} |")
     return "\n".join(rows)
 

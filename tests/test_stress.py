@@ -126,12 +126,14 @@ def test_engines_agree_on_small_sigma_over_a_short_horizon():
 
 
 @pytest.mark.parametrize("engine", ENGINES)
-def test_tiny_delta_at_small_sigma_collapses_and_is_stopped_early(engine):
-    # delta = 1e-12: r ~ r0 down to v_rel ~ 1e-13, a true inelastic collapse
+@pytest.mark.parametrize("delta, sigma, before", [(1e-12, 0.2, 10.0), (1e-3, 0.01, 15.0)])
+def test_nearly_constant_r_collapses_and_is_stopped_early(engine, delta, sigma, before):
+    # delta = 1e-12 (r ~ r0 down to v_rel ~ 1e-13) or sigma = 0.01 (r ~ 0.68 for
+    # every v_rel that is not absurdly small): a true inelastic collapse
     start = initial_state(seed=0, n=200, length=200.0, realizations=2)
-    model = velocity_dependent(r0=0.5, delta=1e-12, sigma=0.2)
+    model = velocity_dependent(r0=0.5, delta=delta, sigma=sigma)
     result, error = ends_healthy_or_named(start, 30.0, model, options(engine))
-    assert error is not None and error.time < 10.0
+    assert error is not None and error.time < before
     np.testing.assert_array_equal(result.status, events.CONTACT_COLLAPSE)
     assert np.all(np.asarray(result.contact_predictions) > np.asarray(result.collisions))
 
