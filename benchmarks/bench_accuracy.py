@@ -480,18 +480,20 @@ def main(argv=None) -> int:
     parser.add_argument("--sets", nargs="+", default=list(PARAMETER_SETS), choices=list(PARAMETER_SETS))
     parser.add_argument("--stat-time", type=float, default=1000.0, help="time of the stderr study")
     parser.add_argument("--scaling", type=int, nargs="+", default=[1, 2, 4, 8, 16],
-                        help="realization counts of the stderr study")
+                        help="realization counts of the stderr study (the largest must be >= 2)")
     parser.add_argument("--extrapolate-n", type=int, default=20000)
     parser.add_argument("--rate-interval", type=float, default=5.0)
     parser.add_argument("--target", type=float, default=0.01, help="relative stderr to price")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--skip-modes", action="store_true")
     parser.add_argument("--skip-realizations", action="store_true")
-    parser.add_argument("--full", action="store_true", help="the paper's N = L = 20000 (hours here)")
+    parser.add_argument("--full", action="store_true", help="the paper's N = L = 20000 (~0.5-1 h on 2 idle cores)")
     parser.add_argument("--output", type=Path, default=ROOT / "results" / "accuracy.png")
     args = parser.parse_args(argv)
     if args.full:
         args.n = 20000
+    if not args.skip_realizations and max(args.scaling) < 2:
+        parser.error("--scaling needs a realization count >= 2 (the spread needs two realizations)")
 
     sys.path.insert(0, str(ROOT.parent))
     import granjax as g
