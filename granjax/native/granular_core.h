@@ -48,13 +48,15 @@ typedef struct {
 
 /* Collapse guard (granjax.events.EventOptions): at the end of every window of
  * `window` collisions, stop with GJ_CONTACT_COLLAPSE if the window had more than
- * `max_contact_share` contacts per collision, or with GJ_RATE_COLLAPSE if it ran
- * faster than `max_collision_rate` collisions per particle per unit time.
+ * `max_contact_share` contacts per collision and also ran faster than
+ * `contact_rate_floor` collisions per particle per unit time, or with
+ * GJ_RATE_COLLAPSE if it ran faster than `max_collision_rate`.
  * window <= 0 switches the guard off; inf switches one signal off. */
 typedef struct {
     int64_t window;
     double max_contact_share;
     double max_collision_rate;
+    double contact_rate_floor;
 } gj_guard;
 
 typedef struct {
@@ -241,7 +243,8 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
                   arity);
         window_contacts += result.contacts - before;
         if (guard->window > 0 && ++window_collisions >= guard->window) {
-            if ((double)window_contacts > guard->max_contact_share * (double)window_collisions) {
+            if ((double)window_contacts > guard->max_contact_share * (double)window_collisions &&
+                (double)window_collisions > guard->contact_rate_floor * (double)n * (clock - window_start)) {
                 result.status = GJ_CONTACT_COLLAPSE;
                 break;
             }
