@@ -11,7 +11,7 @@ would show as "timeout"); the guard must end runaway cases before that.
 Prints one JSON line per case, then a markdown table (docs/stress.md holds a
 measured one).
 
-    python benchmarks/bench_stress.py                 # every default case, ~5-10 min on 2 cores
+    python benchmarks/bench_stress.py                 # the 20 default cases, ~3-4 min on 2 cores
     python benchmarks/bench_stress.py --cases s5_d001 n2e5 --timeout 120
     python benchmarks/bench_stress.py --list
 """
