@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -242,23 +241,16 @@ def test_fast_particles_against_a_tiny_delta(engine):
 
 # ------------------------------------------------------- guard calibration
 
-# The native engine learns the jax engine's contact_rate_floor (commit 8471201,
-# which fixed this false positive in granjax/events.py) when its wrapper passes it.
-NATIVE_HAS_RATE_FLOOR = "contact_rate_floor" in (
-    Path(events.__file__).parent / "native" / "__init__.py").read_text()
-FALSE_POSITIVE = (
-    "collapse-guard false positive on the paper's own parameters: r0 0.5, sigma 3, "
-    "delta 0.001, initial_state(seed=0, n=5000, length=5000, realizations=2), t = 40: "
-    "realization 1 stops with 'contact collapse' at t = 35.60 after 3.4e6 collisions "
-    "(both engines before 8471201; jax at t = 35.52), one window of 1e5 collisions with 1-2 "
-    "contact predictions per collision (a finite burst: with max_contact_share = 2 or inf it "
-    "reaches t = 40, E = 0.019564, 3.87e6 collisions). At N = 20000, 3 of 8 "
-    "realizations (seed 0) stopped before t = 100 (t = 56.8, 95.1, 65.9)")
 
-
-@pytest.mark.xfail(not NATIVE_HAS_RATE_FLOOR, strict=True, reason=FALSE_POSITIVE)
 def test_native_collapse_guard_is_silent_on_the_papers_parameters_at_n_5000():
-    # the jax engine's version is tests/test_events.py::test_contact_signal_ignores_a_slow_burst_of_contacts
+    # Regression (xfail(strict=True) until dcaabcf gave the native engine the
+    # contact_rate_floor of 8471201): r0 0.5, sigma 3, delta 0.001, seed 0,
+    # N = 5000: realization 1 stopped with "contact collapse" at t = 35.60 after
+    # 3.4e6 collisions (the jax engine at t = 35.52), one window of 1e5 collisions
+    # with 1-2 contact predictions per collision in a healthy, finite burst (with
+    # max_contact_share = 2 or inf it reaches t = 40, E = 0.019564). At N = 20000,
+    # 3 of 8 realizations stopped before t = 100. The jax engine's version is
+    # tests/test_events.py::test_contact_signal_ignores_a_slow_burst_of_contacts.
     start = initial_state(seed=0, n=5000, length=5000.0, realizations=2)
     result = events.run(start, 40.0, velocity_dependent(0.5, 0.001, 3.0), NATIVE)
     check_invariants(start, result)
