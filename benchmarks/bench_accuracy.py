@@ -9,7 +9,7 @@ eps)``, eps in 1e-3, 1e-2, 1e-1: a collision with 1 - r < eps is made elastic)
 through log-spaced output times, timing ``evolve`` only (wall and CPU seconds of
 all threads), and <rho^2>(t), E(x, t) and S_rhorho(k, t) are compared with the
 exact run (metrics: ``rho2_errors``, ``distribution_errors``, ``spectrum_errors``;
-definitions in docs/accuracy.md). For sigma = inf every r is 1 or r0, so no
+definitions in the README (Run time against error)). For sigma = inf every r is 1 or r0, so no
 tolerance below 1 - r0 changes anything: the step rows check that the results
 are bit-identical.
 

@@ -8,7 +8,7 @@ coincident neighbours in the output, the collapse guard's verdict and message,
 and NaN. Each case runs in its own subprocess under a wall-clock timeout (a hang
 would show as "timeout"); the guard must end runaway cases before that.
 
-Prints one JSON line per case, then a markdown table (docs/stress.md holds a
+Prints one JSON line per case, then a markdown table (the README, Numerical stress, holds a
 measured one).
 
     python benchmarks/bench_stress.py                 # the 20 default cases, ~3-4 min on 2 cores

@@ -3,7 +3,7 @@
 Global attributes follow CF-1.10 (``Conventions``, ``title``, ``source``,
 ``history``, ``references``) and carry every model and run parameter as an
 attribute, plus the software versions, the device and the wall time, so a file
-alone says how to reproduce it. The schema is described in ``docs/dataset.md``.
+alone says how to reproduce it. The schema is described in the README (Simulation datasets).
 """
 
 from __future__ import annotations

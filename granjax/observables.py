@@ -10,7 +10,7 @@ averages over boxes are taken here, averages over realizations by the caller
 
 Lengths are in boxes, wavenumbers in radians per box, velocities in units of the
 initial r.m.s. velocity, energies in (particle mass) x (that velocity)^2.
-``docs/observables.md`` lists every variable with its definition.
+The README (Observables) lists every variable with its definition.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 the particle state); :func:`simulate` advances every realization exactly to each
 output time (:func:`granjax.models.evolve`), measures on the device, moves the
 results to the host and returns them as an :class:`xarray.Dataset` with dims
-``(realization, time, ...)`` and provenance attributes (docs/dataset.md).
+``(realization, time, ...)`` and provenance attributes (README: Simulation datasets).
 
 Long runs are cut into work units, one realization chunk advanced to one output
 time, in the order chunk-major, time-minor. The progress bar advances and the

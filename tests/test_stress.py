@@ -1,6 +1,6 @@
 """Numerical stress tests of the exact granular engines (issue 6 item 6).
 
-Small, fast versions of benchmarks/bench_stress.py (docs/stress.md has the
+Small, fast versions of benchmarks/bench_stress.py (the README, Numerical stress, has the
 measured table at large N and the discussion). Every case must end in one of two
 ways: a healthy run (finite state, ring order, momentum to rounding, energy not
 above its start, status OK), or an early stop by the collapse guard that names

@@ -32,7 +32,7 @@ def register(commands) -> None:
     parser = commands.add_parser(
         "simulate", help="evolve to a list of output times and write the paper's statistics (.nc)",
         description="Evolve every realization exactly to each output time, measure the observables "
-        "and write them, with full provenance, to a CF-style netCDF file (see docs/dataset.md).",
+        "and write them, with full provenance, to a CF-style netCDF file (see the README).",
     )
     common.add_model_arguments(parser)
     common.add_initial_condition_arguments(parser)
