@@ -205,15 +205,7 @@ def run(state: State, t: float, restitution: VelocityDependent,
         from . import native
 
         return native.run(state, t, restitution, options)
-    if not isinstance(restitution, VelocityDependent):
-        raise InputError(f"restitution must be a VelocityDependent; got {type(restitution).__name__}")
-    try:
-        t = float(t)
-    except (TypeError, ValueError):
-        raise InputError(f"t must be a number; got {t!r}") from None
-    start = np.asarray(state.time)
-    if not math.isfinite(t) or np.any(t < start):
-        raise InputError(f"t must be finite and >= state.time (max {start.max():.6g}); got {t}")
+    t = checked_end_time(state, t, restitution)
     tolerance = 0.0 if options.elastic_tolerance is None else float(options.elastic_tolerance)
     guard = jnp.asarray([options.guard_window, options.max_contact_share,
                          options.max_collision_rate, tolerance, options.contact_rate_floor],
@@ -226,6 +218,21 @@ def run(state: State, t: float, restitution: VelocityDependent,
                     portable=options.portable_math))
     time = jnp.where(status == OK, t, state.time + reached)
     return EventResult(State(x, v, time, state.length), collisions, contacts, status, time)
+
+
+def checked_end_time(state: State, t, restitution) -> float:
+    """``t`` as a float, after checking it is finite and no earlier than any
+    realization's time, and that ``restitution`` is a restitution model."""
+    if not isinstance(restitution, VelocityDependent):
+        raise InputError(f"restitution must be a VelocityDependent; got {type(restitution).__name__}")
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise InputError(f"t must be a number; got {t!r}") from None
+    start = np.asarray(state.time)
+    if not math.isfinite(t) or np.any(t < start):
+        raise InputError(f"t must be finite and >= state.time (max {start.max():.6g}); got {t}")
+    return t
 
 
 def _engine(options: EventOptions) -> str:

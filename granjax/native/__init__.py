@@ -22,7 +22,6 @@ host devices is needed). The kernel is compiled on first use
 from __future__ import annotations
 
 import functools
-import math
 import os
 
 import jax
@@ -62,22 +61,14 @@ def run(state: State, t: float, restitution: VelocityDependent, options=None, *,
     """Advance every realization exactly to absolute time ``t``; collapse is
     reported in the status of the returned :class:`granjax.events.EventResult`
     (a stopped realization comes back at the time of its last collision)."""
-    from ..events import EventOptions, EventResult
+    from ..events import EventOptions, EventResult, checked_end_time
 
     require_x64()
     options = options if options is not None else EventOptions()
     reason = unavailable_reason()
     if reason is not None:
         raise InputError(f"the native engine is not available: {reason}")
-    if not isinstance(restitution, VelocityDependent):
-        raise InputError(f"restitution must be a VelocityDependent; got {type(restitution).__name__}")
-    try:
-        t = float(t)
-    except (TypeError, ValueError):
-        raise InputError(f"t must be a number; got {t!r}") from None
-    start = np.asarray(state.time)
-    if not math.isfinite(t) or np.any(t < start):
-        raise InputError(f"t must be finite and >= state.time (max {start.max():.6g}); got {t}")
+    t = checked_end_time(state, t, restitution)
     threads = default_threads() if threads is None else int(threads)
     if threads < 1:
         raise InputError(f"threads must be >= 1; got {threads}")
