@@ -132,9 +132,11 @@ class EventOptions:
             raise InputError(f"portable_math must be True or False; got {self.portable_math!r}")
 
     def describe(self) -> dict:
-        """Plain scalars for netCDF attributes (elastic_tolerance -1: exact)."""
+        """Plain scalars for netCDF attributes (elastic_tolerance -1: exact;
+        engine_used: the engine that "auto" resolves to on this machine)."""
         return dict(
             engine=self.engine,
+            engine_used=_engine(self),
             events_per_turn=int(self.events_per_turn),
             guard_window=int(self.guard_window),
             max_contact_share=float(self.max_contact_share),
