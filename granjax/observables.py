@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, positive_number
 from .state import State, kinetic_energy as _kinetic_energy
 from .x64 import require_x64
 
@@ -140,12 +140,7 @@ def _options(names, n, boxes, rho_max, velocity_max, velocity_bins):
     elif isinstance(rho_max, bool) or not isinstance(rho_max, (int, np.integer)) or rho_max < 0:
         raise InputError(f"rho_max must be a non-negative integer; got {rho_max!r}")
     velocity_bins = _positive_int(velocity_bins, "velocity_bins")
-    try:
-        velocity_max = float(velocity_max)
-    except (TypeError, ValueError):
-        raise InputError(f"velocity_max must be a number; got {velocity_max!r}") from None
-    if not np.isfinite(velocity_max) or velocity_max <= 0:
-        raise InputError(f"velocity_max must be positive and finite; got {velocity_max}")
+    velocity_max = positive_number(velocity_max, "velocity_max")
     if boxes < 3 and "S_rhorho" in names:
         raise InputError(f"S_rhorho extrapolates from x = 1, 2 and needs boxes >= 3; got {boxes}")
     return boxes, int(rho_max), velocity_max, velocity_bins

@@ -22,6 +22,7 @@ from typing import NamedTuple, Optional, Sequence
 import numpy as np
 
 from .errors import InputError
+from .errors import positive_number as _positive
 
 STICKY_RHO2_EXPONENT = 2 / 3
 """<rho^2>(t) ~ t^(2/3) (sticky gas; granular for t_c < t < t_1)."""
@@ -225,16 +226,6 @@ def collapse_quality(curves: Sequence[tuple], points: int = 64) -> float:
     logs = np.array([np.interp(grid, lx, ly) for lx, ly in prepared])
     i, j = np.triu_indices(len(logs), k=1)
     return float(np.mean((logs[i] - logs[j]) ** 2))
-
-
-def _positive(value, what: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a number; got {value!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise InputError(f"{what} must be positive and finite; got {value}")
-    return value
 
 
 def _vector(values, what: str) -> np.ndarray:
