@@ -152,12 +152,7 @@ def schema(names, n: int, length: float, boxes=None, rho_max=None,
     on a ring of length ``length``, with the same options as :func:`measure`."""
     names = resolve_names(names)
     n = _positive_int(n, "n")
-    try:
-        length = float(length)
-    except (TypeError, ValueError):
-        raise InputError(f"length must be a number; got {length!r}") from None
-    if not np.isfinite(length) or length <= 0:
-        raise InputError(f"length must be positive and finite; got {length}")
+    length = positive_number(length, "length")
     boxes, rho_max, velocity_max, velocity_bins = _options(names, n, boxes, rho_max, velocity_max, velocity_bins)
     width = 2 * velocity_max / velocity_bins
     coordinates = {
