@@ -92,7 +92,8 @@ def load_initial_condition(path: str) -> State:
     return state_from_arrays(x, v, float(length))
 
 
-def check_time(t: float, state: State) -> float:
+def check_time(t: float) -> float:
+    """The final time of ``evolve``: finite and >= 0."""
     if not math.isfinite(t) or t < 0:
         raise InputError(f"time must be finite and >= 0; got {t}")
     return t

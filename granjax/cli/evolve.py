@@ -29,7 +29,7 @@ def run(args) -> int:
         raise InputError(f"--output must end in .npz; got {args.output}")
     model = common.model_from_args(args)
     state, echo = common.state_from_args(args)
-    t = common.check_time(args.t, state)
+    t = common.check_time(args.t)
     final, collisions = evolve(model, state, t)
     tmp = args.output + ".partial.npz"
     np.savez(
