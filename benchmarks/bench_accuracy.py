@@ -51,7 +51,6 @@ PARAMETER_SETS = {
 }
 BINS_PER_DECADE = 10
 RESOLVED = 3.0  # S bins enter the relative error where |<S>_exact| > RESOLVED stderr
-GUARD_WINDOW = 10**6  # as granjax.bench.granular: healthy N = 20000 bursts pass
 
 
 # --------------------------------------------------------------------------- metrics
@@ -185,7 +184,7 @@ def run_mode(g, n: int, realizations: int, seed: int, params: dict, tolerance, t
     from granjax.events import EventOptions
 
     restitution = g.velocity_dependent(params["r0"], params["delta"], params["sigma"])
-    model = g.GranularGas(restitution, EventOptions(elastic_tolerance=tolerance, guard_window=GUARD_WINDOW))
+    model = g.GranularGas(restitution, EventOptions(elastic_tolerance=tolerance))
     state = g.initial_state(seed, n, float(n), realizations)
     g.evolve(model, state, 1e-3)[1].block_until_ready()  # compile outside the clock
     wall = cpu = 0.0
@@ -256,7 +255,7 @@ def part_realizations(g, args, emit) -> dict:
 
     params = PARAMETER_SETS["paper"]
     model = g.GranularGas(g.velocity_dependent(params["r0"], params["delta"], params["sigma"]),
-                          EventOptions(guard_window=GUARD_WINDOW))
+                          EventOptions())
     t = args.stat_time
     rows, spread = [], {}
     for n, counts_r in ((args.n, args.scaling), (args.n // 2, [max(args.scaling)])):

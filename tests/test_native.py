@@ -70,18 +70,13 @@ def test_engine_native_routes_here():
     np.testing.assert_array_equal(via_events.state.position, direct.state.position)
 
 
-# Dense clusters sort their velocities in bursts (10^4 collisions within 2e-5
-# time units here) that trip the default 10^4-collision guard window.
-PATIENT = dict(guard_window=10**6)
-
-
 def test_invariants_over_a_clustering_run():
     state = granjax.initial_state(3, 400, 400.0, 4)
     restitution = paper(3.0)
     p0 = np.asarray(momentum(state))
     energy = np.asarray(kinetic_energy(state))
     for t in (5.0, 20.0, 60.0, 120.0):
-        state, collisions = evolve(state, t, restitution, **PATIENT)
+        state, collisions = evolve(state, t, restitution)
         assert np.all(np.asarray(state.time) == t)
         assert np.all(np.asarray(ring_order_preserved(state)))
         np.testing.assert_allclose(momentum(state), p0, rtol=0, atol=1e-10)
@@ -199,11 +194,11 @@ def test_c_baseline_heaps_agree(tmp_path):
 
 
 def test_benchmark_counts_the_timed_interval():
-    from granjax.bench.granular import GUARD_WINDOW, benchmark
+    from granjax.bench.granular import benchmark
 
     line = benchmark(100, 3, 2.0, engine="native", warmup_t=1.0)
-    warm, _ = evolve(granjax.initial_state(0, 100, 100.0, 3), 1.0, paper(3.0), guard_window=GUARD_WINDOW)
-    _, collisions = evolve(warm, 3.0, paper(3.0), guard_window=GUARD_WINDOW)
+    warm, _ = evolve(granjax.initial_state(0, 100, 100.0, 3), 1.0, paper(3.0))
+    _, collisions = evolve(warm, 3.0, paper(3.0))
     assert line["engine"] == "native" and line["t_start"] == 1.0
     assert line["collisions"] == int(np.sum(collisions)) > 0
     assert line["events_per_second"] > 0 and json.dumps(line)

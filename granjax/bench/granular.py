@@ -26,10 +26,6 @@ from ..state import State, initial_state
 from ..x64 import require_x64
 
 WARMUP_DISTINCT = 4
-# The benchmark runs clustered states at N = 20000, where bursts of 1e5
-# collisions in 0.005 time units are healthy; a 1e6-collision guard window
-# keeps the guard from stopping them (granjax.events' default window is 1e4).
-GUARD_WINDOW = 10**6
 
 
 def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float = 0.001,
@@ -41,7 +37,7 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
     the fairer figure where other work shares the cores)."""
     require_x64()
     restitution = velocity_dependent(r0, delta, sigma)
-    options = EventOptions(engine=engine, elastic_tolerance=elastic_tolerance, guard_window=GUARD_WINDOW)
+    options = EventOptions(engine=engine, elastic_tolerance=elastic_tolerance)
     used = _resolve(engine)
     state, start = _start(seed, n, realizations, restitution, options, warmup_t)
 
@@ -61,7 +57,7 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         warmup_t=None if warmup_t is None else float(warmup_t),
         warmup_distinct=None if warmup_t is None else min(realizations, WARMUP_DISTINCT),
         r0=float(r0), delta=float(delta), sigma="inf" if math.isinf(sigma) else float(sigma),
-        elastic_tolerance=elastic_tolerance, seed=int(seed), guard_window=GUARD_WINDOW,
+        elastic_tolerance=elastic_tolerance, seed=int(seed), guard_window=options.guard_window,
         collisions=total, collisions_per_realization=float(collisions.mean()),
         wall_seconds=wall, cpu_seconds=cpu, compile_seconds=compile_seconds,
         events_per_second=total / wall if wall > 0 else math.inf,
@@ -93,17 +89,17 @@ def _start(seed, n, realizations, restitution, options, warmup_t) -> tuple[State
     distinct = min(realizations, WARMUP_DISTINCT)
     x, v = _warm(seed, n, WARMUP_DISTINCT, float(restitution.r0), float(restitution.delta),
                  math.inf if restitution.step else float(restitution.sigma),
-                 options.elastic_tolerance, options.guard_window, float(warmup_t))
+                 options.elastic_tolerance, float(warmup_t))
     rows = np.arange(realizations) % distinct
     return (State(jnp.asarray(x[rows]), jnp.asarray(v[rows]), jnp.full(realizations, float(warmup_t)),
                   float(n)), float(warmup_t))
 
 
 @functools.lru_cache(maxsize=4)
-def _warm(seed, n, distinct, r0, delta, sigma, elastic_tolerance, guard_window, warmup_t):
+def _warm(seed, n, distinct, r0, delta, sigma, elastic_tolerance, warmup_t):
     """Positions and velocities of ``distinct`` realizations at warmup_t (cached:
     a benchmark series over R warms up once)."""
-    fastest = EventOptions(engine="auto", elastic_tolerance=elastic_tolerance, guard_window=guard_window)
+    fastest = EventOptions(engine="auto", elastic_tolerance=elastic_tolerance)
     warm, _ = evolve(initial_state(seed, n, float(n), distinct), warmup_t,
                      velocity_dependent(r0, delta, sigma), fastest)
     return np.asarray(warm.position), np.asarray(warm.velocity)
