@@ -129,22 +129,12 @@ def run_experiments(
 # What the experiment modules share: models, ensembles, output, labels.
 
 
-# The engine's rate backstop counts collisions per particle per unit time, so
-# one tight nearly elastic cluster (gaps ~1e-12, v_rel ~ delta) trips the
-# default 1e6 on the small rings of quick runs (seen at L = 4000, sigma 3,
-# delta 0.004, t ~ 150, with few contact predictions: no collapse). The
-# contact-share guard, the sharper signal (DESIGN 3.3), stays at its default.
-MAX_COLLISION_RATE = 1e9
-
-
 def granular_gas(r0: float, delta: float, sigma: float):
-    """The paper's granular gas on the exact engine (rate backstop at
-    :data:`MAX_COLLISION_RATE`; recorded in every dataset's attributes)."""
-    from .events import EventOptions
+    """The paper's granular gas on the fastest exact engine, default collapse guard."""
     from .models import GranularGas
     from .restitution import velocity_dependent
 
-    return GranularGas(velocity_dependent(r0, delta, sigma), EventOptions(max_collision_rate=MAX_COLLISION_RATE))
+    return GranularGas(velocity_dependent(r0, delta, sigma))
 
 
 def sticky_gas():
