@@ -73,7 +73,13 @@ class EventOptions:
         engine, when built), or "auto" (the fastest exact engine available).
     events_per_turn: events unrolled per ``while_loop`` turn (speed only).
     Collapse guard, two signals, evaluated per realization at the end of each
-    window of ``guard_window`` collisions (the realization stops there):
+    window of ``guard_window`` collisions; the realization stops at the end of
+    the ``guard_patience``-th consecutive window in which a signal holds.
+    Collapse in floating point never ends (r = 0.05, N = 50: from t = 3.5466 on,
+    every window of 1e5 collisions has ~1.6 contact predictions per collision
+    and the clock does not move at all), while the bursts of healthy clusters
+    do: the one at t = 476.587 (N = 20000, paper defaults, seed 0) held the
+    contact signal in one window, and the next twelve had shares of 0.03-0.7.
     - "contact collapse": more than ``max_contact_share`` contact predictions
       (a neighbour pair predicted at gap <= 0, in contact to rounding) per
       collision in a window that also ran faster than ``contact_rate_floor``
@@ -91,9 +97,11 @@ class EventOptions:
     - "rate collapse": more than ``max_collision_rate`` collisions per particle
       per unit time in the window, a backstop for any runaway that stalls the
       clock (in collapse time stops advancing and the rate is unbounded).
-      Healthy clusters average ~30 (N = 20000) but bursts of 10^4 collisions
-      reach 1e6-1e7 at N = 1000; the default leaves a factor >= 100.
+      Healthy clusters average ~30 (N = 20000) but bursts reach 1e6-1e7 at
+      N = 1000 (windows of 10^4) and 1e7-1e8 at N = 20000 (t = 476.587).
     ``inf`` switches a signal off.
+    guard_patience: consecutive flagged windows before a realization stops
+        (1: the first flagged window stops it).
     elastic_tolerance: None (the exact model) or eps > 0: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation.
     portable_math: evaluate r(v_rel) with exp and log written in elementary
@@ -107,6 +115,7 @@ class EventOptions:
     engine: str = "auto"
     events_per_turn: int = 8
     guard_window: int = 100_000
+    guard_patience: int = 10
     max_contact_share: float = 1.0
     max_collision_rate: float = 1e9
     contact_rate_floor: float = 1e7
@@ -118,6 +127,7 @@ class EventOptions:
             raise InputError(f"engine must be one of {ENGINES}; got {self.engine!r}")
         _positive_int("events_per_turn", self.events_per_turn)
         _positive_int("guard_window", self.guard_window)
+        _positive_int("guard_patience", self.guard_patience)
         for name in ("max_contact_share", "max_collision_rate"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not value > 0:
@@ -139,6 +149,7 @@ class EventOptions:
             engine_used=_engine(self),
             events_per_turn=int(self.events_per_turn),
             guard_window=int(self.guard_window),
+            guard_patience=int(self.guard_patience),
             max_contact_share=float(self.max_contact_share),
             max_collision_rate=float(self.max_collision_rate),
             contact_rate_floor=float(self.contact_rate_floor),
@@ -210,8 +221,8 @@ def run(state: State, t: float, restitution: VelocityDependent,
     t = checked_end_time(state, t, restitution)
     tolerance = 0.0 if options.elastic_tolerance is None else float(options.elastic_tolerance)
     guard = jnp.asarray([options.guard_window, options.max_contact_share,
-                         options.max_collision_rate, tolerance, options.contact_rate_floor],
-                        jnp.float64)
+                         options.max_collision_rate, tolerance, options.contact_rate_floor,
+                         options.guard_patience], jnp.float64)
     stop = t - state.time
     x, v, reached, collisions, contacts, status = sharding.map_realizations(
         _kernel, (state.position, state.velocity, stop), (restitution, guard),
@@ -399,7 +410,7 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
     predictions and status, all per realization.
     """
     rows, n = x.shape
-    window, max_share, max_rate, rate_floor = guard[0], guard[1], guard[2], guard[4]
+    window, max_share, max_rate, rate_floor, patience = guard[0], guard[1], guard[2], guard[4], guard[5]
     tolerance = guard[3] if tolerant else None
     fanouts = _tree_fanouts(n)
     index = jnp.int32 if rows * n < 2**30 else jnp.int64
@@ -454,7 +465,7 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
         return particles, values, collisions, contacts, clock, status
 
     def turn(carry):
-        core, window_collisions, window_contacts, window_start = carry
+        core, window_collisions, window_contacts, window_start, strikes = carry
         for _ in range(events_per_turn):
             core = event(core)
         particles, values, collisions, contacts, clock, status = core
@@ -466,10 +477,11 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
         too_many_contacts = ((window_contacts > max_share * window_collisions)
                              & (window_collisions > rate_floor * elapsed))
         verdict = jnp.where(too_many_contacts, CONTACT_COLLAPSE, jnp.where(too_fast, RATE_COLLAPSE, OK))
-        status = jnp.where(full & (status == OK), verdict, status)
+        strikes = jnp.where(full, jnp.where(verdict == OK, 0, strikes + 1), strikes)
+        status = jnp.where(full & (status == OK) & (strikes >= patience), verdict, status)
         core = particles, values, collisions, contacts, clock, status
         return (core, jnp.where(full, 0, window_collisions), jnp.where(full, 0, window_contacts),
-                jnp.where(full, clock, window_start))
+                jnp.where(full, clock, window_start), strikes)
 
     def pending(carry):
         values, status = carry[0][1], carry[0][5]
@@ -479,7 +491,7 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
     status = jnp.full(rows, OK, jnp.int32)
     core = (particles, values, counts, jnp.sum(initial_contact, axis=1, dtype=jnp.int64),
             jnp.zeros(rows), status)
-    core, *_ = jax.lax.while_loop(pending, turn, (core, counts, counts, jnp.zeros(rows)))
+    core, *_ = jax.lax.while_loop(pending, turn, (core, counts, counts, jnp.zeros(rows), counts))
     particles, _, collisions, contacts, clock, status = core
     reached = jnp.where(status == OK, stop, clock)
     f, v, last = (particles[:, k].reshape(rows, n) for k in range(3))

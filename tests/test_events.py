@@ -280,9 +280,12 @@ def test_contact_signal_ignores_a_slow_burst_of_contacts():
                                                            realizations=2))
     result = events.run(start, 36.0, DEFAULTS["sigma 3"], JAX)
     np.testing.assert_array_equal(result.status, events.OK)
-    without_floor = events.run(start, 36.0, DEFAULTS["sigma 3"],
-                               dataclasses.replace(JAX, contact_rate_floor=0.0))
-    np.testing.assert_array_equal(without_floor.status, events.CONTACT_COLLAPSE)
+    # either the rate floor or the patience alone lets it through
+    without_floor = dataclasses.replace(JAX, contact_rate_floor=0.0)
+    np.testing.assert_array_equal(events.run(start, 36.0, DEFAULTS["sigma 3"], without_floor).status, events.OK)
+    impatient = dataclasses.replace(without_floor, guard_patience=1)
+    np.testing.assert_array_equal(events.run(start, 36.0, DEFAULTS["sigma 3"], impatient).status,
+                                  events.CONTACT_COLLAPSE)
 
 
 # ------------------------------------------------------------ validation
@@ -292,7 +295,7 @@ def test_contact_signal_ignores_a_slow_burst_of_contacts():
     dict(engine="gpu"), dict(events_per_turn=0), dict(guard_window=1.5), dict(max_contact_share=0),
     dict(max_collision_rate=-1.0), dict(elastic_tolerance=0.0), dict(elastic_tolerance=2.0),
     dict(events_per_turn=True), dict(portable_math="yes"), dict(contact_rate_floor=-1.0),
-    dict(contact_rate_floor=math.inf),
+    dict(contact_rate_floor=math.inf), dict(guard_patience=0), dict(guard_patience=2.5),
 ])
 def test_bad_options_raise_input_error(kwargs):
     with pytest.raises(InputError):

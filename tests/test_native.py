@@ -123,6 +123,7 @@ def test_under_jit():
     options = events.EventOptions()
     f = jax.jit(lambda x, v, t0, t1, model: native.evolve_arrays(
         x, v, t0, t1, model, length=100.0, step=False, threads=2, guard_window=options.guard_window,
+        guard_patience=options.guard_patience,
         max_contact_share=options.max_contact_share, max_collision_rate=options.max_collision_rate,
         contact_rate_floor=options.contact_rate_floor))
     model = np.array([0.5, 0.001, 3.0, 0.0])

@@ -80,16 +80,17 @@ def run(state: State, t: float, restitution: VelocityDependent, options=None, *,
         put(state.position), put(state.velocity), put(state.time),
         put(jnp.full(state.time.shape, t)), put(model),
         length=float(state.length), step=bool(restitution.step), threads=threads,
-        guard_window=int(options.guard_window), max_contact_share=float(options.max_contact_share),
+        guard_window=int(options.guard_window), guard_patience=int(options.guard_patience),
+        max_contact_share=float(options.max_contact_share),
         max_collision_rate=float(options.max_collision_rate),
         contact_rate_floor=float(options.contact_rate_floor))
     return EventResult(State(x, v, time, state.length), collisions, contacts, status, time)
 
 
 @functools.partial(jax.jit, static_argnames=(
-    "length", "step", "threads", "guard_window", "max_contact_share", "max_collision_rate",
-    "contact_rate_floor"))
-def evolve_arrays(x, v, time, t_end, model, *, length, step, threads, guard_window,
+    "length", "step", "threads", "guard_window", "guard_patience", "max_contact_share",
+    "max_collision_rate", "contact_rate_floor"))
+def evolve_arrays(x, v, time, t_end, model, *, length, step, threads, guard_window, guard_patience,
                   max_contact_share, max_collision_rate, contact_rate_floor):
     """The FFI call itself, jit-compatible, no checks: (R, N) float64 positions
     (unwrapped, as :class:`State`) and velocities, (R,) start and end times,
@@ -107,6 +108,7 @@ def evolve_arrays(x, v, time, t_end, model, *, length, step, threads, guard_wind
                             input_output_aliases={0: 0, 1: 1})
     return call(x, v, time, t_end, model, length=np.float64(length), step=np.int64(step),
                 threads=np.int64(threads), guard_window=np.int64(guard_window),
+                guard_patience=np.int64(guard_patience),
                 max_contact_share=np.float64(max_contact_share),
                 max_collision_rate=np.float64(max_collision_rate),
                 contact_rate_floor=np.float64(contact_rate_floor))

@@ -47,13 +47,15 @@ typedef struct {
 } gj_restitution;
 
 /* Collapse guard (granjax.events.EventOptions): at the end of every window of
- * `window` collisions, stop with GJ_CONTACT_COLLAPSE if the window had more than
+ * `window` collisions, flag GJ_CONTACT_COLLAPSE if the window had more than
  * `max_contact_share` contacts per collision and also ran faster than
- * `contact_rate_floor` collisions per particle per unit time, or with
- * GJ_RATE_COLLAPSE if it ran faster than `max_collision_rate`.
+ * `contact_rate_floor` collisions per particle per unit time, or else
+ * GJ_RATE_COLLAPSE if it ran faster than `max_collision_rate`; stop with the
+ * flag of the `patience`-th consecutive flagged window.
  * window <= 0 switches the guard off; inf switches one signal off. */
 typedef struct {
     int64_t window;
+    int64_t patience;
     double max_contact_share;
     double max_collision_rate;
     double contact_rate_floor;
@@ -186,7 +188,7 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
     /* Node groups of 64 bytes: the children 4i+1..4i+4 of node i share a cache line. */
     gj_node *block = (gj_node *)aligned_alloc(64, (((size_t)n + 3) * sizeof(gj_node) + 63) / 64 * 64);
     gj_node *heap = block ? block + 3 : NULL;
-    int64_t i, k, size = 0, window_collisions = 0, window_contacts = 0;
+    int64_t i, k, size = 0, window_collisions = 0, window_contacts = 0, strikes = 0;
     double window_start = 0.0, clock = 0.0;
     if (!p || !origin || !offset || !where || !block) {
         free(p), free(origin), free(offset), free(where), free(block);
@@ -243,13 +245,17 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
                   arity);
         window_contacts += result.contacts - before;
         if (guard->window > 0 && ++window_collisions >= guard->window) {
+            const double elapsed = (double)n * (clock - window_start);
+            int flag = GJ_OK;
             if ((double)window_contacts > guard->max_contact_share * (double)window_collisions &&
-                (double)window_collisions > guard->contact_rate_floor * (double)n * (clock - window_start)) {
-                result.status = GJ_CONTACT_COLLAPSE;
-                break;
+                (double)window_collisions > guard->contact_rate_floor * elapsed) {
+                flag = GJ_CONTACT_COLLAPSE;
+            } else if ((double)window_collisions > guard->max_collision_rate * elapsed) {
+                flag = GJ_RATE_COLLAPSE;
             }
-            if ((double)window_collisions > guard->max_collision_rate * (double)n * (clock - window_start)) {
-                result.status = GJ_RATE_COLLAPSE;
+            strikes = flag == GJ_OK ? 0 : strikes + 1;
+            if (flag != GJ_OK && strikes >= guard->patience) {
+                result.status = flag;
                 break;
             }
             window_collisions = window_contacts = 0;

@@ -8,7 +8,7 @@
 // Outputs: position, velocity, time (as above), collisions (R,) s64,
 //          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*).
 // Attributes: length f64, step s64 (sigma = inf), threads s64, and the
-//          collapse guard: guard_window s64, max_contact_share f64,
+//          collapse guard: guard_window s64, guard_patience s64, max_contact_share f64,
 //          max_collision_rate f64, contact_rate_floor f64 (see granular_core.h).
 // A realization stopped by the guard comes back at the time of its last
 // collision, with its status set.
@@ -30,7 +30,7 @@ static ffi::Error GranularEvolveImpl(
     ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
     ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::S64> collisions,
     ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status, double length,
-    int64_t step, int64_t threads, int64_t guard_window, double max_contact_share,
+    int64_t step, int64_t threads, int64_t guard_window, int64_t guard_patience, double max_contact_share,
     double max_collision_rate, double contact_rate_floor) {
   auto dims = position.dimensions();
   if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
@@ -41,7 +41,8 @@ static ffi::Error GranularEvolveImpl(
   const int64_t realizations = dims[0], n = dims[1];
   const double* m = model.typed_data();
   const gj_restitution rest = {m[0], m[1], m[2], step != 0, m[3]};
-  const gj_guard guard = {guard_window, max_contact_share, max_collision_rate, contact_rate_floor};
+  const gj_guard guard = {guard_window, guard_patience, max_contact_share, max_collision_rate,
+                          contact_rate_floor};
   double* x = position_out->typed_data();
   double* v = velocity_out->typed_data();
   if (x != position.typed_data()) std::memcpy(x, position.typed_data(), position.size_bytes());
@@ -84,6 +85,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GranjaxGranularEvolve, GranularEvolveImpl,
                                   .Attr<int64_t>("step")
                                   .Attr<int64_t>("threads")
                                   .Attr<int64_t>("guard_window")
+                                  .Attr<int64_t>("guard_patience")
                                   .Attr<double>("max_contact_share")
                                   .Attr<double>("max_collision_rate")
                                   .Attr<double>("contact_rate_floor"));
