@@ -73,35 +73,27 @@ class EventOptions:
         engine, when built), or "auto" (the fastest exact engine available).
     events_per_turn: events unrolled per ``while_loop`` turn (speed only).
     Collapse guard, two signals, evaluated per realization at the end of each
-    window of ``guard_window`` collisions; the realization stops at the end of
-    the ``guard_patience``-th consecutive window in which a signal holds.
-    Collapse in floating point never ends (r = 0.05, N = 50: from t = 3.5466 on,
-    every window of 1e5 collisions has ~1.6 contact predictions per collision
-    and the clock does not move at all), while the bursts of healthy clusters
-    do: the one at t = 476.587 (N = 20000, paper defaults, seed 0) held the
-    contact signal in one window, and the next twelve had shares of 0.03-0.7.
-    - "contact collapse": more than ``max_contact_share`` contact predictions
-      (a neighbour pair predicted at gap <= 0, in contact to rounding) per
-      collision in a window that also ran faster than ``contact_rate_floor``
-      collisions per particle per unit time. In inelastic collapse (r = 0.05, N = 50) every
-      collision sets off ~1.5; healthy runs average 0.01-0.05 (r0 0.5, sigma
-      3, delta 0.001, N = 1000-20000). Small windows see single bursts: when
-      clusters meet at v_rel >> delta, r = r0 drives the merged cluster
-      towards collapse until r(v_rel) -> 1 stops it, ~1e5 collisions at gaps
-      near rounding; windows of 10^3 collisions exceeded share 1 at N = 1000
-      (t ~ 14), windows of 10^4 at N = 20000 (t = 27.785, a burst with share
-      0.11 overall) and even windows of 10^5 at N = 5000 (seed 0, t = 35.46:
-      share 1-2 in a burst of 2.8e5 collisions, hence the rate floor: that
-      burst ran at <= 3.3e6 per particle per unit time, measured over 2e-6
-      time units, while collapse stalls the clock).
-    - "rate collapse": more than ``max_collision_rate`` collisions per particle
-      per unit time in the window, a backstop for any runaway that stalls the
-      clock (in collapse time stops advancing and the rate is unbounded).
-      Healthy clusters average ~30 (N = 20000) but bursts reach 1e6-1e7 at
-      N = 1000 (windows of 10^4) and 1e7-1e8 at N = 20000 (t = 476.587).
+    window of ``guard_window`` collisions (the realization stops there):
+    - "rate collapse", at once: more than ``max_collision_rate`` collisions per
+      particle per unit time in the window. Collapse stalls the clock (r = 0.05,
+      N = 50: window after window of 1e5 collisions with no advance at all), so
+      the rate is unbounded; healthy clusters average ~30 (N = 20000) and their
+      bursts reach 1e6-1e7 (N = 1000, windows of 10^4), and stay below 1e8 and
+      1e9 (N = 20000, paper defaults, the bursts at t = 476.6 and 331.8 below).
+    - "contact collapse", after ``guard_patience`` consecutive windows that each
+      had more than ``max_contact_share`` contact predictions (a neighbour pair
+      predicted at gap <= 0, in contact to rounding) per collision and ran
+      faster than ``contact_rate_floor`` collisions per particle per unit time:
+      a backstop for a collapse whose clock creeps. In collapse every collision
+      sets off ~1.6; healthy runs average 0.01-0.05 (r0 0.5, sigma 3, delta
+      0.001, N = 1000-20000) but have finite bursts above 1 when clusters meet
+      at v_rel >> delta and r = r0 compresses them until r(v_rel) -> 1 stops it:
+      at N = 5000 (seed 0, t = 35.46; it ran at <= 3.3e6 per particle per unit
+      time, hence the floor), and at N = 20000 (seed 0) in one window at
+      t = 476.587 and, with elastic_tolerance 1e-3, in 10-19 consecutive
+      windows at t = 331.79 (realization 3), each finite.
     ``inf`` switches a signal off.
-    guard_patience: consecutive flagged windows before a realization stops
-        (1: the first flagged window stops it).
+    guard_patience: consecutive contact-flagged windows that stop a realization.
     elastic_tolerance: None (the exact model) or eps > 0: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation.
     portable_math: evaluate r(v_rel) with exp and log written in elementary
@@ -115,7 +107,7 @@ class EventOptions:
     engine: str = "auto"
     events_per_turn: int = 8
     guard_window: int = 100_000
-    guard_patience: int = 10
+    guard_patience: int = 100
     max_contact_share: float = 1.0
     max_collision_rate: float = 1e9
     contact_rate_floor: float = 1e7
@@ -476,9 +468,10 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
         too_fast = window_collisions > max_rate * elapsed
         too_many_contacts = ((window_contacts > max_share * window_collisions)
                              & (window_collisions > rate_floor * elapsed))
-        verdict = jnp.where(too_many_contacts, CONTACT_COLLAPSE, jnp.where(too_fast, RATE_COLLAPSE, OK))
-        strikes = jnp.where(full, jnp.where(verdict == OK, 0, strikes + 1), strikes)
-        status = jnp.where(full & (status == OK) & (strikes >= patience), verdict, status)
+        strikes = jnp.where(full, jnp.where(too_many_contacts, strikes + 1, 0), strikes)
+        verdict = jnp.where(too_fast, RATE_COLLAPSE,
+                            jnp.where(too_many_contacts & (strikes >= patience), CONTACT_COLLAPSE, OK))
+        status = jnp.where(full & (status == OK), verdict, status)
         core = particles, values, collisions, contacts, clock, status
         return (core, jnp.where(full, 0, window_collisions), jnp.where(full, 0, window_contacts),
                 jnp.where(full, clock, window_start), strikes)

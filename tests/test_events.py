@@ -260,6 +260,14 @@ def test_rate_cap_alone_also_stops_collapse():
     np.testing.assert_array_equal(result.status, events.RATE_COLLAPSE)
 
 
+def test_contact_signal_alone_stops_collapse_after_its_patience():
+    state = initial_state(seed=1, n=50, length=50.0, realizations=1)
+    opts = dataclasses.replace(JAX, max_collision_rate=math.inf, guard_window=10_000, guard_patience=20)
+    result = events.run(state, 10.0, constant(0.05), opts)
+    np.testing.assert_array_equal(result.status, events.CONTACT_COLLAPSE)
+    assert int(result.collisions[0]) >= opts.guard_patience * opts.guard_window
+
+
 @pytest.mark.parametrize("name", list(DEFAULTS))
 def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name):
     # windows ten times smaller than the default (noisier), so the guard is

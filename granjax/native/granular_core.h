@@ -47,11 +47,11 @@ typedef struct {
 } gj_restitution;
 
 /* Collapse guard (granjax.events.EventOptions): at the end of every window of
- * `window` collisions, flag GJ_CONTACT_COLLAPSE if the window had more than
- * `max_contact_share` contacts per collision and also ran faster than
- * `contact_rate_floor` collisions per particle per unit time, or else
- * GJ_RATE_COLLAPSE if it ran faster than `max_collision_rate`; stop with the
- * flag of the `patience`-th consecutive flagged window.
+ * `window` collisions, stop with GJ_RATE_COLLAPSE if the window ran faster than
+ * `max_collision_rate` collisions per particle per unit time, or with
+ * GJ_CONTACT_COLLAPSE at the `patience`-th consecutive window that had more
+ * than `max_contact_share` contacts per collision and also ran faster than
+ * `contact_rate_floor`.
  * window <= 0 switches the guard off; inf switches one signal off. */
 typedef struct {
     int64_t window;
@@ -246,16 +246,15 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
         window_contacts += result.contacts - before;
         if (guard->window > 0 && ++window_collisions >= guard->window) {
             const double elapsed = (double)n * (clock - window_start);
-            int flag = GJ_OK;
-            if ((double)window_contacts > guard->max_contact_share * (double)window_collisions &&
-                (double)window_collisions > guard->contact_rate_floor * elapsed) {
-                flag = GJ_CONTACT_COLLAPSE;
-            } else if ((double)window_collisions > guard->max_collision_rate * elapsed) {
-                flag = GJ_RATE_COLLAPSE;
+            const int contact = (double)window_contacts > guard->max_contact_share * (double)window_collisions &&
+                                (double)window_collisions > guard->contact_rate_floor * elapsed;
+            strikes = contact ? strikes + 1 : 0;
+            if ((double)window_collisions > guard->max_collision_rate * elapsed) {
+                result.status = GJ_RATE_COLLAPSE;
+                break;
             }
-            strikes = flag == GJ_OK ? 0 : strikes + 1;
-            if (flag != GJ_OK && strikes >= guard->patience) {
-                result.status = flag;
+            if (contact && strikes >= guard->patience) {
+                result.status = GJ_CONTACT_COLLAPSE;
                 break;
             }
             window_collisions = window_contacts = 0;
