@@ -72,28 +72,28 @@ class EventOptions:
     engine: "jax" (this module), "native" (:mod:`granjax.native`, an XLA FFI
         engine, when built), or "auto" (the fastest exact engine available).
     events_per_turn: events unrolled per ``while_loop`` turn (speed only).
-    Collapse guard, two signals, evaluated per realization at the end of each
-    window of ``guard_window`` collisions (the realization stops there):
-    - "rate collapse", at once: more than ``max_collision_rate`` collisions per
-      particle per unit time in the window. Collapse stalls the clock (r = 0.05,
-      N = 50: window after window of 1e5 collisions with no advance at all), so
-      the rate is unbounded; healthy clusters average ~30 (N = 20000) and their
-      bursts reach 1e6-1e7 (N = 1000, windows of 10^4), and stay below 1e8 and
-      1e9 (N = 20000, paper defaults, the bursts at t = 476.6 and 331.8 below).
-    - "contact collapse", after ``guard_patience`` consecutive windows that each
-      had more than ``max_contact_share`` contact predictions (a neighbour pair
-      predicted at gap <= 0, in contact to rounding) per collision and ran
-      faster than ``contact_rate_floor`` collisions per particle per unit time:
-      a backstop for a collapse whose clock creeps. In collapse every collision
-      sets off ~1.6; healthy runs average 0.01-0.05 (r0 0.5, sigma 3, delta
-      0.001, N = 1000-20000) but have finite bursts above 1 when clusters meet
-      at v_rel >> delta and r = r0 compresses them until r(v_rel) -> 1 stops it:
-      at N = 5000 (seed 0, t = 35.46; it ran at <= 3.3e6 per particle per unit
-      time, hence the floor), and at N = 20000 (seed 0) in one window at
-      t = 476.587 and, with elastic_tolerance 1e-3, in 10-19 consecutive
-      windows at t = 331.79 (realization 3), each finite.
-    ``inf`` switches a signal off.
-    guard_patience: consecutive contact-flagged windows that stop a realization.
+    Collapse guard, evaluated per realization at the end of each window of
+    ``guard_window`` collisions. A window is flagged
+    - "rate collapse" if it ran faster than ``max_collision_rate`` collisions
+      per particle per unit time, or
+    - "contact collapse" if it had more than ``max_contact_share`` contact
+      predictions (a neighbour pair predicted at gap <= 0, in contact to
+      rounding) per collision and ran faster than ``contact_rate_floor``.
+    The realization stops at the ``guard_patience``-th consecutive flagged
+    window, or at once at a window during which the clock did not move at all
+    (rate collapse). Collapse stalls the clock for good (r = 0.05, N = 50:
+    window after window with no advance, ~1.6 contact predictions per
+    collision; a stall can even end by rounding, seed 0 at t = 3.1327, hence
+    "at once"). Healthy clusters average 0.01-0.05 contact predictions per
+    collision and ~30 collisions per particle per unit time (r0 0.5, sigma 3,
+    delta 0.001, N = 20000), but have finite bursts when clusters meet at
+    v_rel >> delta and r = r0 compresses them until r(v_rel) -> 1 stops it:
+    N = 5000, seed 0, t = 35.46 (share 1-2 at <= 3.3e6 per particle per unit
+    time, hence the floor); N = 20000, seed 0: one contact-flagged window at
+    t = 476.587, one rate-flagged window (1e9-1e10) at t = 737.79, and with
+    elastic_tolerance 1e-3 10-19 consecutive contact-flagged windows at
+    t = 331.79 (realization 3). ``inf`` switches a signal off.
+    guard_patience: consecutive flagged windows that stop a realization.
     elastic_tolerance: None (the exact model) or eps > 0: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation.
     portable_math: evaluate r(v_rel) with exp and log written in elementary
@@ -468,10 +468,12 @@ def _kernel(x, v, stop, restitution, guard, *, length, events_per_turn, tolerant
         too_fast = window_collisions > max_rate * elapsed
         too_many_contacts = ((window_contacts > max_share * window_collisions)
                              & (window_collisions > rate_floor * elapsed))
-        strikes = jnp.where(full, jnp.where(too_many_contacts, strikes + 1, 0), strikes)
-        verdict = jnp.where(too_fast, RATE_COLLAPSE,
-                            jnp.where(too_many_contacts & (strikes >= patience), CONTACT_COLLAPSE, OK))
-        status = jnp.where(full & (status == OK), verdict, status)
+        flagged = too_many_contacts | too_fast
+        strikes = jnp.where(full, jnp.where(flagged, strikes + 1, 0), strikes)
+        stalled = too_fast & (elapsed == 0)
+        stop = full & (status == OK) & (stalled | (flagged & (strikes >= patience)))
+        verdict = jnp.where(too_many_contacts & ~stalled, CONTACT_COLLAPSE, RATE_COLLAPSE)
+        status = jnp.where(stop, verdict, status)
         core = particles, values, collisions, contacts, clock, status
         return (core, jnp.where(full, 0, window_collisions), jnp.where(full, 0, window_contacts),
                 jnp.where(full, clock, window_start), strikes)

@@ -5,11 +5,13 @@ measured table at large N and the discussion). Every case must end in one of two
 ways: a healthy run (finite state, ring order, momentum to rounding, energy not
 above its start, status OK), or an early stop by the collapse guard that names
 the realization, time and collision count. Never NaN, never a hang: each case
-is bounded by the guard's window (at most a few 1e5 collisions here).
+is bounded by the guard (a window after the clock stalls; its patience, 1e7
+collisions, for a run whose clock creeps).
 
 The paper could not run sigma = 1/5 or 1/4 ("particle overlap and inelastic
-collapse"); with the engines' local origins both run to t ~ 10-15 and then the
-guard stops them where clusters sit at rounding-level gaps and the clock stops.
+collapse"); with the engines' local origins both run through bursts of ~1e6
+collisions at rounding-level gaps, and the guard stops a realization where the
+clock stands still for a whole window.
 """
 
 from __future__ import annotations
@@ -83,29 +85,48 @@ def ends_healthy_or_named(start, t, model, opts):
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("sigma", [0.2, 0.25])
-def test_small_sigma_runs_healthily_then_the_guard_stops_it_by_name(engine, sigma):
+def test_small_sigma_bursts_pass_and_patience_one_stops_them_by_name(engine, sigma):
+    # measured (N = 200, seed 0): near t = 17 realization 0 has a burst that holds
+    # the contact signal for 6-8 consecutive windows of 1e5 collisions, then ends
     start = initial_state(seed=0, n=200, length=200.0, realizations=2)
     model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
-    early, error = ends_healthy_or_named(start, 10.0, model, options(engine))
-    assert error is None and np.all(np.asarray(early.collisions) > 1000)
-    # measured: the guard stops both realizations near t = 17 (N = 200, seed 0)
-    late, error = ends_healthy_or_named(start, 30.0, model, options(engine))
+    healthy, error = ends_healthy_or_named(start, 30.0, model, options(engine))
+    assert error is None and np.all(np.asarray(healthy.collisions) > 100_000)
+    impatient = options(engine, guard_patience=1)
+    late, error = ends_healthy_or_named(start, 30.0, model, impatient)
     assert error is not None and 10.0 < error.time < 30.0
-    assert error.collisions >= options(engine).guard_window  # stopped at the end of a window
+    assert error.collisions >= impatient.guard_window  # stopped at the end of a window
+
+
+@pytest.mark.parametrize("sigma", [0.2, 0.25])
+def test_small_sigma_clock_stall_is_stopped_at_once(sigma):
+    # N = 200, seed 0, realization 2: the clock stands still for a whole window of
+    # 1e5 collisions (sigma 1/5 at t = 39.13, 1/4 at t = 58.86; rounding, not
+    # dynamics, decides there), and the guard stops it at that window
+    start = initial_state(seed=0, n=200, length=200.0, realizations=4)
+    model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
+    result, error = ends_healthy_or_named(start, 60.0, model, NATIVE)
+    assert error is not None and error.realization == 2 and 30.0 < error.time < 60.0
+    assert "rate collapse" in str(error)
+    np.testing.assert_array_equal(result.status, [events.OK, events.OK, events.RATE_COLLAPSE, events.OK])
 
 
 @pytest.mark.parametrize("sigma", [0.2, 0.25])
 def test_small_sigma_burst_is_a_finite_contact_cascade(sigma):
-    # Realization 0 (seed 0, N = 200) stops at t ~ 17.1: an impact at
+    # Realization 0 (seed 0, N = 200) near t ~ 17.1: an impact at
     # v_rel ~ 0.5 >> delta on a ~27-particle cluster sets off ~1e6 collisions at
-    # gap <= 0, all at one instant (the clock does not move, so even the rate
-    # backstop alone stops it). It is finite: r -> 1 as v_rel -> 0 ends it, and
-    # with both signals off the run reaches t (measured 1.4e6 / 9.8e5 collisions).
+    # gap <= 0, nearly all at one instant (the rate backstop alone flags those
+    # windows). It is finite: r -> 1 as v_rel -> 0 ends it, within the default
+    # patience, and with both signals off the run reaches t (measured 1.4e6 /
+    # 9.8e5 collisions).
     start = initial_state(seed=0, n=200, length=200.0, realizations=2)
     model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
-    result, error = ends_healthy_or_named(start, 30.0, model, options("native", **NO_CONTACT_GUARD))
+    rate_only = options("native", **NO_CONTACT_GUARD)
+    result, error = ends_healthy_or_named(start, 30.0, model, dataclasses.replace(rate_only, guard_patience=1))
     assert error is not None and "rate collapse" in str(error)
     assert int(result.status[1]) == events.OK
+    result, error = ends_healthy_or_named(start, 30.0, model, rate_only)
+    assert error is None
     off = options("native", max_contact_share=math.inf, max_collision_rate=math.inf)
     result, error = ends_healthy_or_named(start, 30.0, model, off)
     assert error is None
@@ -134,10 +155,10 @@ def test_nearly_constant_r_collapses_and_is_stopped_early(engine, delta, sigma, 
     model = velocity_dependent(r0=0.5, delta=delta, sigma=sigma)
     result, error = ends_healthy_or_named(start, 30.0, model, options(engine))
     assert error is not None and error.time < before
-    # the clock stops: the rate signal ends it at the first window
+    # the clock stops: the guard ends it at the first window without clock advance
     np.testing.assert_array_equal(result.status, events.RATE_COLLAPSE)
     assert np.all(np.asarray(result.contact_predictions) > np.asarray(result.collisions))
-    assert np.all(np.asarray(result.collisions) <= 4 * options(engine).guard_window)
+    assert np.all(np.asarray(result.collisions) <= 10 * options(engine).guard_window)  # measured: 2-5
 
 
 # ------------------------------------------------------------- delta = 1e-4

@@ -47,11 +47,13 @@ typedef struct {
 } gj_restitution;
 
 /* Collapse guard (granjax.events.EventOptions): at the end of every window of
- * `window` collisions, stop with GJ_RATE_COLLAPSE if the window ran faster than
- * `max_collision_rate` collisions per particle per unit time, or with
- * GJ_CONTACT_COLLAPSE at the `patience`-th consecutive window that had more
- * than `max_contact_share` contacts per collision and also ran faster than
- * `contact_rate_floor`.
+ * `window` collisions, flag it if it ran faster than `max_collision_rate`
+ * collisions per particle per unit time (rate) or had more than
+ * `max_contact_share` contacts per collision and ran faster than
+ * `contact_rate_floor` (contact). Stop at the `patience`-th consecutive flagged
+ * window (GJ_CONTACT_COLLAPSE if it had the contact flag, else
+ * GJ_RATE_COLLAPSE), or at once with GJ_RATE_COLLAPSE if the clock did not move
+ * during the window.
  * window <= 0 switches the guard off; inf switches one signal off. */
 typedef struct {
     int64_t window;
@@ -248,13 +250,14 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
             const double elapsed = (double)n * (clock - window_start);
             const int contact = (double)window_contacts > guard->max_contact_share * (double)window_collisions &&
                                 (double)window_collisions > guard->contact_rate_floor * elapsed;
-            strikes = contact ? strikes + 1 : 0;
-            if ((double)window_collisions > guard->max_collision_rate * elapsed) {
+            const int fast = (double)window_collisions > guard->max_collision_rate * elapsed;
+            strikes = contact || fast ? strikes + 1 : 0;
+            if (fast && elapsed == 0.0) {
                 result.status = GJ_RATE_COLLAPSE;
                 break;
             }
-            if (contact && strikes >= guard->patience) {
-                result.status = GJ_CONTACT_COLLAPSE;
+            if ((contact || fast) && strikes >= guard->patience) {
+                result.status = contact ? GJ_CONTACT_COLLAPSE : GJ_RATE_COLLAPSE;
                 break;
             }
             window_collisions = window_contacts = 0;
