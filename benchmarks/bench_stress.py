@@ -50,7 +50,7 @@ CASES = {
     "n2e6_chunks": ("N = 2e6, t = 10 in 10 calls", dict(n=2000000, sigma=3.0, delta=1e-3, t=10.0, chunks=10)),
     "n2e5_s5": ("sigma 1/5, N = 2e5, t = 10", dict(n=200000, sigma=0.2, delta=1e-3, t=10.0)),
     "n2e6_s5": ("sigma 1/5, N = 2e6, t = 5", dict(n=2000000, sigma=0.2, delta=1e-3, t=5.0)),
-    "paper_long": ("paper defaults, t = 300, max_contact_share 2", dict(n=20000, sigma=3.0, delta=1e-3, t=300.0, guard="share2")),
+    "paper_long": ("paper defaults, t = 1000", dict(n=20000, sigma=3.0, delta=1e-3, t=1000.0)),
     "jax_s5": ("sigma 1/5, jax engine", dict(n=20000, sigma=0.2, delta=1e-3, t=5.0, engine="jax", compare=True)),
     "jax_paper": ("paper defaults, jax engine", dict(n=20000, sigma=3.0, delta=1e-3, t=5.0, engine="jax", compare=True)),
     "jax_n2e5": ("N = 2e5, jax engine, t = 2", dict(n=200000, sigma=3.0, delta=1e-3, t=2.0, engine="jax", compare=True)),
