@@ -33,20 +33,34 @@ def run(config: dict, output_dir) -> list:
     times = np.concatenate(frames)
     model = ex.granular_gas(config["r0"], config["delta"], config["sigma"])
     data = ex.ensemble(model, config, times, observables=("rho2",), save_state=True)
-    window = config["window"]
+    window, length = config["window"], config["length"]
     positions = data["position"].isel(realization=0).values  # (time, particle), box length 1
-    density = np.stack([np.bincount(np.floor(row).astype(int) % config["length"], minlength=config["length"])
-                        for row in positions])[:, :window]
+    counts = np.stack([np.bincount(np.floor(row).astype(int) % length, minlength=length) for row in positions])
     labels = ("(A) t << t_c", "(B) t_c < t < t_1", "(C) t >> t_1")
-    panels, first = [], 0
+    panels, rows, first_boxes, first = [], [], [], 0
     for label, frame in zip(labels, frames):
-        panels.append((f"{label}: t = {frame[0]:g}-{frame[-1]:g}", np.arange(window), frame,
-                       density[first:first + len(frame)]))
+        block = counts[first:first + len(frame)]
+        start = densest_window(block[0], window)
+        boxes = start + np.arange(window)
+        rows.append(block[:, boxes % length])
+        first_boxes.append(np.full(len(frame), start))
+        panels.append((f"{label}: t = {frame[0]:g}-{frame[-1]:g}, boxes {start}-{start + window - 1} (mod L)",
+                       boxes, frame, rows[-1]))
         first += len(frame)
     figure = plot.spacetime_figure(panels, note=ex.run_note(
         config, "L = 20000, delta = 0.004, t = 0-7, 600-607, 8000-8007 (window starts scale as 1/delta)"))
     figure.suptitle(f"xt: granular gas, r0 = {config['r0']:g}, delta = {config['delta']:g}, sigma = inf; "
-                    f"first {window} boxes", fontsize=9)
-    path = ex.write(data.assign(box_density=(("time", "box"), density)), output_dir, "xt.nc",
-                    window_starts=np.asarray(config["starts"]), window_boxes=window)
+                    f"the {window} boxes holding the most particles at each panel's first time", fontsize=9)
+    data = data.assign(box_density=(("time", "box"), np.concatenate(rows)),
+                       window_first_box=("time", np.concatenate(first_boxes)))
+    data["box_density"].attrs.update(long_name="particles per box in the panel's window", units="1")
+    data["window_first_box"].attrs.update(long_name="first box of the window shown (box index mod L)",
+                                          units="box")
+    path = ex.write(data, output_dir, "xt.nc", window_starts=np.asarray(config["starts"]), window_boxes=window)
     return [path, plot.save(figure, output_dir / "xt.png")]
+
+
+def densest_window(counts: np.ndarray, window: int) -> int:
+    """First box of the ``window`` consecutive boxes (circularly) holding the most particles."""
+    prefix = np.concatenate([[0], np.cumsum(np.concatenate([counts, counts[:window]]))])
+    return int(np.argmax(prefix[window:window + len(counts)] - prefix[:len(counts)]))

@@ -103,6 +103,21 @@ def test_tiny_run_writes_netcdf_and_png(tiny_gallery, name):
             assert open_dataset(path).data_vars
 
 
+def test_xt_panels_show_the_densest_window(tiny_gallery):
+    xt = ex.discover()["xt"].module
+    assert xt.densest_window(np.array([0, 1, 0, 0, 5, 2]), 2) == 4
+    assert xt.densest_window(np.array([3, 0, 0, 0, 0, 4]), 2) == 5  # across the wrap
+    data = open_dataset(tiny_gallery / "xt.nc")
+    first = data["window_first_box"].values
+    window, length = int(data.attrs["window_boxes"]), int(data.attrs["length"])
+    positions = np.floor(data["position"].isel(realization=0).values).astype(int) % length
+    for row in np.nonzero(np.r_[True, np.diff(data.time.values) > 1.5])[0]:  # each panel's first time
+        counts = np.bincount(positions[row], minlength=length)
+        shown = int(data["box_density"].values[row].sum())
+        assert shown == counts[(first[row] + np.arange(window)) % counts.size].sum()
+        assert shown == max(np.roll(counts, -s)[:window].sum() for s in range(counts.size))
+
+
 FITTED = {
     "S3deltas.nc": ("sticky_rho2_exponent", "sticky_rho2_exponent_stderr", "t1_times_delta", "collapse_quality"),
     "mntdel0.001.nc": ("rho2_exponent", "rho2_exponent_stderr", "t1"),
