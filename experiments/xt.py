@@ -50,7 +50,7 @@ def run(config: dict, output_dir) -> list:
     figure = plot.spacetime_figure(panels, note=ex.run_note(
         config, "L = 20000, delta = 0.004, t = 0-7, 600-607, 8000-8007 (window starts scale as 1/delta)"))
     figure.suptitle(f"xt: granular gas, r0 = {config['r0']:g}, delta = {config['delta']:g}, sigma = inf; "
-                    f"the {window} boxes holding the most particles at each panel's first time", fontsize=9)
+                    f"per panel the densest {window} boxes", fontsize=9)
     data = data.assign(box_density=(("time", "box"), np.concatenate(rows)),
                        window_first_box=("time", np.concatenate(first_boxes)))
     data["box_density"].attrs.update(long_name="particles per box in the panel's window", units="1")
