@@ -145,6 +145,18 @@ def test_collapse_is_reported_not_hung():
     assert np.all(np.isfinite(np.asarray(result.state.position)))
 
 
+def test_guard_patience_counts_windows_as_the_jax_engine():
+    # contact signal only (rate off, so no stall rule): r = 0.05 stops after 20 windows
+    state = granjax.initial_state(1, 50, 50.0, 1)
+    options = dict(max_collision_rate=INF, guard_window=10_000, guard_patience=20)
+    ours = native.run(state, 10.0, granjax.constant(0.05), events.EventOptions(**options))
+    theirs = events.run(state, 10.0, granjax.constant(0.05), events.EventOptions(engine="jax", **options))
+    np.testing.assert_array_equal(ours.status, events.CONTACT_COLLAPSE)
+    np.testing.assert_array_equal(ours.collisions, theirs.collisions)
+    np.testing.assert_array_equal(ours.time_reached, theirs.time_reached)
+    assert int(ours.collisions[0]) >= 20 * 10_000
+
+
 def test_elastic_tolerance():
     state = granjax.initial_state(6, 200, 200.0, 2)
     end, collisions = evolve(state, 10.0, paper(3.0), elastic_tolerance=1.0)
