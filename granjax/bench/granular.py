@@ -58,6 +58,7 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         warmup_distinct=None if warmup_t is None else min(realizations, WARMUP_DISTINCT),
         r0=float(r0), delta=float(delta), sigma="inf" if math.isinf(sigma) else float(sigma),
         elastic_tolerance=elastic_tolerance, seed=int(seed), guard_window=options.guard_window,
+        guard_patience=options.guard_patience,
         collisions=total, collisions_per_realization=float(collisions.mean()),
         wall_seconds=wall, cpu_seconds=cpu, compile_seconds=compile_seconds,
         events_per_second=total / wall if wall > 0 else math.inf,
