@@ -33,7 +33,7 @@ def run(config: dict, output_dir) -> list:
     cases = {"sticky": ex.sticky_gas()}
     for sigma in config["sigmas"]:
         cases[f"sigma = {sigma:g}"] = ex.granular_gas(config["r0"], config["delta"], sigma)
-    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",))
+    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
     times = stacked["time"].values
     t1 = ex.crossover_times(stacked)
     exponents = {"sticky": ex.fit_power_law(times, stacked["rho2"].sel(case="sticky").values, config["fit_from"],

@@ -31,7 +31,7 @@ def run(config: dict, output_dir) -> list:
     cases = {"sticky": ex.sticky_gas()}
     for r0 in config["r0s"]:
         cases[f"r0 = {r0:g}"] = ex.granular_gas(r0, config["delta"], config["sigma"])
-    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",))
+    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
     times = stacked["time"].values
     sticky = stacked["rho2"].sel(case="sticky").values
     t1 = ex.crossover_times(stacked)

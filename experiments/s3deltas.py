@@ -30,7 +30,7 @@ def run(config: dict, output_dir) -> list:
     cases = {"sticky": ex.sticky_gas()}
     for delta in config["deltas"]:
         cases[f"delta = {delta:g}"] = ex.granular_gas(config["r0"], delta, config["sigma"])
-    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",))
+    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
     times = stacked["time"].values
     sticky = stacked["rho2"].sel(case="sticky").values
     exponent, error, amplitude = ex.fit_power_law(times, sticky, config["fit_from"], times[-1])

@@ -143,17 +143,41 @@ def sticky_gas():
     return StickyGas()
 
 
-def ensemble(model, config: dict, times, observables="all", save_state: bool = False):
+PIECES = "pieces"
+"""Folder (inside an experiment's output folder) of the resumable simulation pieces."""
+
+
+def ensemble(model, config: dict, times, observables="all", save_state: bool = False, output_dir=None):
     """Simulate ``config["realizations"]`` realizations (seed ``config["seed"]``)
     with N = L = ``config["length"]`` (density 1, box length 1, as in the paper)
-    and return the raw dataset."""
-    from .simulate import simulate
+    and return the raw dataset.
+
+    With ``output_dir`` the run is a piece: it is checkpointed after every output
+    time in ``output_dir/pieces/<key>.checkpoint`` (a killed experiment resumes
+    there when run again) and its raw dataset is kept as ``pieces/<key>.nc``,
+    reused by every experiment that asks for the same run (same model, N, seed,
+    realizations, times, observables), e.g. the sigma 3, delta 0.001 case that
+    S3deltas and mntdel0.001 share."""
+    from .dataset import open_dataset
+    from .simulate import SaveAt, simulate
     from .state import initial_state
 
     length = int(config["length"])
     state = initial_state(config["seed"], length, float(length), int(config["realizations"]))
-    return simulate(model, state, np.asarray(times, dtype=np.float64), observables=observables,
-                    save_state=save_state)
+    saveat = SaveAt(np.asarray(times, dtype=np.float64), observables, state=save_state)
+    if output_dir is None:
+        return simulate(model, state, saveat)
+    key = json.dumps(dict(model=model.describe(), n=length, seed=int(config["seed"]),
+                          realizations=int(config["realizations"]), times=list(saveat.times),
+                          observables=list(saveat.observables), save_state=saveat.state), sort_keys=True)
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    directory = Path(output_dir) / PIECES
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{digest}.nc"
+    if path.exists():
+        return open_dataset(path)
+    return simulate(model, state, saveat, checkpoint=directory / f"{digest}.checkpoint", resume=True,
+                    output=path, attrs=dict(command=f"granjax run ({config['mode']}) piece {key}"))
 
 
 def cached_ensemble(output_dir: Path, label: str, model, config: dict, times, observables="all"):
@@ -171,7 +195,7 @@ def cached_ensemble(output_dir: Path, label: str, model, config: dict, times, ob
         cached = open_dataset(path)
         if cached.attrs.get("experiment_cache_key") == digest:
             return cached
-    mean = ensemble_mean(ensemble(model, config, times, observables))
+    mean = ensemble_mean(ensemble(model, config, times, observables, output_dir=output_dir))
     mean.attrs["experiment_cache_key"] = digest
     write_netcdf(mean, path, overwrite=True)
     return mean
@@ -244,18 +268,19 @@ def comparison_ensembles(config: dict, output_dir: Path, observables="all"):
     return (sticky, sticky_config), (granular, granular_config)
 
 
-def run_cases(cases: dict, config: dict, times, observables="all"):
+def run_cases(cases: dict, config: dict, times, observables="all", output_dir=None):
     """Ensemble means of several models on the same initial conditions and
     times, stacked along a ``case`` dimension (coordinates ``case`` and the
     models' parameters, NaN where a model has none). ``rho2_per_realization``
-    keeps <rho^2> of every realization (for t_1 with an error bar)."""
+    keeps <rho^2> of every realization (for t_1 with an error bar). With
+    ``output_dir`` each case is a resumable, shared piece (:func:`ensemble`)."""
     import xarray as xr
 
     from .ensemble import ensemble_mean
 
     means = []
     for model in cases.values():
-        raw = ensemble(model, config, times, observables)
+        raw = ensemble(model, config, times, observables, output_dir=output_dir)
         means.append(ensemble_mean(raw).assign(rho2_per_realization=raw["rho2"]))
     stacked = xr.concat(means, dim=xr.Variable("case", list(cases)), combine_attrs="drop_conflicts")
     for key in ("r0", "delta", "sigma"):
