@@ -23,3 +23,9 @@ gallery: $(STAMP)
 
 clean-venv:
 	rm -rf $(VENV)
+
+# The README's gallery: the quick figures, then small copies of their PNGs in docs/figures (committed).
+.PHONY: figures
+figures: $(STAMP)
+	$(VENV)/bin/granjax run all --quick --output results/gallery
+	$(PY) -m granjax._docs thumbnails results/gallery docs/figures
