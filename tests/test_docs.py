@@ -1,0 +1,161 @@
+"""The README and docs/ stay short, linked and in step with the code."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+from urllib.parse import unquote
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+README_MAX_LINES = 200
+
+# [text](target), ![alt](target) (an optional "title" after the target is dropped),
+# and the src/href of inline HTML.
+_MARKDOWN_LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+_HTML_LINK = re.compile(r"""\b(?:src|href)\s*=\s*["']([^"']+)["']""")
+_FENCE = re.compile(r"^(```|~~~).*?^\1", re.S | re.M)
+_INLINE_CODE = re.compile(r"`[^`\n]*`")
+
+
+def _prose(text: str) -> str:
+    """The page without code blocks and inline code, where brackets are not links."""
+    return _INLINE_CODE.sub("", _FENCE.sub("", text))
+
+
+def _links(page: Path) -> list[str]:
+    text = _prose(page.read_text(encoding="utf-8"))
+    return _MARKDOWN_LINK.findall(text) + _HTML_LINK.findall(text)
+
+
+def _anchors(page: Path) -> set[str]:
+    """GitHub's anchors of the headings of a markdown page."""
+    anchors, seen = set(), {}
+    for line in _FENCE.sub("", page.read_text(encoding="utf-8")).splitlines():
+        match = re.match(r"#{1,6}\s+(.*?)\s*#*\s*$", line)
+        if not match:
+            continue
+        slug = re.sub(r"[^\w\- ]", "", match.group(1).replace("`", "").strip().lower()).replace(" ", "-")
+        count = seen.get(slug, 0)
+        seen[slug] = count + 1
+        anchors.add(slug if count == 0 else f"{slug}-{count}")
+    return anchors
+
+
+def _ignored_by_git(path: Path) -> bool:
+    """True when git ignores ``path`` (e.g. results/), so it cannot be in the repository."""
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        return False
+    result = subprocess.run(["git", "-C", str(ROOT), "check-ignore", "-q", str(path)],
+                            capture_output=True)
+    return result.returncode == 0
+
+
+def _local_targets():
+    for page in PAGES:
+        for target in _links(page):
+            if re.match(r"^[a-z][a-z0-9+.-]*:", target, re.I) or target.startswith("//"):
+                continue  # http:, https:, mailto:, ...
+            yield page, target
+
+
+def test_there_are_pages_with_links():
+    assert (ROOT / "README.md").exists()
+    assert len(PAGES) > 1
+    assert any(True for _ in _local_targets())
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda page: page.relative_to(ROOT).as_posix())
+def test_every_relative_link_and_image_resolves_to_a_file_in_the_repository(page):
+    broken = []
+    for target in (t for p, t in _local_targets() if p == page):
+        path_part, _, anchor = target.partition("#")
+        path = (page.parent / unquote(path_part)).resolve() if path_part else page
+        if ROOT not in path.parents and path != ROOT:
+            broken.append(f"{target}: outside the repository")
+        elif not path.exists():
+            broken.append(f"{target}: no such file")
+        elif _ignored_by_git(path):
+            broken.append(f"{target}: ignored by git, so not in the repository")
+        elif anchor and path.suffix == ".md" and anchor not in _anchors(path):
+            broken.append(f"{target}: no heading with anchor #{anchor}")
+    assert not broken, f"{page.relative_to(ROOT)}: " + "; ".join(broken)
+
+
+def test_readme_is_short():
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= README_MAX_LINES, f"README.md has {len(lines)} lines, at most {README_MAX_LINES}"
+
+
+def test_observables_page_is_generated_from_the_code():
+    from granjax._docs import observables_page
+
+    page = ROOT / "docs" / "observables.md"
+    assert page.exists(), "docs/observables.md is missing: run `python -m granjax._docs`"
+    assert page.read_text(encoding="utf-8") == observables_page(), (
+        "docs/observables.md is stale: run `python -m granjax._docs` and commit the result")
+
+
+def test_observables_page_lists_every_observable():
+    from granjax import observables
+    from granjax._docs import observables_page
+
+    text = observables_page()
+    for name in observables.ALL:
+        assert f"| `{name}` |" in text
+
+
+def _cli_flags() -> dict[str, set[str]]:
+    """{"evolve": {"--model", ...}, "bench granular": {...}, ...} from the granjax parser."""
+    import argparse
+
+    from granjax.cli import build_parser
+
+    flags: dict[str, set[str]] = {}
+
+    def walk(parser, command):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    walk(sub, f"{command} {name}".strip())
+            elif command:
+                flags.setdefault(command, set()).update(
+                    option for option in action.option_strings if option.startswith("--") and option != "--help")
+
+    walk(build_parser(), "")
+    return {command: options for command, options in flags.items() if not any(
+        other.startswith(command + " ") for other in flags)}
+
+
+def _readme_cheat_sheet() -> dict[str, set[str]]:
+    """The synopsis block under "## Command line": {command: flags it shows}."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Command line", 1)[1]
+    block = re.search(r"^```text\n(.*?)^```", section, re.S | re.M).group(1)
+    sheet: dict[str, set[str]] = {}
+    command = None
+    for line in block.splitlines():
+        if line.startswith("granjax "):
+            words = []
+            for word in line.split()[1:]:
+                if word.startswith(("-", "[", "{")) or word.isupper() or "." in word:
+                    break
+                words.append(word)
+            command = " ".join(words)
+            sheet.setdefault(command, set())
+        if command is not None:
+            sheet[command].update(re.findall(r"--[a-z][a-z0-9-]*", line))
+    return sheet
+
+
+def test_readme_cheat_sheet_shows_every_command_with_exactly_its_flags():
+    cli, sheet = _cli_flags(), _readme_cheat_sheet()
+    assert set(sheet) == set(cli), f"README commands {sorted(sheet)} != CLI commands {sorted(cli)}"
+    for command, options in cli.items():
+        assert sheet[command] == options, (
+            f"granjax {command}: missing in README {sorted(options - sheet[command])}, "
+            f"not in the CLI {sorted(sheet[command] - options)}")
