@@ -28,7 +28,7 @@ os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.
 ROOT = Path(__file__).resolve().parent
 SOURCE = ROOT / "c" / "granular_heap.c"
 BINARY = ROOT / "build" / "granular_heap"
-CORE = ROOT.parent / "granjax" / "native" / "granular_core.h"
+CORE = ROOT.parent / "granjax" / "granular" / "native" / "granular_core.h"
 # Timed interval per R: about 1e7 collisions per realization-set at t ~ 100.
 INTERVALS = {1: 10.0, 2: 5.0, 16: 2.0, 64: 1.0, 256: 0.5}
 

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import experiments as ex
-from granjax import plot, theory
+from granjax import analysis, plot, study, theory
 
 NAME = "crho"
 ORDER = 8
-TINY, QUICK, FULL = ex.COMPARISON["tiny"], ex.COMPARISON["quick"], ex.COMPARISON["full"]
-expected_cost = ex.COMPARISON_COST
+TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.COMPARISON["full"]
+expected_cost = study.COMPARISON_COST
 MAX_SCALED = 3.0  # the collapse is drawn for x / L <= 3
 CUSP_WINDOW = (0.1, 2.0)  # x / L, all output times pooled
 
@@ -21,11 +20,11 @@ def collapse(x, c, t, length):
 
 def run(config: dict, output_dir) -> list:
     written = []
-    for gas, (mean, gas_config) in zip(("sticky", "granular"), ex.comparison_ensembles(config, output_dir)):
+    for gas, (mean, gas_config) in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir)):
         length = mean["coarsening_length"].values
-        curves, collapsed = ex.time_curves(mean, "C_rhorho", "x", collapse, maximum=MAX_SCALED * length,
+        curves, collapsed = study.time_curves(mean, "C_rhorho", "x", collapse, maximum=MAX_SCALED * length,
                                            log_binned=True)
-        theta = ex.cusp_exponent(np.concatenate([c.x for c in collapsed]), np.concatenate([c.y for c in collapsed]),
+        theta = analysis.cusp_exponent(np.concatenate([c.x for c in collapsed]), np.concatenate([c.y for c in collapsed]),
                                  *CUSP_WINDOW)
         collapsed.append(plot.Curve(np.array([0, MAX_SCALED]), np.array([1, 1]), r"$\langle\rho\rangle^2 = 1$",
                                     style=plot.GUIDE_STYLE))
@@ -34,12 +33,12 @@ def run(config: dict, output_dir) -> list:
             curves, collapsed, xlabel="x (boxes)", ylabel=r"$C_{\rho\rho}(x,t)$, x >= 1",
             inset_xlabel=r"$x/\mathcal{L}(t)$", inset_ylabel=r"$C_{\rho\rho}$", scale=("log", "linear"),
             inset_scale=("linear", "linear"), inset_position="upper right", legend_position="lower right",
-            title=f"crho ({label}): {ex.describe_gas(gas_config)}\n"
+            title=f"crho ({label}): {study.describe_gas(gas_config)}\n"
                   f"f3(z) = a + b z^theta on {CUSP_WINDOW[0]:g} <= z <= {CUSP_WINDOW[1]:g}: theta = "
-                  f"{ex.format_fit(theta)} (Porod, linear: 1)",
-            note=ex.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
+                  f"{analysis.format_fit(theta)} (Porod, linear: 1)",
+            note=study.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
-        written.append(ex.write(mean[["C_rhorho", "C_rhorho_stderr", "coarsening_length"]], output_dir,
+        written.append(study.write(mean[["C_rhorho", "C_rhorho_stderr", "coarsening_length"]], output_dir,
                                 f"crho_{gas}.nc", cusp_theta=theta, expected_theta=1.0,
                                 cusp_fit="C = a + b (x/L)^theta on 0.1 <= x/L <= 2, log-binned, times pooled",
                                 coarsening_length_definition="M / number of occupied runs"))

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import experiments as ex
-from granjax import plot, theory
+from granjax import analysis, plot, study, theory
 
 NAME = "cvb"
 ORDER = 10
-TINY, QUICK, FULL = ex.COMPARISON["tiny"], ex.COMPARISON["quick"], ex.COMPARISON["full"]
-expected_cost = ex.COMPARISON_COST
+TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.COMPARISON["full"]
+expected_cost = study.COMPARISON_COST
 MAX_SCALED = 3.0
 FIT_WINDOW = (0.1, 1.5)  # in x / L, at the last time
 
@@ -21,13 +20,13 @@ def collapse(x, c_vv, t, length):
 
 def run(config: dict, output_dir) -> list:
     written = []
-    for gas, (mean, gas_config) in zip(("sticky", "granular"), ex.comparison_ensembles(config, output_dir)):
+    for gas, (mean, gas_config) in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir)):
         times = mean["time"].values
         length = mean["coarsening_length"].values
-        curves, collapsed = ex.time_curves(mean, "C_vv", "x", collapse, minimum=1.0,
+        curves, collapsed = study.time_curves(mean, "C_vv", "x", collapse, minimum=1.0,
                                            maximum=MAX_SCALED * length, log_binned=True)
-        a, a_error, b, b_error = ex.fit_exponential(collapsed[-1].x, collapsed[-1].y, *FIT_WINDOW)
-        fitted = f"fit (t = {times[-1]:g}): ({ex.format_fit(a, a_error)}) exp(-({ex.format_fit(b, b_error)}) x/L)"
+        a, a_error, b, b_error = analysis.fit_exponential(collapsed[-1].x, collapsed[-1].y, *FIT_WINDOW)
+        fitted = f"fit (t = {times[-1]:g}): ({analysis.format_fit(a, a_error)}) exp(-({analysis.format_fit(b, b_error)}) x/L)"
         collapsed.append(plot.function_guide([0, MAX_SCALED], lambda z: a * np.exp(-b * z), fitted))
         if gas == "granular":
             collapsed.append(plot.function_guide([0, MAX_SCALED], theory.granular_velocity_correlation, "paper: 3.0 exp(-1.25 x/L)",
@@ -36,10 +35,10 @@ def run(config: dict, output_dir) -> list:
         figure = plot.scaling_figure(
             curves, collapsed, xlabel="x (boxes)", ylabel=r"$C_{vv}(x,t)$, x >= 1 (x = 0: the box variance)", inset_xlabel=r"$x/\mathcal{L}$",
             inset_ylabel=r"$t^2 C_{vv}$", scale=("linear", "linear"), inset_scale=("linear", "linear"), legend_position="center",
-            title=f"cvb ({label}): {ex.describe_gas(gas_config)}",
-            note=ex.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
+            title=f"cvb ({label}): {study.describe_gas(gas_config)}",
+            note=study.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
-        written.append(ex.write(mean[["C_vv", "C_vv_stderr", "coarsening_length"]], output_dir, f"cvb_{gas}.nc",
+        written.append(study.write(mean[["C_vv", "C_vv_stderr", "coarsening_length"]], output_dir, f"cvb_{gas}.nc",
                                 f4_amplitude=a, f4_amplitude_stderr=a_error, f4_rate=b, f4_rate_stderr=b_error,
                                 fit_window="0.1 <= x / L <= 1.5 at the last time, log-binned in x",
                                 paper_granular_fit="3.0 exp(-1.25 x / L)"))

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from granjax import experiments as ex
-from granjax import plot, theory
+from granjax import analysis, plot, study, theory
 
 NAME = "epgp"
 ORDER = 6
-TINY, QUICK, FULL = ex.COMPARISON["tiny"], ex.COMPARISON["quick"], ex.COMPARISON["full"]
-expected_cost = ex.COMPARISON_COST
+TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.COMPARISON["full"]
+expected_cost = study.COMPARISON_COST
 
 
 def collapse(x, e, t, length):
@@ -17,20 +16,20 @@ def collapse(x, e, t, length):
 
 def run(config: dict, output_dir) -> list:
     written = []
-    for gas, (mean, gas_config) in zip(("sticky", "granular"), ex.comparison_ensembles(config, output_dir)):
+    for gas, (mean, gas_config) in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir)):
         times = mean["time"].values
-        curves, collapsed = ex.time_curves(mean, "E", "run_length", collapse, log_binned=True)
+        curves, collapsed = study.time_curves(mean, "E", "run_length", collapse, log_binned=True)
         # the scale of E: its mean length should grow as t^(2/3)
-        exponent, error, _ = ex.fit_power_law(times, mean["coarsening_length_empty"].values, 0.0, float("inf"))
+        exponent, error, _ = analysis.fit_power_law(times, mean["coarsening_length_empty"].values, 0.0, float("inf"))
         label = "0epgp" if gas == "sticky" else "epgp"
         figure = plot.scaling_figure(
             curves, collapsed, xlabel="x (boxes)", ylabel=r"$E(x,t)$", inset_xlabel=r"$x/t^{2/3}$",
             inset_ylabel=r"$t^{2/3}E(x,t)$", inset_position="lower left",
-            title=f"epgp ({label}): {ex.describe_gas(gas_config)}\n"
-                  f"mean empty length ~ t^{ex.format_fit(exponent, error)} (expected 2/3)",
-            note=ex.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
+            title=f"epgp ({label}): {study.describe_gas(gas_config)}\n"
+                  f"mean empty length ~ t^{analysis.format_fit(exponent, error)} (expected 2/3)",
+            note=study.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
-        written.append(ex.write(mean[["E", "E_stderr", "E_runs", "coarsening_length_empty"]], output_dir,
+        written.append(study.write(mean[["E", "E_stderr", "E_runs", "coarsening_length_empty"]], output_dir,
                                 f"epgp_{gas}.nc", empty_length_exponent=exponent,
                                 empty_length_exponent_stderr=error, expected_exponent=2 / 3))
         written.append(plot.save(figure, output_dir / f"epgp_{gas}.png"))

@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import experiments as ex
-from granjax import plot, theory
+from granjax import plot, study, theory
 
 NAME = "iia"
 ORDER = 11
-TINY, QUICK, FULL = ex.COMPARISON["tiny"], ex.COMPARISON["quick"], ex.COMPARISON["full"]
-expected_cost = ex.COMPARISON_COST
+TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.COMPARISON["full"]
+expected_cost = study.COMPARISON_COST
 SCALED_S = np.geomspace(0.1, 100.0, 40)  # s L
 
 
 def run(config: dict, output_dir) -> list:
     written = []
-    for gas, (mean, gas_config) in zip(("sticky", "granular"), ex.comparison_ensembles(config, output_dir)):
+    for gas, (mean, gas_config) in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir)):
         times = mean["time"].values
         curves, ratios, predicted_all, measured_all = [], [], [], []
         for index, t in enumerate(times):
@@ -38,14 +37,14 @@ def run(config: dict, output_dir) -> list:
             curves, ratios, xlabel=r"$s\mathcal{L}$", ylabel=r"$\tilde C(s)/\mathcal{L}$ (points: measured, lines: IIA)",
             inset_xlabel=r"$s\mathcal{L}$", inset_ylabel="IIA / measured", inset_scale=("log", "linear"),
             inset_position="upper right", legend_position="lower left",
-            title=f"iia: {ex.describe_gas(gas_config)}\nmean |log(IIA / measured)| = {deviation:.3f}",
-            note=ex.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
+            title=f"iia: {study.describe_gas(gas_config)}\nmean |log(IIA / measured)| = {deviation:.3f}",
+            note=study.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
         result = mean[["coarsening_length"]].assign(
             scaled_s=("scaled_s", SCALED_S),
             laplace_measured=(("time", "scaled_s"), np.array(measured_all)),
             laplace_iia=(("time", "scaled_s"), np.array(predicted_all)))
-        written.append(ex.write(result, output_dir, f"iia_{gas}.nc", mean_abs_log_deviation=deviation,
+        written.append(study.write(result, output_dir, f"iia_{gas}.nc", mean_abs_log_deviation=deviation,
                                 definition="C(x) = C_nn(x) / C_nn(0); s = scaled_s / coarsening_length"))
         written.append(plot.save(figure, output_dir / f"iia_{gas}.png"))
     return written

@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 
-from granjax import experiments as ex
-from granjax import plot
+from granjax import analysis, plot, study
 
 NAME = "mntdel0.001"
 ORDER = 3
@@ -19,7 +18,7 @@ TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 7)), del
 # Quick: delta 0.01 instead of the paper's 0.001 (t_1 ~ 1-7 / delta within t <= 2000).
 QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 2000, 18)), delta=0.01,
              sigmas=(3.0, 4.0, 5.0, 10.0, math.inf), r0=0.5, seed=0, fit_from=10.0, granular_fit_from=30.0)
-FULL = dict(length=ex.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(1, 1e4, 25)), delta=0.001,
+FULL = dict(length=study.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(1, 1e4, 25)), delta=0.001,
             sigmas=(3.0, 4.0, 5.0, 10.0, math.inf), r0=0.5, seed=0, fit_from=10.0, granular_fit_from=30.0)
 
 expected_cost = (
@@ -30,35 +29,35 @@ expected_cost = (
 
 
 def run(config: dict, output_dir) -> list:
-    cases = {"sticky": ex.sticky_gas()}
+    cases = {"sticky": study.sticky_gas()}
     for sigma in config["sigmas"]:
-        cases[f"sigma = {sigma:g}"] = ex.granular_gas(config["r0"], config["delta"], sigma)
-    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
+        cases[f"sigma = {sigma:g}"] = study.granular_gas(config["r0"], config["delta"], sigma)
+    stacked = study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
     times = stacked["time"].values
-    t1 = ex.crossover_times(stacked)
-    exponents = {"sticky": ex.fit_power_law(times, stacked["rho2"].sel(case="sticky").values, config["fit_from"],
+    t1 = analysis.crossover_times(stacked)
+    exponents = {"sticky": analysis.fit_power_law(times, stacked["rho2"].sel(case="sticky").values, config["fit_from"],
                                             times[-1])}
     for case, crossing in t1.items():
         end = crossing.mean if np.isfinite(crossing.mean) else times[-1]
-        exponents[case] = ex.fit_power_law(times, stacked["rho2"].sel(case=case).values,
+        exponents[case] = analysis.fit_power_law(times, stacked["rho2"].sel(case=case).values,
                                            config["granular_fit_from"], end)
-    suffix = {case: f" (slope {ex.format_fit(*exponents[case][:2])}" + (
-        f", t_1 = {ex.format_fit(t1[case].mean, t1[case].stderr)})" if case in t1 else ")") for case in exponents}
-    curves = ex.rho2_curves(stacked, suffix)
+    suffix = {case: f" (slope {analysis.format_fit(*exponents[case][:2])}" + (
+        f", t_1 = {analysis.format_fit(t1[case].mean, t1[case].stderr)})" if case in t1 else ")") for case in exponents}
+    curves = study.rho2_curves(stacked, suffix)
     sticky_exponent, _, sticky_amplitude = exponents["sticky"]
-    curves.append(ex.rho2_guide(times, config["fit_from"], sticky_amplitude, sticky_exponent))
+    curves.append(study.rho2_guide(times, config["fit_from"], sticky_amplitude, sticky_exponent))
     figure = plot.scaling_figure(
         curves, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", legend_position="lower right",
         title=f"mntdel0.001: granular gas, delta = {config['delta']:g}, r0 = {config['r0']:g}; sticky dotted",
-        note=ex.run_note(config, "L = 20000, delta = 0.001 (quick: larger delta, so t_1 is reached)"),
+        note=study.run_note(config, "L = 20000, delta = 0.001 (quick: larger delta, so t_1 is reached)"),
     )
     cases = list(exponents)
-    data = ex.write(stacked, output_dir, "mntdel0.001.nc", fit_cases=", ".join(cases),
+    data = study.write(stacked, output_dir, "mntdel0.001.nc", fit_cases=", ".join(cases),
                     rho2_exponent=np.array([exponents[c][0] for c in cases]),
                     rho2_exponent_stderr=np.array([exponents[c][1] for c in cases]),
                     fit_window=f"granular: {config['granular_fit_from']:g} <= t <= t_1; "
                                f"sticky: t >= {config['fit_from']:g}",
-                    crossover_threshold=ex.CROSSOVER_THRESHOLD,
+                    crossover_threshold=analysis.CROSSOVER_THRESHOLD,
                     t1=np.array([t1[c].mean for c in t1]), t1_stderr=np.array([t1[c].stderr for c in t1]),
                     t1_cases=", ".join(t1))
     return [data, plot.save(figure, output_dir / "mntdel0.001.png")]

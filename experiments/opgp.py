@@ -4,26 +4,25 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import experiments as ex
-from granjax import plot
+from granjax import analysis, plot, study
 
 NAME = "opgp"
 ORDER = 7
-TINY, QUICK, FULL = ex.COMPARISON["tiny"], ex.COMPARISON["quick"], ex.COMPARISON["full"]
-expected_cost = ex.COMPARISON_COST
+TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.COMPARISON["full"]
+expected_cost = study.COMPARISON_COST
 
 
 def run(config: dict, output_dir) -> list:
-    (sticky, sticky_config), (granular, granular_config) = ex.comparison_ensembles(config, output_dir)
+    (sticky, sticky_config), (granular, granular_config) = study.comparison_ensembles(config, output_dir)
     panels, written = {}, []
     for gas, mean in (("sticky", sticky), ("granular", granular)):
-        curves, _ = ex.time_curves(mean, "O", "run_length", maximum=12)
+        curves, _ = study.time_curves(mean, "O", "run_length", maximum=12)
         widths = []
         for curve in curves:
-            _, _, rate, rate_error = ex.fit_exponential(curve.x, curve.y, 1.0, 12.0)
+            _, _, rate, rate_error = analysis.fit_exponential(curve.x, curve.y, 1.0, 12.0)
             widths.append((1 / rate, rate_error / rate**2))
-        panels[gas] = [plot.Curve(c.x, c.y, f"{c.label}: width {ex.format_fit(*w)}") for c, w in zip(curves, widths)]
-        written.append(ex.write(mean[["O", "O_stderr", "O_runs"]], output_dir, f"opgp_{gas}.nc",
+        panels[gas] = [plot.Curve(c.x, c.y, f"{c.label}: width {analysis.format_fit(*w)}") for c, w in zip(curves, widths)]
+        written.append(study.write(mean[["O", "O_stderr", "O_runs"]], output_dir, f"opgp_{gas}.nc",
                                 exponential_width=np.array([w[0] for w in widths]),
                                 exponential_width_stderr=np.array([w[1] for w in widths]),
                                 fit="O(x) = a exp(-x / width) on 1 <= x <= 12"))
@@ -31,7 +30,7 @@ def run(config: dict, output_dir) -> list:
         panels["sticky"], panels["granular"], xlabel="x (boxes)", ylabel="O(x,t) (sticky)",
         inset_xlabel="x", inset_ylabel="O(x,t) (granular)", scale=("linear", "log"), inset_scale=("linear", "log"),
         legend_position="lower left",
-        title=f"opgp (0opgp): sticky gas; inset {ex.describe_gas(granular_config)}",
-        note=ex.run_note(sticky_config) + " | granular: " + ex.run_note(granular_config, "delta 0.001, t = 200-1600"),
+        title=f"opgp (0opgp): sticky gas; inset {study.describe_gas(granular_config)}",
+        note=study.run_note(sticky_config) + " | granular: " + study.run_note(granular_config, "delta 0.001, t = 200-1600"),
     )
     return written + [plot.save(figure, output_dir / "opgp.png")]

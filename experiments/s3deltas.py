@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import experiments as ex
-from granjax import plot, theory
+from granjax import analysis, plot, study, theory
 
 NAME = "S3deltas"
 ORDER = 2
@@ -16,7 +15,7 @@ TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 7)), del
 # Quick: 10x larger delta than the paper, so that t_1 ~ 3-7 / delta falls inside t <= 2000.
 QUICK = dict(length=3000, realizations=4, times=tuple(np.geomspace(1, 2000, 18)), deltas=(0.01, 0.02, 0.04),
              sigma=3.0, r0=0.5, seed=0, fit_from=10.0)
-FULL = dict(length=ex.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(1, 1e4, 25)),
+FULL = dict(length=study.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(1, 1e4, 25)),
             deltas=(0.001, 0.002, 0.004), sigma=3.0, r0=0.5, seed=0, fit_from=10.0)
 
 expected_cost = (
@@ -27,36 +26,36 @@ expected_cost = (
 
 
 def run(config: dict, output_dir) -> list:
-    cases = {"sticky": ex.sticky_gas()}
+    cases = {"sticky": study.sticky_gas()}
     for delta in config["deltas"]:
-        cases[f"delta = {delta:g}"] = ex.granular_gas(config["r0"], delta, config["sigma"])
-    stacked = ex.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
+        cases[f"delta = {delta:g}"] = study.granular_gas(config["r0"], delta, config["sigma"])
+    stacked = study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
     times = stacked["time"].values
     sticky = stacked["rho2"].sel(case="sticky").values
-    exponent, error, amplitude = ex.fit_power_law(times, sticky, config["fit_from"], times[-1])
+    exponent, error, amplitude = analysis.fit_power_law(times, sticky, config["fit_from"], times[-1])
     granular = [case for case in stacked["case"].values if case != "sticky"]
     deltas = {case: float(stacked["delta"].sel(case=case)) for case in granular}
-    t1 = ex.crossover_times(stacked)
+    t1 = analysis.crossover_times(stacked)
     t1_delta = {case: (t1[case].mean * deltas[case], t1[case].stderr * deltas[case]) for case in granular}
     collapsed = {case: theory.rho2_delta_collapse(times, stacked["rho2"].sel(case=case).values, deltas[case])
                  for case in granular}
     quality = theory.collapse_quality(list(collapsed.values())) if len(granular) > 1 else float("nan")
 
-    suffix = {"sticky": f" (fitted slope {ex.format_fit(exponent, error)})"}
-    suffix.update({case: f", t_1 delta = {ex.format_fit(*t1_delta[case])}" for case in granular})
-    curves = ex.rho2_curves(stacked, suffix)
-    curves.append(ex.rho2_guide(times, config["fit_from"], amplitude, exponent))
+    suffix = {"sticky": f" (fitted slope {analysis.format_fit(exponent, error)})"}
+    suffix.update({case: f", t_1 delta = {analysis.format_fit(*t1_delta[case])}" for case in granular})
+    curves = study.rho2_curves(stacked, suffix)
+    curves.append(study.rho2_guide(times, config["fit_from"], amplitude, exponent))
     inset = [plot.Curve(*collapsed[case], style=dict(color=f"C{index + 1}")) for index, case in enumerate(granular)]
     figure = plot.scaling_figure(
         curves, inset, xlabel="t", ylabel=r"$\langle\rho^2\rangle$", inset_xlabel=r"$t\,\delta$",
         inset_ylabel=r"$\delta^{2/3}\langle\rho^2\rangle$", inset_position="upper left", legend_position="lower right",
         title=f"S3deltas: granular gas, sigma = {config['sigma']:g}, r0 = {config['r0']:g}; sticky dotted\n"
               f"collapse quality (mean squared log deviation) {quality:.3f}",
-        note=ex.run_note(config, "L = 20000, delta = 0.001-0.004 (quick: larger delta, so t_1 ~ 1/delta is reached)"),
+        note=study.run_note(config, "L = 20000, delta = 0.001-0.004 (quick: larger delta, so t_1 ~ 1/delta is reached)"),
     )
-    data = ex.write(stacked, output_dir, "S3deltas.nc", sticky_rho2_exponent=exponent,
+    data = study.write(stacked, output_dir, "S3deltas.nc", sticky_rho2_exponent=exponent,
                     sticky_rho2_exponent_stderr=error, expected_rho2_exponent=theory.STICKY_RHO2_EXPONENT,
-                    crossover_threshold=ex.CROSSOVER_THRESHOLD, t1_cases=", ".join(granular),
+                    crossover_threshold=analysis.CROSSOVER_THRESHOLD, t1_cases=", ".join(granular),
                     t1=np.array([t1[case].mean for case in granular]),
                     t1_stderr=np.array([t1[case].stderr for case in granular]),
                     t1_times_delta=np.array([t1_delta[case][0] for case in granular]),

@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 
-from granjax import experiments as ex
-from granjax import plot
+from granjax import plot, study
 
 NAME = "xt"
 ORDER = 1
@@ -19,7 +18,7 @@ TINY = dict(length=200, realizations=1, delta=0.1, r0=0.5, sigma=math.inf, start
 # quick: the paper's parameters and windows on a 5x smaller ring (~1e8 collisions in all)
 QUICK = dict(length=4000, realizations=1, delta=0.004, r0=0.5, sigma=math.inf, starts=(0.0, 600.0, 8000.0),
              duration=7.0, step=0.25, window=400, seed=0)
-FULL = dict(length=ex.PAPER_LENGTH, realizations=1, delta=0.004, r0=0.5, sigma=math.inf,
+FULL = dict(length=study.PAPER_LENGTH, realizations=1, delta=0.004, r0=0.5, sigma=math.inf,
             starts=(0.0, 600.0, 8000.0), duration=7.0, step=0.1, window=500, seed=0)
 
 expected_cost = (
@@ -31,8 +30,8 @@ expected_cost = (
 def run(config: dict, output_dir) -> list:
     frames = [np.arange(start, start + config["duration"] + 1e-9, config["step"]) for start in config["starts"]]
     times = np.concatenate(frames)
-    model = ex.granular_gas(config["r0"], config["delta"], config["sigma"])
-    data = ex.ensemble(model, config, times, observables=("rho2",), save_state=True)
+    model = study.granular_gas(config["r0"], config["delta"], config["sigma"])
+    data = study.ensemble(model, config, times, observables=("rho2",), save_state=True)
     window, length = config["window"], config["length"]
     positions = data["position"].isel(realization=0).values  # (time, particle), box length 1
     counts = np.stack([np.bincount(np.floor(row).astype(int) % length, minlength=length) for row in positions])
@@ -47,7 +46,7 @@ def run(config: dict, output_dir) -> list:
         panels.append((f"{label}: t = {frame[0]:g}-{frame[-1]:g}, boxes {start}-{start + window - 1} (mod L)",
                        boxes, frame, rows[-1]))
         first += len(frame)
-    figure = plot.spacetime_figure(panels, note=ex.run_note(
+    figure = plot.spacetime_figure(panels, note=study.run_note(
         config, "L = 20000, delta = 0.004, t = 0-7, 600-607, 8000-8007 (window starts scale as 1/delta)"))
     figure.suptitle(f"xt: granular gas, r0 = {config['r0']:g}, delta = {config['delta']:g}, sigma = inf; "
                     f"per panel the densest {window} boxes", fontsize=9)
@@ -56,7 +55,7 @@ def run(config: dict, output_dir) -> list:
     data["box_density"].attrs.update(long_name="particles per box in the panel's window", units="1")
     data["window_first_box"].attrs.update(long_name="first box of the window shown (box index mod L)",
                                           units="box")
-    path = ex.write(data, output_dir, "xt.nc", window_starts=np.asarray(config["starts"]), window_boxes=window)
+    path = study.write(data, output_dir, "xt.nc", window_starts=np.asarray(config["starts"]), window_boxes=window)
     return [path, plot.save(figure, output_dir / "xt.png")]
 
 

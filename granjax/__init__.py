@@ -1,35 +1,38 @@
 """granjax: exact, batched JAX simulations of the 1D freely cooling granular gas
 and the sticky gas on a ring (Shinde, Das & Rajesh, Phys. Rev. E 79, 021303 (2009)).
 
-Public API: models (:class:`StickyGas`, :class:`GranularGas` with a restitution
-from :func:`velocity_dependent`, :func:`constant` or :func:`elastic`), states
-(:func:`initial_state`, :func:`state_from_arrays`), :func:`evolve` to one time,
-:func:`simulate` to many output times with on-device observables
-(:class:`SaveAt` says what to save) returning an ``xarray.Dataset``, and the
-ensemble and theory helpers. Call :func:`enable_x64` first: granjax needs float64
-and never switches it on by itself on import.
+Public API: models (:class:`StickyGas`; :class:`GranularGas` with a restitution
+from :func:`velocity_dependent`, :func:`constant` or :func:`elastic`, an engine
+strategy :class:`AutoEngine`, :class:`JaxEngine` or :class:`NativeEngine`, and a
+:class:`CollapseGuard`), states (:func:`initial_state`, :func:`state_from_arrays`),
+:func:`evolve` to one time, :func:`simulate` to many output times with on-device
+observables (:class:`SaveAt` says what to save, :class:`Output` where the files
+go) returning an ``xarray.Dataset``, and the ensemble and theory helpers. Call
+:func:`enable_x64` first: granjax needs float64 and never switches it on by
+itself on import.
 """
 
-__version__ = "0.1.0"
-
-from . import ensemble, observables, sticky, theory
+from . import analysis, ensemble, granular, observables, sticky, theory
+from ._version import __version__
 from .dataset import open_dataset, write_netcdf
 from .ensemble import ensemble_mean, local_slope, log_bin, power_law_fit
-from .errors import GranjaxError, InelasticCollapseError, InputError
-from .events import EventOptions, EventResult
-from .models import GranularGas, StickyGas, evolve
+from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
+from .granular import (AutoEngine, CollapseGuard, EngineResult, GranularGas, JaxEngine, NativeEngine,
+                       Status)
+from .model import Model, evolve
 from .observables import measure
 from .restitution import constant, elastic, velocity_dependent
-from .simulate import SaveAt, simulate
+from .simulate import Output, SaveAt, simulate
 from .state import State, initial_state, state_from_arrays
+from .sticky import StickyGas
 from .theory import collapse_quality, crossover_time, iia_correlation_laplace
 from .x64 import enable_x64, require_x64
 
 __all__ = [
-    "EventOptions", "EventResult", "GranjaxError", "GranularGas", "InelasticCollapseError",
-    "InputError", "SaveAt", "State", "StickyGas", "collapse_quality", "constant",
-    "crossover_time", "elastic", "enable_x64", "ensemble", "ensemble_mean", "evolve",
-    "iia_correlation_laplace", "initial_state", "local_slope", "log_bin", "measure",
-    "observables", "open_dataset", "power_law_fit", "require_x64", "simulate",
-    "state_from_arrays", "sticky", "theory", "velocity_dependent", "write_netcdf",
+    "AutoEngine", "CollapseGuard", "EngineResult", "GranjaxError", "GranularGas", "InelasticCollapseError",
+    "InputError", "JaxEngine", "Model", "NativeEngine", "Output", "ResourceError", "SaveAt", "State", "Status",
+    "StickyGas", "__version__", "analysis", "collapse_quality", "constant", "crossover_time", "elastic",
+    "enable_x64", "ensemble", "ensemble_mean", "evolve", "granular", "iia_correlation_laplace", "initial_state",
+    "local_slope", "log_bin", "measure", "observables", "open_dataset", "power_law_fit", "require_x64",
+    "simulate", "state_from_arrays", "sticky", "theory", "velocity_dependent", "write_netcdf",
 ]

@@ -3,7 +3,7 @@
 Global attributes follow CF-1.10 (``Conventions``, ``title``, ``source``,
 ``history``, ``references``) and carry every model and run parameter as an
 attribute, plus the software versions, the device and the wall time, so a file
-alone says how to reproduce it. The schema is described in the README (Simulation datasets).
+alone says how to reproduce it. The schema is described in docs/datasets.md.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import jaxlib
 import numpy as np
 import xarray as xr
 
-from . import __version__
+from ._version import __version__
 from .errors import InputError
 
 REFERENCES = (
@@ -55,9 +55,10 @@ def attribute_value(value):
 
 def provenance(model, *, title: str | None = None, command: str | None = None,
                wall_time: float | None = None, **parameters) -> dict:
-    """Global attributes of a run: CF fields, ``model.describe()``, ``parameters``
-    (n, length, realizations, boxes, seed, times, ...), versions, device, x64 state
-    and the wall time in seconds. ``command`` goes into ``history``."""
+    """Global attributes of a run: CF fields, ``model.describe()`` and
+    ``model.provenance()``, ``parameters`` (n, length, realizations, boxes, seed,
+    times, ...), versions, device, x64 state and the wall time in seconds.
+    ``command`` goes into ``history``."""
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     devices = jax.devices()
     attrs = dict(
@@ -75,6 +76,7 @@ def provenance(model, *, title: str | None = None, command: str | None = None,
         wall_time_s=wall_time,
     )
     attrs.update(model.describe())
+    attrs.update(model.provenance())
     attrs.update(parameters)
     return {key: attribute_value(value) for key, value in attrs.items()}
 

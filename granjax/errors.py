@@ -1,7 +1,5 @@
 """Exceptions raised by granjax. Each carries a one-line message naming the problem."""
 
-import math
-
 
 class GranjaxError(Exception):
     """Base class of every error granjax raises on purpose."""
@@ -9,6 +7,10 @@ class GranjaxError(Exception):
 
 class InputError(GranjaxError, ValueError):
     """Bad user input (shapes, ordering, ranges, NaN, parameters). Nothing was changed."""
+
+
+class ResourceError(GranjaxError, RuntimeError):
+    """A resource ran out (memory, disk); the message says how much and what to change."""
 
 
 class InelasticCollapseError(GranjaxError, RuntimeError):
@@ -19,14 +21,3 @@ class InelasticCollapseError(GranjaxError, RuntimeError):
         self.realization = realization
         self.time = time
         self.collisions = collisions
-
-
-def positive_number(value, what: str) -> float:
-    """``value`` as a float; :class:`InputError` unless it is a positive finite number."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a number; got {value!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise InputError(f"{what} must be positive and finite; got {value}")
-    return value

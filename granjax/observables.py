@@ -10,7 +10,7 @@ averages over boxes are taken here, averages over realizations by the caller
 
 Lengths are in boxes, wavenumbers in radians per box, velocities in units of the
 initial r.m.s. velocity, energies in (particle mass) x (that velocity)^2.
-The README (Observables) lists every variable with its definition.
+docs/observables.md lists every variable with its definition.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import InputError, positive_number
+from . import validate
+from .errors import InputError
 from .state import State, kinetic_energy as _kinetic_energy
 from .x64 import require_x64
 
@@ -127,20 +128,14 @@ def resolve_names(names: Union[str, Iterable[str]]) -> tuple[str, ...]:
     return tuple(name for name in ALL if name in names)
 
 
-def _positive_int(value, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InputError(f"{what} must be a positive integer; got {value!r}")
-    return int(value)
-
-
 def _options(names, n, boxes, rho_max, velocity_max, velocity_bins):
-    boxes = n if boxes is None else _positive_int(boxes, "boxes")
+    boxes = n if boxes is None else validate.integer("boxes", boxes, 1)
     if rho_max is None:
         rho_max = min(n, DEFAULT_RHO_MAX)
-    elif isinstance(rho_max, bool) or not isinstance(rho_max, (int, np.integer)) or rho_max < 0:
-        raise InputError(f"rho_max must be a non-negative integer; got {rho_max!r}")
-    velocity_bins = _positive_int(velocity_bins, "velocity_bins")
-    velocity_max = positive_number(velocity_max, "velocity_max")
+    else:
+        rho_max = validate.integer("rho_max", rho_max, 0)
+    velocity_bins = validate.integer("velocity_bins", velocity_bins, 1)
+    velocity_max = validate.positive_number("velocity_max", velocity_max)
     if boxes < 3 and "S_rhorho" in names:
         raise InputError(f"S_rhorho extrapolates from x = 1, 2 and needs boxes >= 3; got {boxes}")
     return boxes, int(rho_max), velocity_max, velocity_bins
@@ -151,8 +146,8 @@ def schema(names, n: int, length: float, boxes=None, rho_max=None,
     """The :class:`VariableSpec` of each requested observable for N = ``n`` particles
     on a ring of length ``length``, with the same options as :func:`measure`."""
     names = resolve_names(names)
-    n = _positive_int(n, "n")
-    length = positive_number(length, "length")
+    n = validate.integer("n", n, 1)
+    length = validate.positive_number("length", length)
     boxes, rho_max, velocity_max, velocity_bins = _options(names, n, boxes, rho_max, velocity_max, velocity_bins)
     width = 2 * velocity_max / velocity_bins
     coordinates = {
@@ -183,7 +178,7 @@ def box_fields(state: State, boxes: int) -> tuple[jax.Array, jax.Array]:
     velocity of the particles in the box, 0 for an empty box).
     """
     require_x64()
-    return _box_fields(state, _positive_int(boxes, "boxes"))
+    return _box_fields(state, validate.integer("boxes", boxes, 1))
 
 
 @functools.partial(jax.jit, static_argnames=("boxes",))

@@ -15,6 +15,7 @@ import math
 import jax
 import jax.numpy as jnp
 
+from . import validate
 from .errors import InputError
 
 
@@ -43,7 +44,7 @@ class VelocityDependent:
 
 def velocity_dependent(r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0) -> VelocityDependent:
     """The paper's restitution; validates 0 <= r0 <= 1, delta >= 0, sigma > 0 or inf."""
-    r0, delta, sigma = _number("r0", r0), _number("delta", delta), _number("sigma", sigma)
+    r0, delta, sigma = validate.number("r0", r0), validate.number("delta", delta), validate.number("sigma", sigma)
     if not 0.0 <= r0 <= 1.0 or math.isnan(r0):
         raise InputError(f"r0 must satisfy 0 <= r0 <= 1; got {r0}")
     if not delta >= 0.0 or math.isinf(delta):
@@ -65,8 +66,57 @@ def elastic() -> VelocityDependent:
     return velocity_dependent(r0=1.0, delta=0.0, sigma=1.0)
 
 
-def _number(name, value) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a number; got {value!r}") from None
+def portable_coefficient(restitution: VelocityDependent, v_rel):
+    """r(v_rel) of ``restitution``, the same formula as its ``__call__``, with exp
+    and log written in + - * / so that every realization gets the same bits
+    whatever the batch shape (XLA's exp and pow round differently in vector and
+    scalar code, and chaos amplifies that into realization-count-dependent
+    results). Agrees with ``restitution(v_rel)`` to a few ulp."""
+    if restitution.step:
+        return restitution(v_rel)
+    u = jnp.abs(v_rel)
+    delta = restitution.delta
+    ratio = u / jnp.where(delta > 0, delta, 1.0)
+    power = elementary_exp(restitution.sigma * elementary_log(ratio))
+    power = jnp.where((delta > 0) & (ratio > 0), power, jnp.where(delta > 0, 0.0, jnp.inf))
+    return (1.0 - restitution.r0) * elementary_exp(-power) + restitution.r0
+
+
+_LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+
+
+def elementary_exp(x):
+    """e^x for float64 x in elementary arithmetic (0 below -745, inf above 709.8), ~1 ulp."""
+    k = jnp.round(x * (1 / math.log(2)))
+    k = jnp.clip(k, -1100.0, 1100.0)
+    r = (x - k * _LN2_HI) - k * _LN2_LO
+    total = jnp.full_like(r, 1 / math.factorial(13))
+    for n in range(12, -1, -1):
+        total = total * r + 1 / math.factorial(n)
+    half = jnp.floor(k / 2)
+    scaled = total * _pow2(half) * _pow2(k - half)
+    return jnp.where(x < -745.2, 0.0, jnp.where(x > 709.78, jnp.inf, scaled))
+
+
+def _pow2(k):
+    """2^k for integer-valued float64 k in [-550, 550], exactly."""
+    bits = (k.astype(jnp.int64) + 1023) << 52
+    return jax.lax.bitcast_convert_type(jnp.clip(bits, 1, 2046 << 52), jnp.float64)
+
+
+def elementary_log(x):
+    """Natural log for positive normal float64 x in elementary arithmetic, ~1 ulp
+    (XLA on CPU treats subnormals as zero; callers mask x <= 0)."""
+    x = jnp.where(x > 0, x, 1.0)
+    bits = jax.lax.bitcast_convert_type(x, jnp.int64)
+    exponent = ((bits >> 52) & 0x7FF) - 1023
+    mantissa = jax.lax.bitcast_convert_type((bits & ((1 << 52) - 1)) | (1023 << 52), jnp.float64)
+    big = mantissa > math.sqrt(2)
+    mantissa = jnp.where(big, mantissa / 2, mantissa)
+    k = (exponent + big).astype(jnp.float64)
+    s = (mantissa - 1) / (mantissa + 1)
+    s2 = s * s
+    series = jnp.zeros_like(s)
+    for n in range(23, 0, -2):
+        series = series * s2 + 1.0 / n
+    return k * _LN2_HI + (k * _LN2_LO + 2 * s * series)

@@ -17,7 +17,6 @@ output file each::
 
     # on host k of 2 (same script on both):
     import jax, granjax
-    from granjax import events
     jax.distributed.initialize(coordinator_address="host0:1234",
                                num_processes=2, process_id=k)
     granjax.enable_x64()
@@ -25,7 +24,8 @@ output file each::
     # fold_in(seed, r), so take the global block and keep this host's rows
     state = granjax.initial_state(seed=1, n=20000, length=20000.0, realizations=128)
     mine = jax.tree.map(lambda a: a[64 * k: 64 * (k + 1)], state)
-    state, collisions = events.evolve(mine, 100.0, granjax.velocity_dependent())
+    gas = granjax.GranularGas(granjax.velocity_dependent(), engine=granjax.JaxEngine())
+    state, collisions = granjax.evolve(gas, mine, 100.0)
     # ... write this host's realizations; merge the files along "realization"
 
 Only local devices are used (``jax.local_devices()``), so no array ever spans

@@ -2,9 +2,9 @@
 
 :class:`SaveAt` says what to save (output times, observables, number of boxes,
 the particle state); :func:`simulate` advances every realization exactly to each
-output time (:func:`granjax.models.evolve`), measures on the device, moves the
+output time (``model.evolve``), measures on the device, moves the
 results to the host and returns them as an :class:`xarray.Dataset` with dims
-``(realization, time, ...)`` and provenance attributes (README: Simulation datasets).
+``(realization, time, ...)`` and provenance attributes (docs/datasets.md).
 
 Long runs are cut into work units, one realization chunk advanced to one output
 time, in the order chunk-major, time-minor. The progress bar advances and the
@@ -29,11 +29,13 @@ import numpy as np
 import xarray as xr
 from tqdm import tqdm
 
-from . import __version__, dataset
+from . import dataset
+from ._version import __version__
 from . import observables as _observables
 from . import checkpoint as _checkpoint
+from . import validate
 from .errors import InelasticCollapseError, InputError
-from .models import GranularGas, StickyGas, evolve
+from .model import Model, check_model
 from .state import State
 from .x64 import require_x64
 
@@ -50,7 +52,7 @@ _VARIABLE_ATTRS = dict(
     velocity=dict(long_name="particle velocity", units="v0"),
 )
 # fingerprint entries that provenance() records itself (versions, model.describe())
-_NOT_RUN_ATTRS = ("granjax_version", "jax_version", "model")
+_NOT_RUN_ATTRS = ("granjax_version", "jax_version", "model", "runtime")
 _COORDINATE_ATTRS = dict(
     _observables.COORDINATE_ATTRS,
     realization=dict(long_name="global realization index (random initial condition: drawn from "
@@ -66,63 +68,94 @@ class SaveAt:
     ``observables``: "all", "a,b" or a list of names (:data:`observables.ALL`);
     ``boxes``: number M of equal boxes the ring is cut into (None: M = N);
     ``state``: also save wrapped positions and velocities; ``rho_max``: largest
-    box occupation in P(rho) (None: the observables' default)."""
+    box occupation in P(rho) (None: the observables' default);
+    ``velocity_max``, ``velocity_bins``: the grid of ``velocity_histogram``
+    (bins of width 2 velocity_max / velocity_bins on [-velocity_max, velocity_max])."""
 
     times: tuple
     observables: tuple = "all"
     boxes: int | None = None
     state: bool = False
     rho_max: int | None = None
+    velocity_max: float = _observables.DEFAULT_VELOCITY_MAX
+    velocity_bins: int = _observables.DEFAULT_VELOCITY_BINS
 
     def __post_init__(self):
-        object.__setattr__(self, "times", tuple(float(t) for t in _check_times(self.times)))
+        object.__setattr__(self, "times", tuple(float(t) for t in validate.output_times(self.times)))
         object.__setattr__(self, "observables", _observables.resolve_names(self.observables))
-        if self.boxes is not None:
-            object.__setattr__(self, "boxes", _integer("boxes", self.boxes, 1))
-        object.__setattr__(self, "state", bool(self.state))
+        object.__setattr__(self, "boxes", validate.optional_integer("boxes", self.boxes, 1))
+        object.__setattr__(self, "state", validate.flag("state", self.state))
+        object.__setattr__(self, "rho_max", validate.optional_integer("rho_max", self.rho_max, 0))
+        object.__setattr__(self, "velocity_max", validate.positive_number("velocity_max", self.velocity_max))
+        object.__setattr__(self, "velocity_bins", validate.integer("velocity_bins", self.velocity_bins, 1))
+
+    def measure(self, state: State, boxes: int) -> dict:
+        """The observables of ``state`` (on the device), with this object's options."""
+        return _observables.measure(state, self.observables, boxes, self.rho_max, self.velocity_max,
+                                    self.velocity_bins)
 
 
-def simulate(model, state: State, times, observables="all", boxes=None, save_state=False,
-             rho_max=None, *, checkpoint=None, resume=False, progress=None,
-             realization_chunk=None, output=None, overwrite=False, attrs=None,
-             first_realization=0) -> xr.Dataset:
-    """Evolve ``state`` under ``model`` to each output time and measure.
+@dataclasses.dataclass(frozen=True)
+class Output:
+    """Where a run goes on disk. ``path``: write the netCDF file there
+    (atomically; ``overwrite`` to replace an existing one); ``checkpoint``: path of
+    a sidecar written after every work unit (an existing one is an error unless
+    ``resume``, which continues it; a missing one starts afresh). Once ``path`` is
+    written the checkpoint is deleted."""
 
-    ``times`` is a :class:`SaveAt` or the output times (then ``observables``,
-    ``boxes``, ``save_state``, ``rho_max`` build one). ``realization_chunk``: at
-    most this many realizations at a time (None: all). ``checkpoint``: path of a
-    sidecar written after every work unit; an existing one is an error unless
-    ``resume``, which continues it (a missing one starts afresh). ``progress``:
-    True/False, None for a bar on a TTY only. ``output``: write the netCDF file
-    there (atomically; ``overwrite`` to replace) and then delete the checkpoint.
-    ``attrs``: extra global attributes (seed, command line in ``command``, ...).
-    ``first_realization``: global index of row 0 of ``state`` (the ``realization``
-    coordinate), for runs that split one ensemble over several processes.
+    path: str | os.PathLike | None = None
+    checkpoint: str | os.PathLike | None = None
+    resume: bool = False
+    overwrite: bool = False
+
+    def __post_init__(self):
+        for name in ("path", "checkpoint"):
+            value = getattr(self, name)
+            object.__setattr__(self, name, None if value is None else os.fspath(value))
+        validate.flag("resume", self.resume)
+        validate.flag("overwrite", self.overwrite)
+        if self.path is None and self.checkpoint is None:
+            raise InputError("Output needs a path, a checkpoint or both")
+        if (self.path is not None and self.checkpoint is not None
+                and os.path.abspath(self.checkpoint) == os.path.abspath(self.path)):
+            raise InputError(f"{self.checkpoint}: the checkpoint and the output must be different paths")
+
+
+def simulate(model: Model, state: State, saveat: SaveAt, *, realization_chunk: int | None = None,
+             first_realization: int = 0, progress: bool | None = None, attrs: dict | None = None,
+             output: Output | None = None) -> xr.Dataset:
+    """Evolve ``state`` under ``model`` to each output time of ``saveat`` and measure.
+
+    Science: ``model`` (:class:`granjax.StickyGas`, :class:`granjax.GranularGas`),
+    the initial ``state`` and what to save, :class:`SaveAt`.
+    Execution: ``realization_chunk``: at most this many realizations at a time
+    (None: all; the results do not depend on it); ``first_realization``: global
+    index of row 0 of ``state`` (the ``realization`` coordinate), for runs that
+    split one ensemble over several processes; ``progress``: True/False, None for
+    a bar on a terminal only; ``attrs``: extra global attributes (seed, the
+    command line in ``command``, ...).
+    Files: ``output`` (:class:`Output`): the netCDF file and the checkpoint.
     All input is validated before any computation and before any file is touched.
     """
     require_x64()
-    if not isinstance(model, (StickyGas, GranularGas)):
-        raise InputError(f"model must be StickyGas() or GranularGas(...); got {type(model).__name__}")
+    check_model(model)
     if not isinstance(state, State):
         raise InputError(f"state must be a granjax State; got {type(state).__name__}")
-    if isinstance(times, SaveAt):
-        if (observables, boxes, save_state, rho_max) != ("all", None, False, None):
-            raise InputError("give either a SaveAt or observables/boxes/save_state/rho_max, not both")
-        saveat = times
-    else:
-        saveat = SaveAt(times, observables, boxes, save_state, rho_max)
+    if not isinstance(saveat, SaveAt):
+        raise InputError(f"saveat must be a granjax.SaveAt (e.g. SaveAt(times=(1.0, 10.0))); got "
+                         f"{type(saveat).__name__}")
+    if output is not None and not isinstance(output, Output):
+        raise InputError(f"output must be a granjax.Output; got {type(output).__name__}")
     plan = _Plan.build(model, state, saveat, realization_chunk)
-    first_realization = _integer("first_realization", first_realization, 0)
+    first_realization = validate.integer("first_realization", first_realization, 0)
     attrs = dict(attrs or {})
-    if output is not None:
-        dataset.check_output_path(output, overwrite)
     resumed = None
+    checkpoint = None if output is None else output.checkpoint
+    if output is not None and output.path is not None:
+        dataset.check_output_path(output.path, output.overwrite)
     if checkpoint is not None:
-        checkpoint = os.fspath(checkpoint)
-        if output is not None and os.path.abspath(checkpoint) == os.path.abspath(output):
-            raise InputError(f"{checkpoint}: the checkpoint and the output must be different paths")
         if os.path.exists(checkpoint):
-            if not resume:
+            if not output.resume:
                 raise InputError(
                     f"{checkpoint}: a checkpoint exists; resume it (resume=True, --resume) or delete it"
                 )
@@ -132,8 +165,8 @@ def simulate(model, state: State, times, observables="all", boxes=None, save_sta
 
     results, wall_time = _run(plan, resumed, checkpoint, progress)
     ds = _dataset(plan, results, attrs, wall_time, resumed is not None, first_realization)
-    if output is not None:
-        dataset.write_netcdf(ds, output, overwrite)
+    if output is not None and output.path is not None:
+        dataset.write_netcdf(ds, output.path, output.overwrite)
         if checkpoint is not None:
             _checkpoint.remove(checkpoint)
     return ds
@@ -160,13 +193,16 @@ class _Plan:
         boxes = n if saveat.boxes is None else saveat.boxes
         if boxes > MAX_BOXES_PER_PARTICLE * n:
             raise InputError(f"boxes must be <= {MAX_BOXES_PER_PARTICLE} N = {MAX_BOXES_PER_PARTICLE * n}; got {boxes}")
-        chunk = r if realization_chunk is None else min(_integer("realization_chunk", realization_chunk, 1), r)
-        specs = _observables.schema(saveat.observables, n, state.length, boxes, saveat.rho_max)
+        chunk = r if realization_chunk is None else min(validate.integer("realization_chunk", realization_chunk, 1), r)
+        specs = _observables.schema(saveat.observables, n, state.length, boxes, saveat.rho_max,
+                                    saveat.velocity_max, saveat.velocity_bins)
         parameters = dict(
             granjax_version=__version__, jax_version=jax.__version__, model=model.describe(),
+            runtime=model.provenance(),
             n=n, length=float(state.length), realizations=r, initial_state_sha256=state_hash(state),
             times=list(saveat.times), observables=list(saveat.observables), boxes=boxes,
-            rho_max=saveat.rho_max, save_state=saveat.state, realization_chunk=chunk,
+            rho_max=saveat.rho_max, velocity_max=saveat.velocity_max, velocity_bins=saveat.velocity_bins,
+            save_state=saveat.state, realization_chunk=chunk,
         )
         return cls(model, state, saveat, boxes, chunk, specs, parameters)
 
@@ -231,7 +267,7 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
 def _advance(plan: _Plan, state: State, rows: slice, t: float):
     """``evolve`` one chunk to ``t``; a collapse is reported with the global realization index."""
     try:
-        return evolve(plan.model, state, t)
+        return plan.model.evolve(state, t)
     except InelasticCollapseError as error:
         realization = rows.start + error.realization
         raise InelasticCollapseError(
@@ -264,10 +300,7 @@ def _measure(plan: _Plan, state: State) -> dict:
     place in it (1 ulp in C_rhorho and S_rhorho seen on CPU), and this keeps every
     result independent of the realization chunking."""
     saveat = plan.saveat
-    rows = [
-        _observables.measure(_rows(state, slice(r, r + 1)), saveat.observables, plan.boxes, saveat.rho_max)
-        for r in range(state.realizations)
-    ]
+    rows = [saveat.measure(_rows(state, slice(r, r + 1)), plan.boxes) for r in range(state.realizations)]
     rows = jax.device_get(rows)
     values = {name: np.concatenate([row[name] for row in rows]) for name in saveat.observables}
     if saveat.state:
@@ -305,31 +338,4 @@ def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed:
     return ds
 
 
-def _check_times(times) -> np.ndarray:
-    try:
-        array = np.asarray(times, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"times must be numbers; got {times!r}") from None
-    if array.ndim == 0:
-        array = array[None]
-    if array.ndim != 1 or array.size == 0:
-        raise InputError(f"times must be a non-empty 1-D sequence; got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise InputError("times must be finite")
-    if np.any(array < 0):
-        raise InputError(f"times must be >= 0; got {array.min():g}")
-    if np.any(np.diff(array) <= 0):
-        i = int(np.nonzero(np.diff(array) <= 0)[0][0])
-        raise InputError(f"times must be strictly increasing; got {array[i]:g} then {array[i + 1]:g}")
-    return array
-
-
-def _integer(name: str, value, low: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise InputError(f"{name} must be an integer; got {value!r}")
-    if value < low:
-        raise InputError(f"{name} must be >= {low}; got {value}")
-    return int(value)
-
-
-__all__ = ["SaveAt", "simulate", "state_hash"]
+__all__ = ["Output", "SaveAt", "simulate", "state_hash"]

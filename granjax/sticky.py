@@ -29,6 +29,7 @@ in [0, L). Units as in :mod:`granjax.state`.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import NamedTuple
 
@@ -36,6 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import validate
 from .errors import InputError
 from .state import State
 from .x64 import require_x64
@@ -50,24 +52,36 @@ _FIRST_SHRINK = 0.6
 _SHRINK = 0.3
 
 
-def evolve(state: State, t: float) -> tuple[State, jax.Array]:
-    """Advance every realization from ``state.time`` to the absolute time ``t``.
+@dataclasses.dataclass(frozen=True)
+class StickyGas:
+    """The sticky gas: r = 0 and coalescence (the paper's delta = 0, r0 = 0)."""
+
+    name = "sticky"
+
+    def describe(self) -> dict:
+        return dict(model=self.name)
+
+    def provenance(self) -> dict:
+        return {}
+
+    def evolve(self, state: State, t: float) -> tuple[State, jax.Array]:
+        """:func:`aggregate`: the state at time ``t`` and the merges per realization."""
+        return aggregate(state, t)
+
+
+def aggregate(state: State, t: float) -> tuple[State, jax.Array]:
+    """Ballistic aggregation of every realization from ``state.time`` to the
+    absolute time ``t``, exactly.
 
     Returns the new state and the merges per realization, shape (R,) int64: the
     number of clusters before minus after. Raises :class:`InputError` if ``t`` is
     not finite or earlier than some ``state.time``.
     """
     require_x64()
-    try:
-        t = float(t)
-    except (TypeError, ValueError):
-        raise InputError(f"t must be a number; got {t!r}") from None
-    if not np.isfinite(t):
-        raise InputError(f"t must be finite; got {t}")
-    times = np.asarray(state.time)
-    if np.any(times > t):
-        raise InputError(f"t = {t:g} is earlier than the state time {times.max():g}")
-    return _advance(state, t - times)
+    if not isinstance(state, State):
+        raise InputError(f"state must be a granjax State; got {type(state).__name__}")
+    t = validate.end_time(t, state.time)
+    return _advance(state, t - np.asarray(state.time))
 
 
 def step(state: State, dt) -> tuple[State, jax.Array]:

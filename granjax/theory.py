@@ -22,7 +22,7 @@ from typing import NamedTuple, Optional, Sequence
 import numpy as np
 
 from .errors import InputError
-from .errors import positive_number as _positive
+from . import validate
 
 STICKY_RHO2_EXPONENT = 2 / 3
 """<rho^2>(t) ~ t^(2/3) (sticky gas; granular for t_c < t < t_1)."""
@@ -47,38 +47,38 @@ def power_law(t, exponent: float, amplitude: float = 1.0) -> np.ndarray:
 def rho2_delta_collapse(t, rho2, delta: float) -> tuple[np.ndarray, np.ndarray]:
     """(t delta, delta^(2/3) <rho^2>): curves for different delta fall on one f(t delta)
     (the paper's eq. (sdeltas), from which t_1 ~ 1/delta)."""
-    delta = _positive(delta, "delta")
+    delta = validate.positive_number("delta", delta)
     return np.asarray(t) * delta, delta ** (2 / 3) * np.asarray(rho2)
 
 
 def density_distribution_collapse(rho, p, t: float) -> tuple[np.ndarray, np.ndarray]:
     """(rho / t^(2/3), t^(4/3) P): P(rho, t) = t^(-4/3) f1(rho / t^(2/3)), f1(z) ~ z^(-1/2)."""
-    t = _positive(t, "t")
+    t = validate.positive_number("t", t)
     return np.asarray(rho) / t ** (2 / 3), t ** (4 / 3) * np.asarray(p)
 
 
 def empty_interval_collapse(x, e, t: float) -> tuple[np.ndarray, np.ndarray]:
     """(x / t^(2/3), t^(2/3) E): E(x, t) = t^(-2/3) f2(x / t^(2/3)), f2(0) finite."""
-    t = _positive(t, "t")
+    t = validate.positive_number("t", t)
     return np.asarray(x) / t ** (2 / 3), t ** (2 / 3) * np.asarray(e)
 
 
 def density_correlation_collapse(x, c, length: float) -> tuple[np.ndarray, np.ndarray]:
     """(x / L, C_rhorho): C_rhorho(x, t) = f3(x / L(t)), linear at small x / L (Porod)."""
-    length = _positive(length, "length")
+    length = validate.positive_number("length", length)
     return np.asarray(x) / length, np.asarray(c)
 
 
 def structure_factor_collapse(k, s, length: float) -> tuple[np.ndarray, np.ndarray]:
     """(k L, S / L): S_rhorho(k, t) = L g3(k L), g3(z) ~ z^(-2) for z >> 1 (Porod)."""
-    length = _positive(length, "length")
+    length = validate.positive_number("length", length)
     return np.asarray(k) * length, np.asarray(s) / length
 
 
 def velocity_correlation_collapse(x, c_vv, t: float, length: float) -> tuple[np.ndarray, np.ndarray]:
     """(x / L, t^2 C_vv): C_vv(x, t) = t^(-2) f4(x / L) (the paper's eq. (e0cvb_inset))."""
-    t = _positive(t, "t")
-    length = _positive(length, "length")
+    t = validate.positive_number("t", t)
+    length = validate.positive_number("length", length)
     return np.asarray(x) / length, t**2 * np.asarray(c_vv)
 
 
@@ -90,8 +90,8 @@ def granular_velocity_correlation(z) -> np.ndarray:
 def laplace_transform(f, s, x=None) -> np.ndarray:
     """Discrete Laplace transform sum_x f(x) e^(-s x) of samples f at integer x
     (default x = 0, 1, ...); ``s`` scalar or 1D, result has the shape of ``s``."""
-    f = _vector(f, "f")
-    x = np.arange(f.size, dtype=np.float64) if x is None else _vector(x, "x")
+    f = validate.vector("f", f)
+    x = np.arange(f.size, dtype=np.float64) if x is None else validate.vector("x", x)
     if x.shape != f.shape:
         raise InputError(f"f and x must have the same length; got {f.size} and {x.size}")
     s = np.asarray(s, dtype=np.float64)
@@ -137,7 +137,7 @@ def measured_correlation_laplace(c_nn, s) -> np.ndarray:
     The ring is periodic, so the sum runs over the half ring x = 0..M//2 and the rest
     of the line is filled with the plateau C(M//2): + C(M//2) q^(M//2+1) / (1 - q).
     """
-    c = _vector(c_nn, "c_nn")
+    c = validate.vector("c_nn", c_nn)
     if c[0] <= 0:
         raise InputError("c_nn(0) must be positive (some box occupied)")
     half = c[: c.size // 2 + 1] / c[0]
@@ -171,7 +171,7 @@ def crossover_time(t, rho2_granular, rho2_sticky, threshold: float = 0.9,
     not yet joined the sticky curve do not count unless the ratio was above the
     threshold before them.
     """
-    t = _vector(t, "t")
+    t = validate.vector("t", t)
     if t.size < 2 or np.any(t <= 0) or np.any(np.diff(t) <= 0):
         raise InputError("t must hold at least two positive, increasing times")
     granular = np.atleast_2d(np.asarray(rho2_granular, dtype=np.float64))
@@ -180,7 +180,7 @@ def crossover_time(t, rho2_granular, rho2_sticky, threshold: float = 0.9,
         raise InputError(f"rho2 arrays must both have shape (R, {t.size}); got {granular.shape} and {sticky.shape}")
     if np.any(~(sticky > 0)):
         raise InputError("rho2_sticky must be positive")
-    threshold = _positive(threshold, "threshold")
+    threshold = validate.positive_number("threshold", threshold)
     ratio = granular / sticky
     down = (ratio[:, :-1] >= threshold) & (ratio[:, 1:] < threshold)
     if after is not None:
@@ -210,7 +210,7 @@ def collapse_quality(curves: Sequence[tuple], points: int = 64) -> float:
         raise InputError("collapse_quality needs at least two curves")
     prepared = []
     for x, y in curves:
-        x, y = _vector(x, "x"), _vector(y, "y")
+        x, y = validate.vector("x", x), validate.vector("y", y)
         if x.shape != y.shape:
             raise InputError("each curve needs x and y of the same length")
         keep = (x > 0) & (y > 0)
@@ -228,18 +228,8 @@ def collapse_quality(curves: Sequence[tuple], points: int = 64) -> float:
     return float(np.mean((logs[i] - logs[j]) ** 2))
 
 
-def _vector(values, what: str) -> np.ndarray:
-    try:
-        values = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a numeric array") from None
-    if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
-        raise InputError(f"{what} must be a non-empty finite 1D array; got shape {values.shape}")
-    return values
-
-
 def _distribution(values, what: str) -> np.ndarray:
-    values = _vector(values, what)
+    values = validate.vector(what, values)
     if np.any(values < 0) or values.sum() <= 0:
         raise InputError(f"{what} must be non-negative with a positive sum")
     return values / values.sum()

@@ -91,8 +91,8 @@ def test_bad_input_file_is_one_line_and_writes_nothing(tmp_path, capsys, case, m
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--t", "-1", "--n", "10", "--length", "10"], "time must be"),
-    (["--t", "nan", "--n", "10", "--length", "10"], "time must be"),
+    (["--t", "-1", "--n", "10", "--length", "10"], "t must be finite and >= state.time"),
+    (["--t", "nan", "--n", "10", "--length", "10"], "t must be finite and >= state.time"),
     (["--t", "1", "--n", "1", "--length", "10"], "N = 2"),
     (["--t", "1"], "initial condition"),
     (["--t", "1", "--n", "10", "--length", "10", "--realizations", "0"], "realization"),

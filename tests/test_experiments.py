@@ -8,6 +8,7 @@ import pytest
 import xarray as xr
 from matplotlib.figure import Figure
 
+from granjax import SaveAt, StickyGas, analysis, initial_state, simulate, study
 from granjax import experiments as ex
 from granjax import plot
 from granjax.cli import main
@@ -33,7 +34,7 @@ def test_full_configs_use_the_papers_ring():
     for experiment in ex.discover().values():
         config = experiment.config("full")
         lengths = [config[gas]["length"] for gas in ("sticky", "granular")] if "sticky" in config else [config["length"]]
-        assert lengths == [ex.PAPER_LENGTH] * len(lengths), experiment.name
+        assert lengths == [study.PAPER_LENGTH] * len(lengths), experiment.name
 
 
 def test_select_by_name_stem_or_all():
@@ -140,6 +141,20 @@ def test_fits_are_stored_as_attributes(tiny_gallery, filename):
         assert key in attrs, key
 
 
+GLOBAL_ATTRIBUTES = ("Conventions", "title", "source", "history", "references", "comment", "granjax_version",
+                     "jax_version", "jaxlib_version", "device", "x64", "wall_time_s", "model")
+
+
+def test_every_experiment_dataset_carries_the_global_attributes(tiny_gallery):
+    files = sorted(tiny_gallery.glob("*.nc")) + sorted((tiny_gallery / study.PIECES).glob("*.nc"))
+    assert len(files) > len(PAPER_FIGURES)
+    for path in files:
+        attrs = open_dataset(path).attrs
+        missing = [key for key in GLOBAL_ATTRIBUTES if key not in attrs]
+        assert not missing, (path.name, missing)
+        assert attrs["history"].strip() and attrs["wall_time_s"] >= 0, path.name
+
+
 def test_sticky_tiny_exponent_is_near_two_thirds(tiny_gallery):
     attrs = open_dataset(tiny_gallery / "S3deltas.nc").attrs
     # L = 200 and t <= 60: a rough check only; quick and full runs are tighter
@@ -150,33 +165,33 @@ def test_comparison_runs_are_shared_and_reused(tiny_gallery, monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("the cached comparison run should have been reused")
 
-    monkeypatch.setattr(ex, "ensemble", refuse)
-    (sticky, sticky_config), (granular, _) = ex.comparison_ensembles(
-        {**ex.COMPARISON["tiny"], "mode": "tiny"}, tiny_gallery)
+    monkeypatch.setattr(study, "ensemble", refuse)
+    (sticky, sticky_config), (granular, _) = study.comparison_ensembles(
+        {**study.COMPARISON["tiny"], "mode": "tiny"}, tiny_gallery)
     assert sticky_config["mode"] == "tiny"
-    assert sticky.attrs["realizations"] == ex.COMPARISON["tiny"]["sticky"]["realizations"]
+    assert sticky.attrs["realizations"] == study.COMPARISON["tiny"]["sticky"]["realizations"]
     assert "P_rho" in granular
 
 
 def test_run_note_names_small_runs():
     config = dict(length=200, realizations=2, mode="tiny")
-    assert ex.run_note(config, "L = 20000").startswith("TINY run (L = 200, 2 realizations; small L")
-    assert ex.run_note({**config, "mode": "full"}) == "full run: L = 200, 2 realizations"
+    assert study.run_note(config, "L = 20000").startswith("TINY run (L = 200, 2 realizations; small L")
+    assert study.run_note({**config, "mode": "full"}) == "full run: L = 200, 2 realizations"
 
 
 def test_fit_helpers_recover_known_laws():
     x = np.arange(1.0, 200.0)
-    exponent, error, amplitude = ex.fit_power_law(x, 3.0 * x**-0.5, 2.0, 100.0)
+    exponent, error, amplitude = analysis.fit_power_law(x, 3.0 * x**-0.5, 2.0, 100.0)
     assert exponent == pytest.approx(-0.5) and amplitude == pytest.approx(3.0) and error < 1e-8
-    assert all(math.isnan(v) for v in ex.fit_power_law(x, x, 500.0, 600.0))
-    assert ex.cusp_exponent(x, 0.3 + 0.01 * x**0.8, 1.0, 100.0) == pytest.approx(0.8)
-    assert math.isnan(ex.cusp_exponent(x, 1.0 / x, 1.0, 100.0))  # no cusp: best theta at the grid's end
-    a, _, b, _ = ex.fit_exponential(x / 10, 3.0 * np.exp(-1.25 * x / 10), 0.1, 2.0)
+    assert all(math.isnan(v) for v in analysis.fit_power_law(x, x, 500.0, 600.0))
+    assert analysis.cusp_exponent(x, 0.3 + 0.01 * x**0.8, 1.0, 100.0) == pytest.approx(0.8)
+    assert math.isnan(analysis.cusp_exponent(x, 1.0 / x, 1.0, 100.0))  # no cusp: best theta at the grid's end
+    a, _, b, _ = analysis.fit_exponential(x / 10, 3.0 * np.exp(-1.25 * x / 10), 0.1, 2.0)
     assert (a, b) == pytest.approx((3.0, 1.25))
-    assert ex.format_fit(0.6667, 0.0123) == "0.67 ± 0.01"
-    assert ex.format_fit(1234.0, 56.0) == "1234 ± 56"
-    assert ex.format_fit(math.nan, 1.0) == "n/a"
-    assert ex.mean_and_spread([1.0, math.nan, 3.0]) == (2.0, 1.0)
+    assert analysis.format_fit(0.6667, 0.0123) == "0.67 ± 0.01"
+    assert analysis.format_fit(1234.0, 56.0) == "1234 ± 56"
+    assert analysis.format_fit(math.nan, 1.0) == "n/a"
+    assert analysis.mean_and_spread([1.0, math.nan, 3.0]) == (2.0, 1.0)
 
 
 def test_scaling_figure_draws_curves_inset_and_note(tmp_path):
@@ -226,10 +241,7 @@ def test_quicklook_and_plot_command(tmp_path, capsys):
 
 
 def test_quicklook_of_a_simulate_dataset():
-    from granjax import StickyGas, initial_state
-    from granjax.simulate import simulate
-
-    data = simulate(StickyGas(), initial_state(0, 100, 100.0, 2), (1.0, 5.0))
+    data = simulate(StickyGas(), initial_state(0, 100, 100.0, 2), SaveAt((1.0, 5.0)))
     figure = plot.quicklook(data)
     assert [axes.get_title() for axes in figure.axes] == [
         "rho2", "kinetic_energy", "P_rho", "E", "O", "C_rhorho", "S_rhorho", "C_vv"]

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 import granjax
-from granjax import events, native
+from granjax import CollapseGuard, GranularGas, JaxEngine, NativeEngine, Status, granular
+from granjax.granular import native
 from granjax.reference import granular as reference
 from granjax.state import kinetic_energy, momentum, ring_order_preserved
 
@@ -29,9 +30,22 @@ def paper(sigma, delta=0.001):
     return granjax.velocity_dependent(0.5, delta, sigma)
 
 
+def gas(restitution, engine=NativeEngine(), elastic_tolerance=None, **guard):
+    return GranularGas(restitution, elastic_tolerance, engine, CollapseGuard(**guard))
+
+
 def evolve(state, t, restitution, **options):
-    """events.evolve on the native engine (raises on collapse)."""
-    return events.evolve(state, t, restitution, events.EventOptions(engine="native", **options))
+    """The granular gas on the native engine (raises on collapse)."""
+    return gas(restitution, **options).evolve(state, t)
+
+
+def run(state, t, restitution, threads=None, **options):
+    """The native engine's status per realization."""
+    return granular.advance(gas(restitution, NativeEngine(threads), **options), state, t)
+
+
+def run_jax(state, t, restitution, **options):
+    return granular.advance(gas(restitution, JaxEngine(), **options), state, t)
 
 
 @pytest.mark.parametrize("n", [50, 200, 500])
@@ -39,8 +53,8 @@ def evolve(state, t, restitution, **options):
 def test_matches_reference(n, sigma):
     state = granjax.initial_state(n, n, float(n), 2)
     restitution = paper(sigma)
-    result = native.run(state, 5.0, restitution)
-    assert np.all(np.asarray(result.status) == events.OK)
+    result = run(state, 5.0, restitution)
+    assert np.all(np.asarray(result.status) == Status.OK)
     for r in range(2):
         x, v, collisions = reference.evolve(np.asarray(state.position[r]), np.asarray(state.velocity[r]),
                                             float(n), 5.0, restitution)
@@ -53,8 +67,8 @@ def test_matches_reference(n, sigma):
 def test_matches_jax_engine(sigma):
     state = granjax.initial_state(7, 300, 300.0, 3)
     restitution = paper(sigma, delta=0.01)
-    ours = native.run(state, 8.0, restitution)
-    theirs = events.run(state, 8.0, restitution, events.EventOptions(engine="jax"))
+    ours = run(state, 8.0, restitution)
+    theirs = run_jax(state, 8.0, restitution)
     np.testing.assert_array_equal(ours.collisions, theirs.collisions)
     np.testing.assert_array_equal(ours.status, theirs.status)
     np.testing.assert_array_equal(ours.time_reached, theirs.time_reached)
@@ -62,12 +76,13 @@ def test_matches_jax_engine(sigma):
     np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-9)
 
 
-def test_engine_native_routes_here():
+def test_auto_engine_resolves_to_native_on_cpu():
     state = granjax.initial_state(1, 100, 100.0, 2)
-    via_events = events.run(state, 3.0, paper(3.0), events.EventOptions(engine="native"))
-    direct = native.run(state, 3.0, paper(3.0), threads=1)
-    np.testing.assert_array_equal(via_events.collisions, direct.collisions)
-    np.testing.assert_array_equal(via_events.state.position, direct.state.position)
+    auto = granular.advance(GranularGas(paper(3.0)), state, 3.0)
+    direct = run(state, 3.0, paper(3.0), threads=1)
+    assert auto.engine == direct.engine == "native"
+    np.testing.assert_array_equal(auto.collisions, direct.collisions)
+    np.testing.assert_array_equal(auto.state.position, direct.state.position)
 
 
 def test_invariants_over_a_clustering_run():
@@ -88,8 +103,8 @@ def test_invariants_over_a_clustering_run():
 
 def test_thread_count_does_not_change_bits():
     state = granjax.initial_state(5, 300, 300.0, 5)
-    one = native.run(state, 30.0, paper(3.0), threads=1)
-    three = native.run(state, 30.0, paper(3.0), threads=3)
+    one = run(state, 30.0, paper(3.0), threads=1)
+    three = run(state, 30.0, paper(3.0), threads=3)
     for name in ("collisions", "contact_predictions", "status", "time_reached"):
         np.testing.assert_array_equal(getattr(one, name), getattr(three, name))
     np.testing.assert_array_equal(one.state.position, three.state.position)
@@ -119,15 +134,12 @@ def test_stops_exactly_at_t_and_resumes():
 def test_under_jit():
     state = granjax.initial_state(4, 100, 100.0, 2)
     restitution = paper(3.0)
-    expected = native.run(state, 6.0, restitution)
-    options = events.EventOptions()
-    f = jax.jit(lambda x, v, t0, t1, model: native.evolve_arrays(
-        x, v, t0, t1, model, length=100.0, step=False, threads=2, guard_window=options.guard_window,
-        guard_patience=options.guard_patience,
-        max_contact_share=options.max_contact_share, max_collision_rate=options.max_collision_rate,
-        contact_rate_floor=options.contact_rate_floor))
+    expected = run(state, 6.0, restitution)
+    f = jax.jit(lambda x, v, t0, t1, model, guard: native.ffi_evolve(
+        x, v, t0, t1, model, guard, length=100.0, step=False, threads=2))
     model = np.array([0.5, 0.001, 3.0, 0.0])
-    x, v, time, collisions, _, status = f(state.position, state.velocity, state.time, np.full(2, 6.0), model)
+    x, v, time, collisions, _, status = f(state.position, state.velocity, state.time, np.full(2, 6.0), model,
+                                          native.guard_buffer(CollapseGuard()))
     np.testing.assert_array_equal(x, expected.state.position)
     np.testing.assert_array_equal(collisions, expected.collisions)
     np.testing.assert_array_equal(time, 6.0)
@@ -138,8 +150,8 @@ def test_collapse_is_reported_not_hung():
     with pytest.raises(granjax.InelasticCollapseError) as caught:
         evolve(state, 10.0, granjax.constant(0.05))
     assert caught.value.time < 10.0 and caught.value.collisions > 0
-    result = native.run(state, 10.0, granjax.constant(0.05))
-    assert np.all(np.asarray(result.status) != events.OK)
+    result = run(state, 10.0, granjax.constant(0.05))
+    assert np.all(np.asarray(result.status) != Status.OK)
     assert np.all(np.asarray(result.time_reached) < 10.0)
     assert np.all(np.asarray(ring_order_preserved(result.state)))
     assert np.all(np.isfinite(np.asarray(result.state.position)))
@@ -148,10 +160,10 @@ def test_collapse_is_reported_not_hung():
 def test_guard_patience_counts_windows_as_the_jax_engine():
     # contact signal only (rate off, so no stall rule): r = 0.05 stops after 20 windows
     state = granjax.initial_state(1, 50, 50.0, 1)
-    options = dict(max_collision_rate=INF, guard_window=10_000, guard_patience=20)
-    ours = native.run(state, 10.0, granjax.constant(0.05), events.EventOptions(**options))
-    theirs = events.run(state, 10.0, granjax.constant(0.05), events.EventOptions(engine="jax", **options))
-    np.testing.assert_array_equal(ours.status, events.CONTACT_COLLAPSE)
+    options = dict(max_collision_rate=INF, window=10_000, patience=20)
+    ours = run(state, 10.0, granjax.constant(0.05), **options)
+    theirs = run_jax(state, 10.0, granjax.constant(0.05), **options)
+    np.testing.assert_array_equal(ours.status, Status.CONTACT_COLLAPSE)
     np.testing.assert_array_equal(ours.collisions, theirs.collisions)
     np.testing.assert_array_equal(ours.time_reached, theirs.time_reached)
     assert int(ours.collisions[0]) >= 20 * 10_000
@@ -162,9 +174,8 @@ def test_elastic_tolerance():
     end, collisions = evolve(state, 10.0, paper(3.0), elastic_tolerance=1.0)
     assert np.all(collisions > 0)
     np.testing.assert_allclose(kinetic_energy(end), kinetic_energy(state), rtol=1e-12)
-    some = events.EventOptions(elastic_tolerance=1e-2)
-    ours = native.run(state, 5.0, paper(3.0, delta=0.01), some)
-    theirs = events.run(state, 5.0, paper(3.0, delta=0.01), events.EventOptions(engine="jax", elastic_tolerance=1e-2))
+    ours = run(state, 5.0, paper(3.0, delta=0.01), elastic_tolerance=1e-2)
+    theirs = run_jax(state, 5.0, paper(3.0, delta=0.01), elastic_tolerance=1e-2)
     np.testing.assert_array_equal(ours.collisions, theirs.collisions)
     np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-9)
 
@@ -176,7 +187,7 @@ def test_bad_input():
     with pytest.raises(granjax.InputError):
         evolve(state, math.nan, paper(3.0))
     with pytest.raises(granjax.InputError):
-        native.run(state, 1.0, paper(3.0), threads=0)
+        NativeEngine(threads=0)
 
 
 def _python(code, **env):
@@ -187,7 +198,7 @@ def _python(code, **env):
 
 
 def test_unavailable_without_compiler(tmp_path):
-    code = "from granjax import native; print(native.available(), '|', native.unavailable_reason())"
+    code = "from granjax.granular import native; print(native.available(), '|', native.unavailable_reason())"
     out = _python(code, CXX=str(tmp_path / "no-such-compiler"), GRANJAX_CACHE_DIR=str(tmp_path))
     assert out.startswith("False |") and "compiler" in out
     assert _python(code, GRANJAX_NATIVE="0").startswith("False | disabled")
@@ -215,3 +226,4 @@ def test_benchmark_counts_the_timed_interval():
     assert line["engine"] == "native" and line["t_start"] == 1.0
     assert line["collisions"] == int(np.sum(collisions)) > 0
     assert line["events_per_second"] > 0 and json.dumps(line)
+

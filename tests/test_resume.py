@@ -12,7 +12,7 @@ from granjax import checkpoint
 from granjax.cli import main
 from granjax.dataset import open_dataset
 from granjax.errors import InelasticCollapseError, InputError
-from granjax.models import GranularGas, StickyGas, evolve
+from granjax import GranularGas, Output, SaveAt, StickyGas
 from granjax.restitution import velocity_dependent
 from granjax.state import initial_state
 from test_simulate import assert_same_bits
@@ -32,17 +32,24 @@ def snapshot(path):
     return {p.name: p.read_bytes() for p in sorted(path.iterdir())}
 
 
+ADVANCE = sim._advance
+
+
 def crash_after(monkeypatch, calls, error=Crash):
     """Make the engine raise on its (calls + 1)-th call: the run dies inside that unit."""
     count = [0]
 
-    def crashing(model, state, t):
+    def crashing(plan, state, rows, t):
         count[0] += 1
         if count[0] > calls:
             raise error(f"killed in unit {calls}")
-        return evolve(model, state, t)
+        return ADVANCE(plan, state, rows, t)
 
-    monkeypatch.setattr(sim, "evolve", crashing)
+    monkeypatch.setattr(sim, "_advance", crashing)
+
+
+def forbid_computing(monkeypatch):
+    monkeypatch.setattr(sim, "_advance", lambda *args: pytest.fail("the engine was called"))
 
 
 def parameters(state, save_state=True):
@@ -56,21 +63,22 @@ def state():
 
 @pytest.fixture(scope="module")
 def reference(state):
-    return sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK)
+    return sim.simulate(StickyGas(), state, SaveAt(TIMES, state=True), realization_chunk=CHUNK)
 
 
 @pytest.mark.parametrize("k", [0, 1, len(TIMES) - 1, len(TIMES), UNITS - 1])
 def test_resume_after_a_crash_is_bit_identical(tmp_path, monkeypatch, state, reference, k):
     out, ck = tmp_path / "out.nc", tmp_path / "run.checkpoint"
-    kwargs = dict(save_state=True, realization_chunk=CHUNK, checkpoint=ck, output=out)
+    saveat = SaveAt(TIMES, state=True)
     crash_after(monkeypatch, k)
     with pytest.raises(Crash):
-        sim.simulate(StickyGas(), state, TIMES, **kwargs)
+        sim.simulate(StickyGas(), state, saveat, realization_chunk=CHUNK, output=Output(out, checkpoint=ck))
     assert not out.exists() and ck.exists() == (k > 0)
     if k:
         assert checkpoint.load(ck, parameters(state)).done == k
-    monkeypatch.setattr(sim, "evolve", evolve)
-    resumed = sim.simulate(StickyGas(), state, TIMES, resume=True, **kwargs)
+    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    resumed = sim.simulate(StickyGas(), state, saveat, realization_chunk=CHUNK,
+                           output=Output(out, checkpoint=ck, resume=True))
     assert_same_bits(reference, resumed)
     assert_same_bits(reference, open_dataset(out))
     assert resumed.attrs["resumed"] == ("true" if k else "false")
@@ -80,53 +88,58 @@ def test_resume_after_a_crash_is_bit_identical(tmp_path, monkeypatch, state, ref
 def test_granular_resume_is_bit_identical(tmp_path, monkeypatch):
     model = GranularGas(velocity_dependent(0.5, 0.1, 3.0))
     state = initial_state(3, 8, 8.0, 3)
-    kwargs = dict(observables="rho2,C_vv", boxes=4, save_state=True, realization_chunk=CHUNK)
-    reference = sim.simulate(model, state, TIMES, **kwargs)
+    saveat = SaveAt(TIMES, "rho2,C_vv", boxes=4, state=True)
+    reference = sim.simulate(model, state, saveat, realization_chunk=CHUNK)
     crash_after(monkeypatch, len(TIMES) + 1)
     with pytest.raises(Crash):
-        sim.simulate(model, state, TIMES, checkpoint=tmp_path / "ck", **kwargs)
-    monkeypatch.setattr(sim, "evolve", evolve)
-    assert_same_bits(reference, sim.simulate(model, state, TIMES, checkpoint=tmp_path / "ck", resume=True, **kwargs))
+        sim.simulate(model, state, saveat, realization_chunk=CHUNK, output=Output(checkpoint=tmp_path / "ck"))
+    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    resumed = sim.simulate(model, state, saveat, realization_chunk=CHUNK,
+                           output=Output(checkpoint=tmp_path / "ck", resume=True))
+    assert_same_bits(reference, resumed)
     assert reference.collisions[:, -1].min() > 0
 
 
 def test_two_crashes_then_resume(tmp_path, monkeypatch, state, reference):
     ck = tmp_path / "ck"
-    kwargs = dict(save_state=True, realization_chunk=CHUNK, checkpoint=ck, resume=True)
+    kwargs = dict(realization_chunk=CHUNK, output=Output(checkpoint=ck, resume=True))
+    saveat = SaveAt(TIMES, state=True)
     for calls in (2, 1):
         crash_after(monkeypatch, calls)
         with pytest.raises(Crash):
-            sim.simulate(StickyGas(), state, TIMES, **kwargs)
+            sim.simulate(StickyGas(), state, saveat, **kwargs)
     assert checkpoint.load(ck, parameters(state)).done == 3
-    monkeypatch.setattr(sim, "evolve", evolve)
-    assert_same_bits(reference, sim.simulate(StickyGas(), state, TIMES, **kwargs))
+    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    assert_same_bits(reference, sim.simulate(StickyGas(), state, saveat, **kwargs))
     # without an output file the complete checkpoint stays, and resuming it computes nothing
     assert checkpoint.load(ck, parameters(state)).done == UNITS
-    monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
-    assert_same_bits(reference, sim.simulate(StickyGas(), state, TIMES, **kwargs))
+    forbid_computing(monkeypatch)
+    assert_same_bits(reference, sim.simulate(StickyGas(), state, saveat, **kwargs))
 
 
 def test_checkpoint_of_another_run_is_refused(tmp_path, monkeypatch, state):
     ck = tmp_path / "ck"
     crash_after(monkeypatch, 2)
     with pytest.raises(Crash):
-        sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK, checkpoint=ck)
+        sim.simulate(StickyGas(), state, SaveAt(TIMES, state=True), realization_chunk=CHUNK,
+                     output=Output(checkpoint=ck))
     before = snapshot(ck)
-    monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
+    forbid_computing(monkeypatch)
     cases = [
-        (dict(times=(0.5, 1.0, 4.0)), "times"),
-        (dict(boxes=5), "boxes"),
+        (dict(saveat=SaveAt((0.5, 1.0, 4.0), state=True)), "times"),
+        (dict(saveat=SaveAt(TIMES, boxes=5, state=True)), "boxes"),
         (dict(realization_chunk=1), "realization_chunk"),
-        (dict(save_state=False), "save_state"),
+        (dict(saveat=SaveAt(TIMES)), "save_state"),
         (dict(state=initial_state(12, N, float(N), R)), "initial_state_sha256"),
     ]
     for change, differs in cases:
-        kwargs = dict(times=TIMES, save_state=True, realization_chunk=CHUNK, state=state)
+        kwargs = dict(saveat=SaveAt(TIMES, state=True), realization_chunk=CHUNK, state=state)
         kwargs.update(change)
         with pytest.raises(InputError, match=f"different run \\(differs in: {differs}\\)"):
-            sim.simulate(StickyGas(), checkpoint=ck, resume=True, **kwargs)
+            sim.simulate(StickyGas(), output=Output(checkpoint=ck, resume=True), **kwargs)
     with pytest.raises(InputError, match="a checkpoint exists"):
-        sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK, checkpoint=ck)
+        sim.simulate(StickyGas(), state, SaveAt(TIMES, state=True), realization_chunk=CHUNK,
+                     output=Output(checkpoint=ck))
     assert snapshot(ck) == before
 
 
@@ -134,7 +147,7 @@ def test_unreadable_checkpoint(tmp_path, state):
     ck = tmp_path / "ck"
     ck.write_bytes(b"garbage")
     with pytest.raises(InputError, match="not a readable granjax checkpoint"):
-        sim.simulate(StickyGas(), state, TIMES, checkpoint=ck, resume=True)
+        sim.simulate(StickyGas(), state, SaveAt(TIMES), output=Output(checkpoint=ck, resume=True))
     assert ck.read_bytes() == b"garbage"
 
 
@@ -143,9 +156,9 @@ def test_checkpoint_directory_with_foreign_files(tmp_path, state):
     ck.mkdir()
     (ck / "notes.txt").write_text("mine")
     with pytest.raises(InputError, match="a checkpoint exists"):
-        sim.simulate(StickyGas(), state, TIMES, checkpoint=ck)
+        sim.simulate(StickyGas(), state, SaveAt(TIMES), output=Output(checkpoint=ck))
     with pytest.raises(InputError, match="not a granjax checkpoint"):
-        sim.simulate(StickyGas(), state, TIMES, checkpoint=ck, resume=True)
+        sim.simulate(StickyGas(), state, SaveAt(TIMES), output=Output(checkpoint=ck, resume=True))
     (ck / "unit-000000.npz").write_bytes(b"x")
     checkpoint.remove(ck)
     assert snapshot(ck) == {"notes.txt": b"mine"}
@@ -154,7 +167,7 @@ def test_checkpoint_directory_with_foreign_files(tmp_path, state):
 def test_crash_while_writing_the_first_checkpoint(tmp_path, monkeypatch, state, reference):
     """Killed between the first unit file and progress.npz: resume starts afresh."""
     ck = tmp_path / "ck"
-    kwargs = dict(save_state=True, realization_chunk=CHUNK, checkpoint=ck)
+    saveat = SaveAt(TIMES, state=True)
     real_write = checkpoint._write_npz
 
     def die_on_progress(path, **arrays):
@@ -166,10 +179,11 @@ def test_crash_while_writing_the_first_checkpoint(tmp_path, monkeypatch, state, 
 
     monkeypatch.setattr(checkpoint, "_write_npz", die_on_progress)
     with pytest.raises(Crash):
-        sim.simulate(StickyGas(), state, TIMES, **kwargs)
+        sim.simulate(StickyGas(), state, saveat, realization_chunk=CHUNK, output=Output(checkpoint=ck))
     assert sorted(snapshot(ck)) == [".progress.npz.abc.tmp", "unit-000000.npz"]
     monkeypatch.setattr(checkpoint, "_write_npz", real_write)
-    resumed = sim.simulate(StickyGas(), state, TIMES, resume=True, output=tmp_path / "out.nc", **kwargs)
+    resumed = sim.simulate(StickyGas(), state, saveat, realization_chunk=CHUNK,
+                           output=Output(tmp_path / "out.nc", checkpoint=ck, resume=True))
     assert_same_bits(reference, resumed)
     assert resumed.attrs["resumed"] == "false" and not ck.exists()
 
@@ -184,7 +198,7 @@ def test_cli_interrupt_and_resume(tmp_path, monkeypatch, capsys):
     assert f"progress kept in {out}.checkpoint" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc.checkpoint"]
     assert main(args) == 2 and "--resume" in capsys.readouterr().err
-    monkeypatch.setattr(sim, "evolve", evolve)
+    monkeypatch.setattr(sim, "_advance", ADVANCE)
     assert main(args + ["--resume"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
     resumed = open_dataset(out)
@@ -193,14 +207,15 @@ def test_cli_interrupt_and_resume(tmp_path, monkeypatch, capsys):
 
 
 def test_collapse_names_the_global_realization(tmp_path, monkeypatch, state):
-    def collapse_in_second_chunk(model, chunk, t):
-        if chunk.realizations == R - CHUNK:
-            raise InelasticCollapseError("inelastic collapse in realization 0", 0, 0.25, 99)
-        return evolve(model, chunk, t)
+    class CollapsingInTheSecondChunk(StickyGas):
+        def evolve(self, chunk, t):
+            if chunk.realizations == R - CHUNK:
+                raise InelasticCollapseError("inelastic collapse in realization 0", 0, 0.25, 99)
+            return super().evolve(chunk, t)
 
-    monkeypatch.setattr(sim, "evolve", collapse_in_second_chunk)
     with pytest.raises(InelasticCollapseError, match=f"global realization {CHUNK}") as info:
-        sim.simulate(StickyGas(), state, TIMES, realization_chunk=CHUNK, checkpoint=tmp_path / "ck")
+        sim.simulate(CollapsingInTheSecondChunk(), state, SaveAt(TIMES), realization_chunk=CHUNK,
+                     output=Output(checkpoint=tmp_path / "ck"))
     assert info.value.realization == CHUNK and info.value.collisions == 99
     assert checkpoint.load(tmp_path / "ck", parameters(state, save_state=False)).done == len(TIMES)
 
@@ -215,7 +230,7 @@ def test_killed_while_writing_the_output(tmp_path, state, reference):
         from granjax.x64 import enable_x64
         enable_x64()
         import importlib
-        from granjax.models import StickyGas
+        from granjax import Output, SaveAt, StickyGas
         from granjax.state import initial_state
         sim = importlib.import_module("granjax.simulate")
 
@@ -226,16 +241,16 @@ def test_killed_while_writing_the_output(tmp_path, state, reference):
             os.kill(os.getpid(), signal.SIGKILL)
 
         xr.Dataset.to_netcdf = half_then_die
-        sim.simulate(StickyGas(), initial_state(11, {N}, {float(N)}, {R}), {TIMES}, save_state=True,
-                     realization_chunk={CHUNK}, checkpoint={str(ck)!r}, output={str(out)!r})
+        sim.simulate(StickyGas(), initial_state(11, {N}, {float(N)}, {R}), SaveAt({TIMES}, state=True),
+                     realization_chunk={CHUNK}, output=Output({str(out)!r}, checkpoint={str(ck)!r}))
     """)
     killed = subprocess.run([sys.executable, "-c", script], cwd=pathlib.Path(__file__).parents[1],
                             capture_output=True, timeout=120)
     assert killed.returncode == -9, killed.stderr.decode()
     assert not out.exists() and checkpoint.load(ck, parameters(state)).done == UNITS
     assert [p.name for p in tmp_path.glob(".out.nc.*.tmp")], "the killed write left its temporary"
-    resumed = sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=CHUNK,
-                           checkpoint=ck, output=out, resume=True)
+    resumed = sim.simulate(StickyGas(), state, SaveAt(TIMES, state=True), realization_chunk=CHUNK,
+                           output=Output(out, checkpoint=ck, resume=True))
     assert_same_bits(reference, open_dataset(out))
     assert_same_bits(reference, resumed)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]

@@ -9,23 +9,22 @@ import textwrap
 import jax
 import numpy as np
 
-from granjax import events, initial_state
+from granjax import GranularGas, JaxEngine, granular, initial_state
 from granjax.restitution import velocity_dependent
 from granjax.sharding import map_realizations
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-OPTIONS = events.EventOptions(engine="jax", events_per_turn=2)
+GAS = GranularGas(velocity_dependent(0.5, 0.001, 3.0), engine=JaxEngine(events_per_turn=2))
 SCRIPT = textwrap.dedent("""
     import sys
     import jax, numpy as np
     import granjax
-    from granjax import events, initial_state
-    from granjax.restitution import velocity_dependent
     granjax.enable_x64()
     assert jax.local_device_count() == 4, jax.local_devices()
-    state = initial_state(seed=3, n=300, length=300.0, realizations=6)
-    options = events.EventOptions(engine="jax", events_per_turn=2)
-    result = events.run(state, 30.0, velocity_dependent(0.5, 0.001, 3.0), options)
+    state = granjax.initial_state(seed=3, n=300, length=300.0, realizations=6)
+    gas = granjax.GranularGas(granjax.velocity_dependent(0.5, 0.001, 3.0),
+                              engine=granjax.JaxEngine(events_per_turn=2))
+    result = granjax.granular.advance(gas, state, 30.0)
     np.savez(sys.argv[1], x=result.state.position, v=result.state.velocity,
              collisions=result.collisions, contacts=result.contact_predictions,
              status=result.status, time=result.time_reached)
@@ -40,7 +39,7 @@ def test_four_devices_equal_one_device(tmp_path):
                    timeout=300)
     sharded = np.load(out)
     state = initial_state(seed=3, n=300, length=300.0, realizations=6)
-    single = events.run(state, 30.0, velocity_dependent(0.5, 0.001, 3.0), OPTIONS)
+    single = granular.advance(GAS, state, 30.0)
     np.testing.assert_array_equal(sharded["collisions"], single.collisions)
     np.testing.assert_array_equal(sharded["contacts"], single.contact_predictions)
     np.testing.assert_array_equal(sharded["status"], single.status)

@@ -12,7 +12,7 @@ from granjax.cli import main
 from granjax.cli.simulate import parse_times
 from granjax.dataset import REFERENCES, open_dataset
 from granjax.errors import InputError
-from granjax.models import GranularGas, StickyGas, evolve
+from granjax import GranularGas, Output, SaveAt, StickyGas, evolve
 from granjax.restitution import velocity_dependent
 from granjax.state import State, initial_state, state_from_arrays
 
@@ -39,7 +39,7 @@ def state():
 
 @pytest.fixture(scope="module")
 def ds(state):
-    return sim.simulate(StickyGas(), state, TIMES, save_state=True)
+    return sim.simulate(StickyGas(), state, SaveAt(TIMES, state=True))
 
 
 def test_schema_dims_and_coordinates(ds):
@@ -94,95 +94,100 @@ def test_values_are_evolve_then_measure_each_realization(ds, state):
 
 
 def test_realization_chunks_give_the_same_bits(ds, state):
-    assert_same_bits(ds, sim.simulate(StickyGas(), state, TIMES, save_state=True, realization_chunk=2))
+    assert_same_bits(ds, sim.simulate(StickyGas(), state, SaveAt(TIMES, state=True), realization_chunk=2))
 
 
 def test_a_block_of_realizations_is_the_same_run(ds, state):
     """Rows 1..2 simulated alone, labelled from 1, equal those rows of the whole run."""
     block = state_from_arrays(state.position[1:], state.velocity[1:], state.length)
-    part = sim.simulate(StickyGas(), block, TIMES, save_state=True, first_realization=1)
+    part = sim.simulate(StickyGas(), block, SaveAt(TIMES, state=True), first_realization=1)
     assert_same_bits(ds.isel(realization=slice(1, None)), part)
     with pytest.raises(InputError, match="first_realization"):
-        sim.simulate(StickyGas(), block, TIMES, first_realization=-1)
+        sim.simulate(StickyGas(), block, SaveAt(TIMES), first_realization=-1)
 
 
 def test_granular_chunks_give_the_same_bits():
     model = GranularGas(velocity_dependent(0.5, 0.1, 3.0))
     state = initial_state(3, 8, 8.0, 3)
-    kwargs = dict(observables="rho2,kinetic_energy,C_vv", boxes=4)
-    whole = sim.simulate(model, state, (0.5, 1.5), **kwargs)
-    assert_same_bits(whole, sim.simulate(model, state, (0.5, 1.5), realization_chunk=1, **kwargs))
+    saveat = SaveAt((0.5, 1.5), "rho2,kinetic_energy,C_vv", boxes=4)
+    whole = sim.simulate(model, state, saveat)
+    assert_same_bits(whole, sim.simulate(model, state, saveat, realization_chunk=1))
     assert whole.attrs["model"] == "granular" and whole.attrs["r0"] == 0.5
     assert whole.collisions[:, -1].min() > 0
 
 
-def test_saveat_equals_keywords(state):
-    saveat = sim.SaveAt(TIMES, "rho2,S_rhorho", boxes=6, rho_max=4)
-    assert saveat.observables == ("rho2", "S_rhorho") and saveat.times == TIMES
+def test_saveat_options_reach_the_dataset(state):
+    saveat = SaveAt(TIMES, "rho2,S_rhorho,velocity_histogram", boxes=6, rho_max=4, velocity_max=2.0,
+                    velocity_bins=8)
+    assert saveat.observables == ("rho2", "S_rhorho", "velocity_histogram") and saveat.times == TIMES
     a = sim.simulate(StickyGas(), state, saveat)
-    assert_same_bits(a, sim.simulate(StickyGas(), state, TIMES, "rho2,S_rhorho", boxes=6, rho_max=4))
     assert a.sizes["k"] == 4 and a.attrs["rho_max"] == 4
-    with pytest.raises(InputError, match="not both"):
-        sim.simulate(StickyGas(), state, saveat, boxes=6)
+    assert a.sizes["velocity_bin"] == 8 and a.attrs["velocity_max"] == 2.0 and a.attrs["velocity_bins"] == 8
+    with pytest.raises(InputError, match="saveat must be"):
+        sim.simulate(StickyGas(), state, TIMES)
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(times=(1.0, 0.5)), "strictly increasing"),
-    (dict(times=(1.0, 1.0)), "strictly increasing"),
-    (dict(times=(-1.0, 1.0)), ">= 0"),
-    (dict(times=(1.0, np.nan)), "finite"),
-    (dict(times=(1.0, np.inf)), "finite"),
-    (dict(times=()), "non-empty"),
-    (dict(times="abc"), "numbers"),
-    (dict(times=(1.0,), boxes=0), "boxes"),
-    (dict(times=(1.0,), boxes=2.5), "boxes must be an integer"),
-    (dict(times=(1.0,), boxes=16 * N + 1), "16 N"),
-    (dict(times=(1.0,), observables="rho2,nope"), "unknown observable"),
-    (dict(times=(1.0,), rho_max=-1), "rho_max"),
-    (dict(times=(1.0,), realization_chunk=0), "realization_chunk"),
+@pytest.mark.parametrize("saveat, run, message", [
+    (dict(times=(1.0, 0.5)), {}, "strictly increasing"),
+    (dict(times=(1.0, 1.0)), {}, "strictly increasing"),
+    (dict(times=(-1.0, 1.0)), {}, ">= 0"),
+    (dict(times=(1.0, np.nan)), {}, "finite"),
+    (dict(times=(1.0, np.inf)), {}, "finite"),
+    (dict(times=()), {}, "non-empty"),
+    (dict(times="abc"), {}, "numbers"),
+    (dict(times=(1.0,), boxes=0), {}, "boxes"),
+    (dict(times=(1.0,), boxes=2.5), {}, "boxes must be an integer"),
+    (dict(times=(1.0,), boxes=16 * N + 1), {}, "16 N"),
+    (dict(times=(1.0,), observables="rho2,nope"), {}, "unknown observable"),
+    (dict(times=(1.0,), rho_max=-1), {}, "rho_max"),
+    (dict(times=(1.0,), velocity_max=0.0), {}, "velocity_max"),
+    (dict(times=(1.0,), velocity_bins=0), {}, "velocity_bins"),
+    (dict(times=(1.0,)), dict(realization_chunk=0), "realization_chunk"),
+    (dict(times=(1.0,)), dict(first_realization=1.5), "first_realization"),
 ])
-def test_bad_input_leaves_files_untouched(tmp_path, state, kwargs, message):
+def test_bad_input_leaves_files_untouched(tmp_path, state, saveat, run, message):
     out = tmp_path / "out.nc"
     out.write_bytes(b"old")
     with pytest.raises(InputError, match=message):
-        sim.simulate(StickyGas(), state, output=out, overwrite=True, checkpoint=tmp_path / "ck", **kwargs)
+        sim.simulate(StickyGas(), state, SaveAt(**saveat), **run,
+                     output=Output(out, checkpoint=tmp_path / "ck", overwrite=True))
     assert out.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
 
 
 def test_model_and_state_types(state):
     with pytest.raises(InputError, match="model must be"):
-        sim.simulate("sticky", state, TIMES)
+        sim.simulate("sticky", state, SaveAt(TIMES))
     with pytest.raises(InputError, match="state must be"):
-        sim.simulate(StickyGas(), np.zeros((2, 4)), TIMES)
+        sim.simulate(StickyGas(), np.zeros((2, 4)), SaveAt(TIMES))
 
 
 def test_checkpoint_and_output_must_differ(tmp_path, state):
     with pytest.raises(InputError, match="different paths"):
-        sim.simulate(StickyGas(), state, TIMES, output=tmp_path / "a.nc", checkpoint=tmp_path / "a.nc")
+        sim.simulate(StickyGas(), state, SaveAt(TIMES), output=Output(tmp_path / "a.nc", checkpoint=tmp_path / "a.nc"))
     assert list(tmp_path.iterdir()) == []
 
 
 def test_times_before_the_initial_time():
     later = state_from_arrays(np.arange(4.0), np.zeros(4), 4.0, time=2.0)
     with pytest.raises(InputError, match="initial time 2"):
-        sim.simulate(StickyGas(), later, (1.0, 3.0))
+        sim.simulate(StickyGas(), later, SaveAt((1.0, 3.0)))
 
 
 def test_existing_output_is_refused_before_computing(tmp_path, state, monkeypatch):
     out = tmp_path / "out.nc"
     out.write_bytes(b"old")
-    monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
+    monkeypatch.setattr(sim, "_advance", lambda *args: pytest.fail("the engine was called"))
     with pytest.raises(InputError, match="exists"):
-        sim.simulate(StickyGas(), state, TIMES, output=out)
+        sim.simulate(StickyGas(), state, SaveAt(TIMES), output=Output(out))
     assert out.read_bytes() == b"old"
 
 
 def test_progress_bar_only_when_asked(state, capsys):
-    sim.simulate(StickyGas(), state, TIMES, "rho2", progress=True, realization_chunk=2)
+    sim.simulate(StickyGas(), state, SaveAt(TIMES, "rho2"), progress=True, realization_chunk=2)
     err = capsys.readouterr().err
     assert "6/6" in err and "t=2, realizations 2-2" in err
-    sim.simulate(StickyGas(), state, TIMES, "rho2", progress=False)
-    sim.simulate(StickyGas(), state, TIMES, "rho2")  # default: a bar only on a terminal
+    sim.simulate(StickyGas(), state, SaveAt(TIMES, "rho2"), progress=False)
+    sim.simulate(StickyGas(), state, SaveAt(TIMES, "rho2"))  # default: a bar only on a terminal
     assert capsys.readouterr().err == ""
 
 
@@ -236,7 +241,7 @@ def test_cli_initial_condition_from_a_file(tmp_path, ds, state):
 def test_cli_bad_input_leaves_files_untouched(tmp_path, capsys, monkeypatch, extra, message):
     out = tmp_path / "out.nc"
     out.write_bytes(b"old")
-    monkeypatch.setattr(sim, "evolve", lambda *args: pytest.fail("evolve was called"))
+    monkeypatch.setattr(sim, "_advance", lambda *args: pytest.fail("the engine was called"))
     assert cli(tmp_path, *extra) == 2
     assert message in capsys.readouterr().err
     assert out.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]

@@ -1,6 +1,6 @@
-"""Numerical stress tests of the exact granular engines (issue 6 item 6).
+"""Numerical stress tests of the exact granular engines.
 
-Small, fast versions of benchmarks/bench_stress.py (the README, Numerical stress, has the
+Small, fast versions of benchmarks/bench_stress.py (docs/stress.md has the
 measured table at large N and the discussion). Every case must end in one of two
 ways: a healthy run (finite state, ring order, momentum to rounding, energy not
 above its start, status OK), or an early stop by the collapse guard that names
@@ -22,19 +22,32 @@ import math
 import numpy as np
 import pytest
 
-from granjax import events
+from granjax import CollapseGuard, GranularGas, JaxEngine, NativeEngine, Status, granular
 from granjax.errors import InelasticCollapseError
+from granjax.granular import native
 from granjax.restitution import constant, velocity_dependent
 from granjax.state import initial_state, kinetic_energy, momentum, ring_order_preserved, state_from_arrays
 
-ENGINES = ["native", "jax"]
-NATIVE = events.EventOptions(engine="native")
-JAX = events.EventOptions(engine="jax")
+needs_native = pytest.mark.skipif(not native.available(),
+                                  reason=f"native engine unavailable: {native.unavailable_reason()}")
+ENGINES = [pytest.param("native", marks=needs_native), "jax"]
 NO_CONTACT_GUARD = dict(max_contact_share=math.inf)  # the rate backstop stays on
 
 
-def options(engine, **changes):
-    return dataclasses.replace(NATIVE if engine == "native" else JAX, **changes)
+def options(engine, **guard):
+    """Keyword arguments of GranularGas: the engine by name and the guard's fields."""
+    return dict(engine=NativeEngine() if engine == "native" else JaxEngine(), guard=CollapseGuard(**guard))
+
+
+NATIVE, JAX = options("native"), options("jax")
+
+
+def run(start, t, model, opts):
+    return granular.advance(GranularGas(model, **opts), start, t)
+
+
+def evolve(start, t, model, opts):
+    return GranularGas(model, **opts).evolve(start, t)
 
 
 def check_invariants(start, result):
@@ -56,19 +69,19 @@ def check_invariants(start, result):
 def ends_healthy_or_named(start, t, model, opts):
     """run() and evolve() agree: OK everywhere, or an InelasticCollapseError
     naming the first stopped realization with its time and collisions."""
-    result = events.run(start, t, model, opts)
+    result = run(start, t, model, opts)
     check_invariants(start, result)
     status = np.asarray(result.status)
-    assert set(status.tolist()) <= {events.OK, events.CONTACT_COLLAPSE, events.RATE_COLLAPSE}
+    assert set(status.tolist()) <= {Status.OK, Status.CONTACT_COLLAPSE, Status.RATE_COLLAPSE}
     if result.ok:
         np.testing.assert_array_equal(result.time_reached, t)
-        end, collisions = events.evolve(start, t, model, opts)
+        end, collisions = evolve(start, t, model, opts)
         np.testing.assert_array_equal(collisions, result.collisions)
         return result, None
-    stopped = np.nonzero(status != events.OK)[0]
+    stopped = np.nonzero(status != Status.OK)[0]
     assert np.all(np.asarray(result.time_reached)[stopped] < t)
     with pytest.raises(InelasticCollapseError) as caught:
-        events.evolve(start, t, model, opts)
+        evolve(start, t, model, opts)
     error = caught.value
     first = int(stopped[0])
     assert error.realization == first
@@ -76,7 +89,7 @@ def ends_healthy_or_named(start, t, model, opts):
     assert error.collisions == int(result.collisions[first]) > 0
     message = str(error)
     assert f"realization {first}" in message and "collisions" in message and "t = " in message
-    assert events.STATUS_NAMES[int(status[first])] in message
+    assert Status(int(status[first])).label in message
     return result, error
 
 
@@ -92,12 +105,13 @@ def test_small_sigma_bursts_pass_and_patience_one_stops_them_by_name(engine, sig
     model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
     healthy, error = ends_healthy_or_named(start, 30.0, model, options(engine))
     assert error is None and np.all(np.asarray(healthy.collisions) > 100_000)
-    impatient = options(engine, guard_patience=1)
+    impatient = options(engine, patience=1)
     late, error = ends_healthy_or_named(start, 30.0, model, impatient)
     assert error is not None and 10.0 < error.time < 30.0
-    assert error.collisions >= impatient.guard_window  # stopped at the end of a window
+    assert error.collisions >= impatient["guard"].window  # stopped at the end of a window
 
 
+@needs_native
 @pytest.mark.parametrize("sigma", [0.2, 0.25])
 def test_small_sigma_clock_stall_is_stopped_at_once(sigma):
     # N = 200, seed 0, realization 2: the clock stands still for a whole window of
@@ -108,9 +122,10 @@ def test_small_sigma_clock_stall_is_stopped_at_once(sigma):
     result, error = ends_healthy_or_named(start, 60.0, model, NATIVE)
     assert error is not None and error.realization == 2 and 30.0 < error.time < 60.0
     assert "rate collapse" in str(error)
-    np.testing.assert_array_equal(result.status, [events.OK, events.OK, events.RATE_COLLAPSE, events.OK])
+    np.testing.assert_array_equal(result.status, [Status.OK, Status.OK, Status.RATE_COLLAPSE, Status.OK])
 
 
+@needs_native
 @pytest.mark.parametrize("sigma", [0.2, 0.25])
 def test_small_sigma_burst_is_a_finite_contact_cascade(sigma):
     # Realization 0 (seed 0, N = 200) near t ~ 17.1: an impact at
@@ -122,9 +137,9 @@ def test_small_sigma_burst_is_a_finite_contact_cascade(sigma):
     start = initial_state(seed=0, n=200, length=200.0, realizations=2)
     model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
     rate_only = options("native", **NO_CONTACT_GUARD)
-    result, error = ends_healthy_or_named(start, 30.0, model, dataclasses.replace(rate_only, guard_patience=1))
+    result, error = ends_healthy_or_named(start, 30.0, model, options("native", **NO_CONTACT_GUARD, patience=1))
     assert error is not None and "rate collapse" in str(error)
-    assert int(result.status[1]) == events.OK
+    assert int(result.status[1]) == Status.OK
     result, error = ends_healthy_or_named(start, 30.0, model, rate_only)
     assert error is None
     off = options("native", max_contact_share=math.inf, max_collision_rate=math.inf)
@@ -135,12 +150,13 @@ def test_small_sigma_burst_is_a_finite_contact_cascade(sigma):
     assert np.all(np.asarray(result.collisions) < 3_000_000)
 
 
+@needs_native
 def test_engines_agree_on_small_sigma_over_a_short_horizon():
     start = initial_state(seed=3, n=200, length=200.0, realizations=2)
     model = velocity_dependent(r0=0.5, delta=0.001, sigma=0.2)
-    ours = events.run(start, 4.0, model, NATIVE)
-    theirs = events.run(start, 4.0, model, JAX)
-    np.testing.assert_array_equal(ours.status, events.OK)
+    ours = run(start, 4.0, model, NATIVE)
+    theirs = run(start, 4.0, model, JAX)
+    np.testing.assert_array_equal(ours.status, Status.OK)
     np.testing.assert_array_equal(ours.collisions, theirs.collisions)
     np.testing.assert_allclose(ours.state.position, theirs.state.position, rtol=0, atol=1e-9)
     np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-9)
@@ -156,14 +172,15 @@ def test_nearly_constant_r_collapses_and_is_stopped_early(engine, delta, sigma, 
     result, error = ends_healthy_or_named(start, 30.0, model, options(engine))
     assert error is not None and error.time < before
     # the clock stops: the guard ends it at the first window without clock advance
-    np.testing.assert_array_equal(result.status, events.RATE_COLLAPSE)
+    np.testing.assert_array_equal(result.status, Status.RATE_COLLAPSE)
     assert np.all(np.asarray(result.contact_predictions) > np.asarray(result.collisions))
-    assert np.all(np.asarray(result.collisions) <= 10 * options(engine).guard_window)  # measured: 2-5
+    assert np.all(np.asarray(result.collisions) <= 10 * CollapseGuard().window)  # measured: 2-5
 
 
 # ------------------------------------------------------------- delta = 1e-4
 
 
+@needs_native
 @pytest.mark.parametrize("sigma", [3.0, math.inf])
 def test_small_delta_is_healthy_at_short_times(sigma):
     start = initial_state(seed=0, n=500, length=500.0, realizations=2)
@@ -200,11 +217,12 @@ def test_dense_cluster_at_rounding_level_gaps_keeps_order_and_momentum(engine, m
     assert np.all(np.asarray(result.collisions) > 100)
 
 
+@needs_native
 def test_dense_cluster_engines_agree_at_once():
     start = dense_state()
     model = velocity_dependent(0.5, 0.001, 3.0)
-    ours = events.run(start, 0.05, model, NATIVE)
-    theirs = events.run(start, 0.05, model, JAX)
+    ours = run(start, 0.05, model, NATIVE)
+    theirs = run(start, 0.05, model, JAX)
     np.testing.assert_array_equal(ours.collisions, theirs.collisions)
     np.testing.assert_array_equal(ours.contact_predictions, theirs.contact_predictions)
     np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-12)
@@ -215,9 +233,9 @@ def test_comoving_cluster_in_contact_never_collides_with_itself(engine):
     # v_rel = 0 at gap 0: not closing, so no event and no contact collision loop
     start = dense_state(comoving=True, n_gas=2)
     x0 = np.asarray(start.position)
-    result = events.run(start, 0.1, velocity_dependent(0.5, 0.001, 0.2), options(engine))
+    result = run(start, 0.1, velocity_dependent(0.5, 0.001, 0.2), options(engine))
     check_invariants(start, result)
-    np.testing.assert_array_equal(result.status, events.OK)
+    np.testing.assert_array_equal(result.status, Status.OK)
     # only the two gas particles, if anything, collide in 0.1; the cluster streams as one
     assert np.all(np.asarray(result.collisions) <= 3)
     v = np.asarray(result.state.velocity)[:, 2:]
@@ -245,8 +263,8 @@ def test_restitution_at_zero_and_huge_relative_velocity(sigma):
 def test_huge_scaled_velocity_is_exactly_the_constant_r0_gas(engine, sigma):
     # (v_rel / delta)^sigma overflows to inf: r = r0 exactly, the same bits as delta = 0
     start = initial_state(seed=2, n=200, length=200.0, realizations=2)
-    huge = events.run(start, 1.0, velocity_dependent(0.5, 1e-300, sigma), options(engine))
-    plain = events.run(start, 1.0, constant(0.5), options(engine))
+    huge = run(start, 1.0, velocity_dependent(0.5, 1e-300, sigma), options(engine))
+    plain = run(start, 1.0, constant(0.5), options(engine))
     check_invariants(start, huge)
     np.testing.assert_array_equal(huge.collisions, plain.collisions)
     np.testing.assert_array_equal(huge.state.velocity, plain.state.velocity)
@@ -265,16 +283,14 @@ def test_fast_particles_against_a_tiny_delta(engine):
 # ------------------------------------------------------- guard calibration
 
 
+@needs_native
 def test_native_collapse_guard_is_silent_on_the_papers_parameters_at_n_5000():
-    # Regression (xfail(strict=True) until dcaabcf gave the native engine the
-    # contact_rate_floor of 8471201): r0 0.5, sigma 3, delta 0.001, seed 0,
-    # N = 5000: realization 1 stopped with "contact collapse" at t = 35.60 after
-    # 3.4e6 collisions (the jax engine at t = 35.52), one window of 1e5 collisions
-    # with 1-2 contact predictions per collision in a healthy, finite burst (with
-    # max_contact_share = 2 or inf it reaches t = 40, E = 0.019564). At N = 20000,
-    # 3 of 8 realizations stopped before t = 100. The jax engine's version is
-    # tests/test_events.py::test_contact_signal_ignores_a_slow_burst_of_contacts.
+    # r0 0.5, sigma 3, delta 0.001, seed 0, N = 5000: realization 1 has a healthy,
+    # finite burst near t = 35.6 (one window of 1e5 collisions with 1-2 contact
+    # predictions per collision; with both contact thresholds off it reaches
+    # t = 40, E = 0.019564), which the rate floor lets through. The jax engine's
+    # version is tests/test_granular.py::test_contact_signal_ignores_a_slow_burst_of_contacts.
     start = initial_state(seed=0, n=5000, length=5000.0, realizations=2)
-    result = events.run(start, 40.0, velocity_dependent(0.5, 0.001, 3.0), NATIVE)
+    result = run(start, 40.0, velocity_dependent(0.5, 0.001, 3.0), NATIVE)
     check_invariants(start, result)
-    np.testing.assert_array_equal(result.status, events.OK)
+    np.testing.assert_array_equal(result.status, Status.OK)

@@ -1,5 +1,5 @@
 /* Sequential C baseline: one realization of the exact event-driven granular gas
- * on a ring (the algorithm of granjax/native/granular_core.h, shared with the
+ * on a ring (the algorithm of granjax/granular/native/granular_core.h, shared with the
  * native engine), with a binary or a 4-ary heap of (time, pair) nodes.
  *
  * Initial condition as in the paper: N positions uniform on [0, L), sorted;
@@ -19,7 +19,7 @@
 #include <string.h>
 #include <time.h>
 
-#include "../../granjax/native/granular_core.h"
+#include "../../granjax/granular/native/granular_core.h"
 
 static uint64_t splitmix64(uint64_t *s) {
     uint64_t z = (*s += 0x9e3779b97f4a7c15ull);

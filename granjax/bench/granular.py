@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..events import EventOptions, evolve
+from ..errors import InputError
+from ..granular import ENGINES, GranularGas, native, resolve
 from ..restitution import velocity_dependent
 from ..state import State, initial_state
 from ..x64 import require_x64
@@ -36,18 +37,19 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
     events_per_cpu_second divides by the CPU time of all this process's threads,
     the fairer figure where other work shares the cores)."""
     require_x64()
-    restitution = velocity_dependent(r0, delta, sigma)
-    options = EventOptions(engine=engine, elastic_tolerance=elastic_tolerance)
-    used = _resolve(engine)
-    state, start = _start(seed, n, realizations, restitution, options, warmup_t)
+    if engine not in ENGINES:
+        raise InputError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
+    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, engine=resolve(ENGINES[engine]()))
+    used = gas.engine.name
+    state, start = _start(seed, n, realizations, gas, warmup_t)
 
     began = time.perf_counter()
-    _, collisions = evolve(state, start + min(t, 1e-3), restitution, options)
+    _, collisions = gas.evolve(state, start + min(t, 1e-3))
     collisions.block_until_ready()
     compile_seconds = time.perf_counter() - began
 
     began, cpu_began = time.perf_counter(), time.process_time()
-    _, collisions = evolve(state, start + t, restitution, options)
+    _, collisions = gas.evolve(state, start + t)
     collisions = np.asarray(collisions)
     wall, cpu = time.perf_counter() - began, time.process_time() - cpu_began
     total = int(collisions.sum())
@@ -57,8 +59,8 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         warmup_t=None if warmup_t is None else float(warmup_t),
         warmup_distinct=None if warmup_t is None else min(realizations, WARMUP_DISTINCT),
         r0=float(r0), delta=float(delta), sigma="inf" if math.isinf(sigma) else float(sigma),
-        elastic_tolerance=elastic_tolerance, seed=int(seed), guard_window=options.guard_window,
-        guard_patience=options.guard_patience,
+        elastic_tolerance=elastic_tolerance, seed=int(seed), guard_window=gas.guard.window,
+        guard_patience=gas.guard.patience,
         collisions=total, collisions_per_realization=float(collisions.mean()),
         wall_seconds=wall, cpu_seconds=cpu, compile_seconds=compile_seconds,
         events_per_second=total / wall if wall > 0 else math.inf,
@@ -68,29 +70,18 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         cpu_count=os.cpu_count(), load_average=os.getloadavg()[0])
 
 
-def _resolve(engine: str) -> str:
-    if engine == "jax":
-        return "jax"
-    from .. import native
-
-    return "native" if engine == "native" or native.available() else "jax"
-
-
 def _threads(engine: str) -> int | None:
-    if engine != "native":
-        return None
-    from .. import native
-
-    return native.default_threads()
+    return native.default_threads() if engine == "native" else None
 
 
-def _start(seed, n, realizations, restitution, options, warmup_t) -> tuple[State, float]:
+def _start(seed, n, realizations, gas: GranularGas, warmup_t) -> tuple[State, float]:
     if warmup_t is None:
         return initial_state(seed, n, float(n), realizations), 0.0
     distinct = min(realizations, WARMUP_DISTINCT)
+    restitution = gas.restitution
     x, v = _warm(seed, n, WARMUP_DISTINCT, float(restitution.r0), float(restitution.delta),
                  math.inf if restitution.step else float(restitution.sigma),
-                 options.elastic_tolerance, float(warmup_t))
+                 gas.elastic_tolerance, float(warmup_t))
     rows = np.arange(realizations) % distinct
     return (State(jnp.asarray(x[rows]), jnp.asarray(v[rows]), jnp.full(realizations, float(warmup_t)),
                   float(n)), float(warmup_t))
@@ -100,7 +91,6 @@ def _start(seed, n, realizations, restitution, options, warmup_t) -> tuple[State
 def _warm(seed, n, distinct, r0, delta, sigma, elastic_tolerance, warmup_t):
     """Positions and velocities of ``distinct`` realizations at warmup_t (cached:
     a benchmark series over R warms up once)."""
-    fastest = EventOptions(engine="auto", elastic_tolerance=elastic_tolerance)
-    warm, _ = evolve(initial_state(seed, n, float(n), distinct), warmup_t,
-                     velocity_dependent(r0, delta, sigma), fastest)
+    fastest = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance)
+    warm, _ = fastest.evolve(initial_state(seed, n, float(n), distinct), warmup_t)
     return np.asarray(warm.position), np.asarray(warm.velocity)

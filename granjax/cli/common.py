@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import math
 import zipfile
 
 import numpy as np
 
 from ..errors import InputError
-from ..models import GranularGas, StickyGas
+from ..granular import ENGINES, GranularGas, NativeEngine
 from ..restitution import velocity_dependent
 from ..state import State, initial_state, state_from_arrays
+from ..sticky import StickyGas
 
 
 def positive_float(text: str) -> float:
@@ -35,6 +35,8 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     model.add_argument("--delta", type=_float, default=0.001, help="velocity scale of r(v_rel) (default 0.001)")
     model.add_argument("--sigma", type=_float, default=3.0, help="exponent of r(v_rel), 'inf' for the step (default 3)")
     model.add_argument("--engine", default="auto", help="granular engine: auto (fastest exact), jax, native")
+    model.add_argument("--threads", type=int, default=None, metavar="K",
+                       help="native engine: realizations run on K threads at once (default: every core)")
     model.add_argument(
         "--elastic-tolerance", type=_float, default=None, metavar="TOL",
         help="approximation: treat collisions with 1 - r < TOL as elastic (absent: the exact model)",
@@ -44,10 +46,13 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
 def model_from_args(args: argparse.Namespace):
     if args.model == "sticky":
         return StickyGas()
-    from ..events import EventOptions
-
+    if args.engine not in ENGINES:
+        raise InputError(f"--engine must be one of {', '.join(ENGINES)}; got {args.engine!r}")
+    if args.threads is not None and args.engine != "native":
+        raise InputError("--threads applies to the native engine only: add --engine native")
+    engine = NativeEngine(args.threads) if args.engine == "native" else ENGINES[args.engine]()
     restitution = velocity_dependent(args.r0, args.delta, args.sigma)
-    return GranularGas(restitution, EventOptions(engine=args.engine, elastic_tolerance=args.elastic_tolerance))
+    return GranularGas(restitution, elastic_tolerance=args.elastic_tolerance, engine=engine)
 
 
 def add_initial_condition_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,10 +95,3 @@ def load_initial_condition(path: str) -> State:
     if x.ndim != 2 or v.ndim != 2:
         raise InputError(f"{path}: x and v must have shape (R, N); got {x.shape} and {v.shape}")
     return state_from_arrays(x, v, float(length))
-
-
-def check_time(t: float) -> float:
-    """The final time of ``evolve``: finite and >= 0."""
-    if not math.isfinite(t) or t < 0:
-        raise InputError(f"time must be finite and >= 0; got {t}")
-    return t

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
+from ..dataset import atomic_path
 from ..errors import InputError
-from ..models import evolve
+from ..model import evolve
 from . import common
 
 
@@ -29,18 +28,16 @@ def run(args) -> int:
         raise InputError(f"--output must end in .npz; got {args.output}")
     model = common.model_from_args(args)
     state, echo = common.state_from_args(args)
-    t = common.check_time(args.t)
-    final, collisions = evolve(model, state, t)
-    tmp = args.output + ".partial.npz"
-    np.savez(
-        tmp,
-        x=np.asarray(final.wrapped_position()),
-        v=np.asarray(final.velocity),
-        collisions=np.asarray(collisions, dtype=np.int64),
-        length=np.float64(final.length),
-        t=np.float64(t),
-        **echo,
-    )
-    os.replace(tmp, args.output)
+    final, collisions = evolve(model, state, args.t)
+    with atomic_path(args.output) as tmp, open(tmp, "wb") as handle:
+        np.savez(
+            handle,
+            x=np.asarray(final.wrapped_position()),
+            v=np.asarray(final.velocity),
+            collisions=np.asarray(collisions, dtype=np.int64),
+            length=np.float64(final.length),
+            t=np.float64(args.t),
+            **echo,
+        )
     print(f"wrote {args.output}")
     return 0

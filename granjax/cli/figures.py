@@ -5,7 +5,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import xarray as xr
+
+from ..analysis import fit_power_law
+from ..dataset import open_dataset, write_netcdf
+from ..ensemble import ensemble_mean
 from ..errors import InputError
+from ..experiments import discover, run_experiments, select
+from ..plot import Curve, quicklook, save, scaling_figure
+from ..study import combined_attrs, ensemble, granular_gas, rho2_guide, sticky_gas, time_curves
+from ..theory import empty_interval_collapse
 
 
 def register(commands) -> None:
@@ -38,8 +47,6 @@ def register(commands) -> None:
 
 
 def run_command(args) -> int:
-    from ..experiments import discover, run_experiments, select
-
     experiments = discover()
     if args.name == "list":
         for name, experiment in experiments.items():
@@ -50,9 +57,6 @@ def run_command(args) -> int:
 
 
 def plot_command(args) -> int:
-    from ..dataset import open_dataset
-    from ..plot import quicklook, save
-
     output = Path(args.output) if args.output else Path(args.dataset).with_suffix(".png")
     try:
         figure = quicklook(open_dataset(args.dataset))
@@ -75,16 +79,11 @@ def demo_command(args) -> int:
 def run_demo(output_dir: Path, config: dict = DEMO) -> tuple[Path, Path]:
     """Simulate both gases on ``config``, write ``demo.nc`` (a ``model`` dimension:
     sticky, granular) and ``demo.png``; return both paths."""
-    import xarray as xr
-
-    from ..dataset import write_netcdf
-    from ..experiments import ensemble, granular_gas, sticky_gas
-    from ..plot import save
-
     output_dir.mkdir(parents=True, exist_ok=True)
     runs = {"sticky": sticky_gas(), "granular": granular_gas(config["r0"], config["delta"], config["sigma"])}
     datasets = [ensemble(model, config, config["times"]) for model in runs.values()]
     combined = xr.concat(datasets, dim=xr.Variable("model", list(runs)), combine_attrs="drop_conflicts")
+    combined.attrs = combined_attrs(datasets, list(runs))
     combined.attrs.update(title="granjax demo: sticky and granular gas", demo_r0=config["r0"],
                           demo_delta=config["delta"], demo_sigma=config["sigma"])
     data_path = Path(write_netcdf(combined, output_dir / "demo.nc", overwrite=True))
@@ -94,11 +93,6 @@ def run_demo(output_dir: Path, config: dict = DEMO) -> tuple[Path, Path]:
 
 def demo_figure(dataset, config: dict):
     """<rho^2>(t) of both gases with the sticky t^(2/3) law; inset: the E(x, t) collapse."""
-    from ..ensemble import ensemble_mean
-    from ..experiments import fit_power_law, rho2_guide, time_curves
-    from ..plot import Curve, scaling_figure
-    from ..theory import empty_interval_collapse
-
     times = dataset["time"].values
     curves, collapsed = [], []
     for index, model in enumerate(dataset["model"].values):

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..dataset import check_output_path
 from ..errors import InputError
-from ..simulate import SaveAt, simulate
+from ..simulate import Output, SaveAt, simulate
 from . import common
 
 
@@ -32,7 +32,7 @@ def register(commands) -> None:
     parser = commands.add_parser(
         "simulate", help="evolve to a list of output times and write the paper's statistics (.nc)",
         description="Evolve every realization exactly to each output time, measure the observables "
-        "and write them, with full provenance, to a CF-style netCDF file (see the README).",
+        "and write them, with full provenance, to a CF-style netCDF file (see docs/datasets.md).",
     )
     common.add_model_arguments(parser)
     common.add_initial_condition_arguments(parser)
@@ -96,9 +96,9 @@ def run(args) -> int:
     checkpoint = args.checkpoint or args.output + ".checkpoint"
     try:
         simulate(
-            model, state, saveat, checkpoint=checkpoint, resume=args.resume, progress=args.progress,
-            realization_chunk=args.realization_chunk, output=args.output, overwrite=args.overwrite,
+            model, state, saveat, realization_chunk=args.realization_chunk, progress=args.progress,
             attrs=provenance,
+            output=Output(args.output, checkpoint=checkpoint, resume=args.resume, overwrite=args.overwrite),
         )
     except KeyboardInterrupt:
         if os.path.exists(checkpoint):
@@ -115,7 +115,7 @@ def command_line(args) -> str:
     with --input) left out."""
     skip = {"command", "handler"}
     if args.model == "sticky":
-        skip |= {"r0", "delta", "sigma", "engine", "elastic_tolerance"}
+        skip |= {"r0", "delta", "sigma", "engine", "threads", "elastic_tolerance"}
     if args.input is not None:
         skip |= {"realizations", "seed"}
     words = ["granjax", "simulate"]

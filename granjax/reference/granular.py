@@ -1,6 +1,6 @@
 """Reference granular engine: numpy and heapq, one event at a time, one realization.
 
-Same physics and contact handling as :mod:`granjax.events`, written for
+Same physics and contact handling as the engines of :mod:`granjax.granular`, written for
 reading, not speed: absolute positions and times, lazy free streaming, a heap of
 (time, pair) entries with stale ones skipped, ties broken by pair index. A pair
 closing at gap <= 0 collides at once; colliding particles are placed at their

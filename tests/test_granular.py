@@ -1,30 +1,44 @@
-"""The exact event-driven granular engine (granjax.events) against hand-computed
-collisions, the numpy reference engine, conservation laws and early-time physics."""
+"""The exact event-driven granular gas (granjax.granular, on the JAX engine)
+against hand-computed collisions, the numpy reference engine, conservation laws
+and early-time physics."""
 
-import dataclasses
-import importlib.util
 import math
+import re
+from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
-from granjax import InelasticCollapseError, InputError, initial_state, state_from_arrays
-from granjax import events
+from granjax import (CollapseGuard, GranularGas, InelasticCollapseError, InputError, JaxEngine, ResourceError,
+                     Status, initial_state, state_from_arrays, sticky)
+from granjax import granular
 from granjax.reference import granular as reference
-from granjax.restitution import constant, elastic, velocity_dependent
+from granjax.restitution import (constant, elastic, elementary_exp, elementary_log, portable_coefficient,
+                                 velocity_dependent)
 from granjax.state import State, kinetic_energy, momentum, ring_order_preserved
 
 # two events a turn compile faster; the default unrolling is checked against the reference
-JAX = events.EventOptions(engine="jax", events_per_turn=2)
+JAX = JaxEngine(events_per_turn=2)
 DEFAULTS = {
     "sigma 3": velocity_dependent(r0=0.5, delta=0.001, sigma=3.0),
     "sigma inf": velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf),
 }
 
 
+def gas(restitution, events_per_turn=2, elastic_tolerance=None, **guard):
+    """The granular gas on the JAX engine, with guard fields overridden by ``guard``."""
+    return GranularGas(restitution, elastic_tolerance, JaxEngine(events_per_turn), CollapseGuard(**guard))
+
+
 def advance(state, t, restitution, **options):
-    return events.evolve(state, t, restitution, dataclasses.replace(JAX, **options))
+    """``GranularGas.evolve``: raises on collapse."""
+    return gas(restitution, **options).evolve(state, t)
+
+
+def run(state, t, restitution, **options):
+    """``granjax.granular.advance``: the status per realization."""
+    return granular.advance(gas(restitution, **options), state, t)
 
 
 def numpy_state(state):
@@ -187,12 +201,12 @@ def test_portable_coefficient_matches_the_restitution_model():
     models = [velocity_dependent(0.5, 0.001, 3.0), velocity_dependent(0.1, 0.004, 0.2),
               velocity_dependent(0.5, 1e-12, 50.0), constant(0.3), elastic(), DEFAULTS["sigma inf"]]
     for model in models:
-        portable = np.asarray(jax.jit(lambda u: events.coefficient(model, u))(v))
+        portable = np.asarray(jax.jit(lambda u: portable_coefficient(model, u))(v))
         np.testing.assert_allclose(portable, np.asarray(model(jax.numpy.asarray(v))), rtol=0, atol=4e-16)
     x = np.linspace(-700.0, 700.0, 10001)
-    np.testing.assert_allclose(np.asarray(jax.jit(events._exp)(x)), np.exp(x), rtol=5e-16)
+    np.testing.assert_allclose(np.asarray(jax.jit(elementary_exp)(x)), np.exp(x), rtol=5e-16)
     y = np.logspace(-300, 300, 10001)
-    np.testing.assert_allclose(np.asarray(jax.jit(events._log)(y)), np.log(y), rtol=3e-16, atol=3e-16)
+    np.testing.assert_allclose(np.asarray(jax.jit(elementary_log)(y)), np.log(y), rtol=3e-16, atol=3e-16)
 
 
 def test_stop_and_continue_is_bit_identical_through_a_checkpoint():
@@ -229,9 +243,9 @@ def test_realizations_may_start_at_different_times():
 
 def test_run_reports_counts_and_status():
     state = initial_state(seed=1, n=100, length=100.0, realizations=2)
-    result = events.run(state, 3.0, DEFAULTS["sigma 3"], JAX)
+    result = run(state, 3.0, DEFAULTS["sigma 3"])
     assert result.ok
-    np.testing.assert_array_equal(result.status, events.OK)
+    np.testing.assert_array_equal(result.status, Status.OK)
     np.testing.assert_array_equal(result.time_reached, 3.0)
     assert result.collisions.dtype == np.int64 and np.all(np.asarray(result.contact_predictions) >= 0)
 
@@ -246,8 +260,8 @@ def test_collapse_guard_fires_on_strongly_inelastic_gas():
     error = caught.value
     assert error.realization in (0, 1) and 0 < error.time < 10.0 and error.collisions > 0
     assert f"realization {error.realization}" in str(error)
-    result = events.run(state, 10.0, constant(0.05), JAX)
-    assert np.all(np.asarray(result.status) != events.OK)
+    result = run(state, 10.0, constant(0.05))
+    assert np.all(np.asarray(result.status) != Status.OK)
     assert np.all(np.asarray(result.time_reached) < 10.0)
     assert np.all(np.asarray(ring_order_preserved(result.state)))
     assert np.all(np.isfinite(np.asarray(result.state.position)))
@@ -255,17 +269,15 @@ def test_collapse_guard_fires_on_strongly_inelastic_gas():
 
 def test_rate_cap_alone_also_stops_collapse():
     state = initial_state(seed=1, n=50, length=50.0, realizations=1)
-    result = events.run(state, 10.0, constant(0.05),
-                        dataclasses.replace(JAX, max_contact_share=math.inf))
-    np.testing.assert_array_equal(result.status, events.RATE_COLLAPSE)
+    result = run(state, 10.0, constant(0.05), max_contact_share=math.inf)
+    np.testing.assert_array_equal(result.status, Status.RATE_COLLAPSE)
 
 
 def test_contact_signal_alone_stops_collapse_after_its_patience():
     state = initial_state(seed=1, n=50, length=50.0, realizations=1)
-    opts = dataclasses.replace(JAX, max_collision_rate=math.inf, guard_window=10_000, guard_patience=20)
-    result = events.run(state, 10.0, constant(0.05), opts)
-    np.testing.assert_array_equal(result.status, events.CONTACT_COLLAPSE)
-    assert int(result.collisions[0]) >= opts.guard_patience * opts.guard_window
+    result = run(state, 10.0, constant(0.05), max_collision_rate=math.inf, window=10_000, patience=20)
+    np.testing.assert_array_equal(result.status, Status.CONTACT_COLLAPSE)
+    assert int(result.collisions[0]) >= 20 * 10_000
 
 
 @pytest.mark.parametrize("name", list(DEFAULTS))
@@ -273,12 +285,12 @@ def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name)
     # windows ten times smaller than the default (noisier), so the guard is
     # evaluated tens of times, through dense clusters
     state = initial_state(seed=7, n=1000, length=1000.0, realizations=2)
-    window = JAX.guard_window // 10
-    result = events.run(state, 40.0, DEFAULTS[name], dataclasses.replace(JAX, guard_window=window))
-    np.testing.assert_array_equal(result.status, events.OK)
+    window = CollapseGuard().window // 10
+    result = run(state, 40.0, DEFAULTS[name], window=window)
+    np.testing.assert_array_equal(result.status, Status.OK)
     assert np.all(np.asarray(result.collisions) > 20 * window)
     share = np.asarray(result.contact_predictions) / np.asarray(result.collisions)
-    assert np.all(share < 0.5 * JAX.max_contact_share)
+    assert np.all(share < 0.5 * CollapseGuard().max_contact_share)
 
 
 def test_contact_signal_ignores_a_slow_burst_of_contacts():
@@ -286,35 +298,48 @@ def test_contact_signal_ignores_a_slow_burst_of_contacts():
     # 1e5 collisions (r0 0.5, sigma 3, delta 0.001, N = 5000, t = 35.46)
     start = jax.tree.map(lambda a: a[1:2], initial_state(seed=0, n=5000, length=5000.0,
                                                            realizations=2))
-    result = events.run(start, 36.0, DEFAULTS["sigma 3"], JAX)
-    np.testing.assert_array_equal(result.status, events.OK)
+    result = run(start, 36.0, DEFAULTS["sigma 3"])
+    np.testing.assert_array_equal(result.status, Status.OK)
     # either the rate floor or the patience alone lets it through
-    without_floor = dataclasses.replace(JAX, contact_rate_floor=0.0)
-    np.testing.assert_array_equal(events.run(start, 36.0, DEFAULTS["sigma 3"], without_floor).status, events.OK)
-    impatient = dataclasses.replace(without_floor, guard_patience=1)
-    np.testing.assert_array_equal(events.run(start, 36.0, DEFAULTS["sigma 3"], impatient).status,
-                                  events.CONTACT_COLLAPSE)
+    np.testing.assert_array_equal(run(start, 36.0, DEFAULTS["sigma 3"], contact_rate_floor=0.0).status, Status.OK)
+    np.testing.assert_array_equal(run(start, 36.0, DEFAULTS["sigma 3"], contact_rate_floor=0.0, patience=1).status,
+                                  Status.CONTACT_COLLAPSE)
 
 
 # ------------------------------------------------------------ validation
 
 
-@pytest.mark.parametrize("kwargs", [
-    dict(engine="gpu"), dict(events_per_turn=0), dict(guard_window=1.5), dict(max_contact_share=0),
-    dict(max_collision_rate=-1.0), dict(elastic_tolerance=0.0), dict(elastic_tolerance=2.0),
-    dict(events_per_turn=True), dict(portable_math="yes"), dict(contact_rate_floor=-1.0),
-    dict(contact_rate_floor=math.inf), dict(guard_patience=0), dict(guard_patience=2.5),
+@pytest.mark.parametrize("make", [
+    lambda: JaxEngine(events_per_turn=0), lambda: JaxEngine(events_per_turn=True),
+    lambda: JaxEngine(portable_math="yes"), lambda: granular.NativeEngine(threads=0),
+    lambda: CollapseGuard(window=1.5), lambda: CollapseGuard(max_contact_share=0),
+    lambda: CollapseGuard(max_collision_rate=-1.0), lambda: CollapseGuard(contact_rate_floor=-1.0),
+    lambda: CollapseGuard(contact_rate_floor=math.inf), lambda: CollapseGuard(patience=0),
+    lambda: CollapseGuard(patience=2.5),
+    lambda: GranularGas(DEFAULTS["sigma 3"], elastic_tolerance=0.0),
+    lambda: GranularGas(DEFAULTS["sigma 3"], elastic_tolerance=2.0),
+    lambda: GranularGas(DEFAULTS["sigma 3"], engine="gpu"),
+    lambda: GranularGas(DEFAULTS["sigma 3"], guard=dict(window=10)),
+    lambda: GranularGas(0.5),
 ])
-def test_bad_options_raise_input_error(kwargs):
+def test_bad_options_raise_input_error(make):
     with pytest.raises(InputError):
-        events.EventOptions(**kwargs)
+        make()
 
 
-def test_describe_is_plain_scalars():
-    described = events.EventOptions(elastic_tolerance=1e-3).describe()
-    assert described["elastic_tolerance"] == 1e-3
-    assert events.EventOptions().describe()["elastic_tolerance"] == -1.0
+def test_describe_is_plain_scalars_and_provenance_names_the_engine():
+    described = GranularGas(DEFAULTS["sigma 3"], elastic_tolerance=1e-3, engine=JAX).describe()
+    assert described["elastic_tolerance"] == 1e-3 and described["engine"] == "jax"
+    assert described["events_per_turn"] == 2 and described["guard_patience"] == 100
+    assert GranularGas(DEFAULTS["sigma 3"]).describe()["elastic_tolerance"] == -1.0
     assert all(isinstance(value, (int, float, str)) for value in described.values())
+    assert GranularGas(DEFAULTS["sigma 3"], engine=JAX).provenance() == dict(
+        engine_used="jax", events_per_turn=2, portable_math=1)
+
+
+def test_every_status_has_a_label_and_a_message():
+    for status in Status:
+        assert status.message.startswith(status.label) and status.label == status.name.lower().replace("_", " ")
 
 
 def test_bad_arguments_raise_input_error_and_change_nothing():
@@ -322,9 +347,7 @@ def test_bad_arguments_raise_input_error_and_change_nothing():
     before = np.array(state.position)
     for t in (-1.0, math.nan, math.inf, "soon"):
         with pytest.raises(InputError):
-            events.evolve(state, t, DEFAULTS["sigma 3"], JAX)
-    with pytest.raises(InputError):
-        events.evolve(state, 1.0, 0.5, JAX)
+            advance(state, t, DEFAULTS["sigma 3"])
     np.testing.assert_array_equal(state.position, before)
 
 
@@ -336,6 +359,19 @@ def test_elastic_tolerance_turns_nearly_elastic_collisions_elastic():
     approximate, _ = advance(state, 10.0, model, elastic_tolerance=1e-2)
     np.testing.assert_array_equal(approximate.velocity, [[-0.05, 0.05]])
 
+
+def test_status_codes_agree_with_the_c_header():
+    header = (Path(granular.__file__).parent / "native" / "granular_core.h").read_text()
+    codes = dict(re.findall(r"GJ_([A-Z_]+) = (\d+)", header))
+    assert {name: int(code) for name, code in codes.items()} == {status.name: int(status) for status in Status}
+
+
+def test_no_memory_status_raises_a_resource_error():
+    state = initial_state(0, 20, 20.0, 1)
+    result = granular.EngineResult(state, np.zeros(1, np.int64), np.zeros(1, np.int64),
+                                   np.array([Status.NO_MEMORY], np.int32), np.zeros(1), "native")
+    with pytest.raises(ResourceError, match="out of memory"):
+        result.raise_for_status()
 
 # ------------------------------------------------------------ early-time physics
 
@@ -360,15 +396,11 @@ def density_second_moment(state):
     return np.mean([np.mean(np.bincount(row, minlength=boxes) ** 2.0) for row in index])
 
 
-@pytest.mark.skipif(importlib.util.find_spec("granjax.sticky") is None,
-                    reason="granjax.sticky (the sticky engine) has not landed yet")
 def test_density_fluctuations_follow_the_sticky_gas_at_intermediate_times():
-    from granjax import sticky
-
     n, t = 1000, 40.0
     state = initial_state(seed=21, n=n, length=float(n), realizations=4)
     granular, _ = advance(state, t, velocity_dependent(r0=0.5, delta=0.001, sigma=math.inf))
-    sticky_end, _ = sticky.evolve(state, t)
+    sticky_end, _ = sticky.aggregate(state, t)
     g, s = density_second_moment(granular), density_second_moment(sticky_end)
     assert density_second_moment(state) < 0.5 * s
     assert abs(g / s - 1) < 0.25

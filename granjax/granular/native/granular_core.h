@@ -6,7 +6,8 @@
  *   v_i' = v_i (1-r)/2 + v_j (1+r)/2,  v_j' = v_j (1-r)/2 + v_i (1+r)/2,
  *   r = (1 - r0) exp(-|v_rel/delta|^sigma) + r0   (sigma = inf: step at delta).
  *
- * The arithmetic is that of granjax/events.py, operation for operation:
+ * The arithmetic is that of the JAX engine (granjax/granular/_jax.py), operation
+ * for operation:
  * - each particle holds (f, v, t): position relative to its origin floor(x) at
  *   the start of the call (so gaps are rounded at O(1), not O(L)), velocity, and
  *   time of its last update relative to the start of the call (lazy streaming);
@@ -37,7 +38,7 @@
 #define GJ_INLINE static inline
 #endif
 
-/* Status codes, as granjax.events: OK, CONTACT_COLLAPSE, RATE_COLLAPSE. */
+/* Status codes, as granjax.granular.Status (a test checks that they agree). */
 enum { GJ_OK = 0, GJ_CONTACT_COLLAPSE = 1, GJ_RATE_COLLAPSE = 2, GJ_NO_MEMORY = 3 };
 
 typedef struct {
@@ -46,7 +47,7 @@ typedef struct {
     double elastic_tolerance;  /* r := 1 when 1 - r < tol; 0: exact */
 } gj_restitution;
 
-/* Collapse guard (granjax.events.EventOptions): at the end of every window of
+/* Collapse guard (granjax.granular.CollapseGuard): at the end of every window of
  * `window` collisions, flag it if it ran faster than `max_collision_rate`
  * collisions per particle per unit time (rate) or had more than
  * `max_contact_share` contacts per collision and ran faster than

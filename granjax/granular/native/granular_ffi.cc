@@ -4,12 +4,12 @@
 // `threads` std::threads, so the results do not depend on the thread count.
 //
 // Inputs:  position (R, N) f64, velocity (R, N) f64, time (R,) f64,
-//          t_end (R,) f64, model (4,) f64 = [r0, delta, sigma, elastic_tolerance].
+//          t_end (R,) f64, model (4,) f64 = [r0, delta, sigma, elastic_tolerance],
+//          guard (5,) f64 = [window, patience, max_contact_share, max_collision_rate,
+//          contact_rate_floor] (the fields of gj_guard, see granular_core.h).
 // Outputs: position, velocity, time (as above), collisions (R,) s64,
 //          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*).
-// Attributes: length f64, step s64 (sigma = inf), threads s64, and the
-//          collapse guard: guard_window s64, guard_patience s64, max_contact_share f64,
-//          max_collision_rate f64, contact_rate_floor f64 (see granular_core.h).
+// Attributes: length f64, step s64 (sigma = inf), threads s64.
 // A realization stopped by the guard comes back at the time of its last
 // collision, with its status set.
 
@@ -26,23 +26,23 @@ namespace ffi = xla::ffi;
 
 static ffi::Error GranularEvolveImpl(
     ffi::Buffer<ffi::F64> position, ffi::Buffer<ffi::F64> velocity, ffi::Buffer<ffi::F64> time,
-    ffi::Buffer<ffi::F64> t_end, ffi::Buffer<ffi::F64> model,
+    ffi::Buffer<ffi::F64> t_end, ffi::Buffer<ffi::F64> model, ffi::Buffer<ffi::F64> guard_values,
     ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
     ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::S64> collisions,
     ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status, double length,
-    int64_t step, int64_t threads, int64_t guard_window, int64_t guard_patience, double max_contact_share,
-    double max_collision_rate, double contact_rate_floor) {
+    int64_t step, int64_t threads) {
   auto dims = position.dimensions();
   if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
       time.element_count() != static_cast<size_t>(dims[0]) ||
-      t_end.element_count() != static_cast<size_t>(dims[0]) || model.element_count() != 4) {
+      t_end.element_count() != static_cast<size_t>(dims[0]) || model.element_count() != 4 ||
+      guard_values.element_count() != 5) {
     return ffi::Error::InvalidArgument("granjax_granular_evolve: inconsistent shapes");
   }
   const int64_t realizations = dims[0], n = dims[1];
   const double* m = model.typed_data();
   const gj_restitution rest = {m[0], m[1], m[2], step != 0, m[3]};
-  const gj_guard guard = {guard_window, guard_patience, max_contact_share, max_collision_rate,
-                          contact_rate_floor};
+  const double* g = guard_values.typed_data();
+  const gj_guard guard = {static_cast<int64_t>(g[0]), static_cast<int64_t>(g[1]), g[2], g[3], g[4]};
   double* x = position_out->typed_data();
   double* v = velocity_out->typed_data();
   if (x != position.typed_data()) std::memcpy(x, position.typed_data(), position.size_bytes());
@@ -75,6 +75,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GranjaxGranularEvolve, GranularEvolveImpl,
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
@@ -83,9 +84,4 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GranjaxGranularEvolve, GranularEvolveImpl,
                                   .Ret<ffi::Buffer<ffi::S32>>()
                                   .Attr<double>("length")
                                   .Attr<int64_t>("step")
-                                  .Attr<int64_t>("threads")
-                                  .Attr<int64_t>("guard_window")
-                                  .Attr<int64_t>("guard_patience")
-                                  .Attr<double>("max_contact_share")
-                                  .Attr<double>("max_collision_rate")
-                                  .Attr<double>("contact_rate_floor"));
+                                  .Attr<int64_t>("threads"));

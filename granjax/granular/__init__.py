@@ -1,0 +1,119 @@
+"""The granular gas on a ring: N unit masses colliding with restitution r(v_rel),
+advanced by exact event-driven dynamics.
+
+:class:`GranularGas` is the model (restitution, the optional elastic tolerance,
+the engine and the collapse guard). Its engine is a strategy object:
+:class:`JaxEngine` (pure JAX, any device), :class:`NativeEngine` (C++ XLA FFI
+kernel, CPU) or :class:`AutoEngine` (the fastest exact engine that runs here).
+:func:`advance` runs the model's engine and reports each realization's
+:class:`Status`; ``GranularGas.evolve`` raises instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Union
+
+import jax
+
+from .. import validate
+from ..errors import InputError
+from ..restitution import VelocityDependent
+from ..state import State
+from . import native
+from ._jax import JaxEngine
+from ._shared import CollapseGuard, EngineResult, GuardValues, Status, checked_end_time
+from .native import NativeEngine
+
+
+@dataclasses.dataclass(frozen=True)
+class AutoEngine:
+    """The fastest exact engine available: :class:`NativeEngine` where it can be
+    built and JAX runs on the CPU, else :class:`JaxEngine` (e.g. on a GPU), each
+    with its default options."""
+
+    name = "auto"
+
+    def describe(self) -> dict:
+        return dict(engine=self.name)
+
+    def resolve(self) -> Union[JaxEngine, NativeEngine]:
+        """The engine this stands for here (building the native kernel if needed)."""
+        return NativeEngine() if native.available() else JaxEngine()
+
+
+Engine = Union[AutoEngine, JaxEngine, NativeEngine]
+ENGINES = {"auto": AutoEngine, "jax": JaxEngine, "native": NativeEngine}
+
+
+def resolve(engine: Engine) -> Union[JaxEngine, NativeEngine]:
+    """The concrete engine that runs for ``engine``."""
+    return engine.resolve() if isinstance(engine, AutoEngine) else engine
+
+
+@dataclasses.dataclass(frozen=True)
+class GranularGas:
+    """The paper's granular gas with restitution ``restitution``
+    (:func:`granjax.velocity_dependent`, :func:`granjax.constant`, ...).
+
+    elastic_tolerance: None (the exact model) or eps in (0, 1]: a collision with
+        1 - r < eps is treated as elastic (r = 1), an approximation of the model.
+    engine: :class:`AutoEngine` (default), :class:`JaxEngine` or :class:`NativeEngine`.
+    guard: the :class:`CollapseGuard`.
+    """
+
+    restitution: VelocityDependent
+    elastic_tolerance: float | None = None
+    engine: Engine = AutoEngine()
+    guard: CollapseGuard = CollapseGuard()
+
+    name = "granular"
+
+    def __post_init__(self):
+        if not isinstance(self.restitution, VelocityDependent):
+            raise InputError(f"restitution must be a VelocityDependent (granjax.velocity_dependent(...)); "
+                             f"got {type(self.restitution).__name__}")
+        if self.elastic_tolerance is not None:
+            tolerance = validate.number("elastic_tolerance", self.elastic_tolerance)
+            if not 0 < tolerance <= 1:
+                raise InputError(f"elastic_tolerance must be None or a number in (0, 1]; got {tolerance!r}")
+        if not isinstance(self.engine, (AutoEngine, JaxEngine, NativeEngine)):
+            raise InputError(f"engine must be AutoEngine(), JaxEngine(...) or NativeEngine(...); "
+                             f"got {self.engine!r}")
+        if not isinstance(self.guard, CollapseGuard):
+            raise InputError(f"guard must be a CollapseGuard; got {type(self.guard).__name__}")
+
+    def describe(self) -> dict:
+        """Plain scalars for dataset attributes (elastic_tolerance -1: the exact model)."""
+        tolerance = -1.0 if self.elastic_tolerance is None else float(self.elastic_tolerance)
+        return dict(model=self.name, **self.restitution.describe(), elastic_tolerance=tolerance,
+                    **self.engine.describe(), **self.guard.describe())
+
+    def provenance(self) -> dict:
+        """Run-time facts: the engine that runs here (``engine_used``) and its options."""
+        used = resolve(self.engine).describe()
+        return dict(engine_used=used.pop("engine"), **used)
+
+    def evolve(self, state: State, t: float) -> tuple[State, jax.Array]:
+        """Advance every realization exactly from ``state.time`` to time ``t``.
+
+        Returns the state at t and the collisions per realization during the
+        call, (R,) int64. Raises :class:`granjax.InelasticCollapseError` when
+        the guard stops a realization (:func:`advance` reports it instead).
+        """
+        result = advance(self, state, t)
+        result.raise_for_status()
+        return result.state, result.collisions
+
+
+def advance(gas: GranularGas, state: State, t: float) -> EngineResult:
+    """Advance like ``gas.evolve`` but report collapse in ``status`` instead of
+    raising: realizations stopped by the guard come back at the time of their
+    last collision (``time_reached``), the others at t."""
+    if not isinstance(state, State):
+        raise InputError(f"state must be a granjax State; got {type(state).__name__}")
+    return resolve(gas.engine).advance(state, t, gas.restitution, gas.elastic_tolerance, gas.guard)
+
+
+__all__ = ["AutoEngine", "CollapseGuard", "ENGINES", "EngineResult", "GranularGas", "GuardValues", "JaxEngine",
+           "NativeEngine", "Status", "advance", "checked_end_time", "resolve"]

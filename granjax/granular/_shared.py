@@ -1,0 +1,160 @@
+"""What every granular engine shares: the run status, the collapse guard, the
+result of an engine call and the end-time check."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import validate
+from ..errors import InelasticCollapseError, InputError, ResourceError
+from ..state import State
+
+
+class Status(enum.IntEnum):
+    """Why a realization stopped; the codes are those of ``native/granular_core.h``."""
+
+    OK = 0
+    CONTACT_COLLAPSE = 1
+    RATE_COLLAPSE = 2
+    NO_MEMORY = 3
+
+    @property
+    def label(self) -> str:
+        """Short name, e.g. "contact collapse"."""
+        return self.name.lower().replace("_", " ")
+
+    @property
+    def message(self) -> str:
+        """One sentence on what the code means."""
+        return _MESSAGES[self]
+
+
+_MESSAGES = {
+    Status.OK: "ok: the realization reached the requested time",
+    Status.CONTACT_COLLAPSE: "contact collapse: too many neighbour pairs predicted in contact (gap <= 0) per "
+                             "collision, at a high collision rate, for `patience` consecutive guard windows",
+    Status.RATE_COLLAPSE: "rate collapse: collisions per particle per unit time above max_collision_rate for "
+                          "`patience` consecutive guard windows, or a guard window during which the clock did "
+                          "not advance at all",
+    Status.NO_MEMORY: "no memory: the engine could not allocate its work space",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class CollapseGuard:
+    """Stops a realization that runs into inelastic collapse, checked at the end
+    of every window of ``window`` collisions. A window is flagged
+
+    - "rate" if it ran faster than ``max_collision_rate`` collisions per particle
+      per unit time, or
+    - "contact" if it had more than ``max_contact_share`` contact predictions (a
+      neighbour pair predicted at gap <= 0, in contact to rounding) per collision
+      and ran faster than ``contact_rate_floor`` collisions per particle per unit
+      time.
+
+    The realization stops at the ``patience``-th consecutive flagged window, or at
+    once at a window during which its clock did not move at all. Collapse stalls
+    the clock for good: constant r = 0.05 with N = 50 gives window after window
+    with no clock advance and ~1.6 contact predictions per collision. Healthy
+    clusters average 0.01-0.05 contact predictions per collision and ~30
+    collisions per particle per unit time (r0 0.5, sigma 3, delta 0.001,
+    N = 20000), with finite bursts when clusters meet at v_rel >> delta and r = r0
+    compresses them until r(v_rel) -> 1 stops it: such bursts flag up to ~20
+    consecutive windows, at up to 1e10 collisions per particle per unit time,
+    while the clock keeps moving, and then end; hence the patience and the floor.
+    ``inf`` switches a signal off.
+
+    The guard is data, not structure: it reaches both kernels as values, so a new
+    setting does not recompile.
+    """
+
+    window: int = 100_000
+    patience: int = 100
+    max_contact_share: float = 1.0
+    max_collision_rate: float = 1e9
+    contact_rate_floor: float = 1e7
+
+    def __post_init__(self):
+        validate.integer("window", self.window, 1)
+        validate.integer("patience", self.patience, 1)
+        for name in ("max_contact_share", "max_collision_rate"):
+            validate.positive_or_inf(name, getattr(self, name))
+        validate.finite_non_negative("contact_rate_floor", self.contact_rate_floor)
+
+    def describe(self) -> dict:
+        """Dataset attributes: guard_window, guard_patience and the three thresholds."""
+        return dict(guard_window=int(self.window), guard_patience=int(self.patience),
+                    max_contact_share=float(self.max_contact_share),
+                    max_collision_rate=float(self.max_collision_rate),
+                    contact_rate_floor=float(self.contact_rate_floor))
+
+    def values(self) -> "GuardValues":
+        """The guard as a pytree of arrays, the form the kernels take."""
+        return GuardValues(jnp.int64(self.window), jnp.int64(self.patience), jnp.float64(self.max_contact_share),
+                           jnp.float64(self.max_collision_rate), jnp.float64(self.contact_rate_floor))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class GuardValues:
+    """:class:`CollapseGuard` as JAX scalars (int64 counts, float64 thresholds)."""
+
+    window: jax.Array
+    patience: jax.Array
+    max_contact_share: jax.Array
+    max_collision_rate: jax.Array
+    contact_rate_floor: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class EngineResult:
+    """What an engine call returns, per realization (R,).
+
+    state: the state at ``time_reached`` (= the requested time where status is OK).
+    collisions: collisions during the call (int64).
+    contact_predictions: pair predictions that found gap <= 0 (int64).
+    status: :class:`Status` codes (int32).
+    time_reached: absolute time each realization was advanced to.
+    engine: name of the engine that ran ("jax" or "native").
+    """
+
+    state: State
+    collisions: jax.Array
+    contact_predictions: jax.Array
+    status: jax.Array
+    time_reached: jax.Array
+    engine: str
+
+    @property
+    def ok(self) -> bool:
+        return bool(np.all(np.asarray(self.status) == Status.OK))
+
+    def raise_for_status(self) -> None:
+        """Raise for the first realization that did not reach the requested time:
+        :class:`ResourceError` for NO_MEMORY, :class:`InelasticCollapseError`
+        (naming the realization, its time and collision count) for a collapse."""
+        status = np.asarray(self.status)
+        stopped = np.nonzero(status != Status.OK)[0]
+        if stopped.size == 0:
+            return
+        r = int(stopped[0])
+        code = Status(int(status[r]))
+        if code == Status.NO_MEMORY:
+            raise ResourceError(f"the {self.engine} engine ran out of memory in realization {r}: {code.message}; "
+                                "run fewer realizations at a time (--realization-chunk) or fewer particles")
+        time = float(self.time_reached[r])
+        collisions = int(self.collisions[r])
+        raise InelasticCollapseError(
+            f"inelastic collapse ({code.label}) in realization {r} at t = {time:.6g} after {collisions} "
+            f"collisions in this call ({int(self.contact_predictions[r])} contact predictions)",
+            realization=r, time=time, collisions=collisions)
+
+
+def checked_end_time(state: State, t) -> float:
+    """``t`` as a float, after checking that it is finite and no earlier than any
+    realization's time."""
+    return validate.end_time(t, state.time)

@@ -1,0 +1,120 @@
+"""The native granular engine: an XLA FFI kernel in C++, CPU only.
+
+Same physics, contact handling, (time, pair index) event order, collapse guard
+and stop-exactly-at-t semantics as the JAX engine, with the same floating-point
+operations in the same order (``granular_core.h``); the two differ in the last
+bit only where XLA fuses a multiply-add or evaluates ``exp``/``pow``
+differently from the C library, which chaos later amplifies. Each realization
+runs the sequential algorithm with a 4-ary heap; realizations are split over
+``threads`` std::threads, and the result does not depend on the thread count.
+
+The kernel is a ``jax.ffi.ffi_call`` (it works under ``jax.jit``: see
+:func:`ffi_evolve`) registered for the CPU platform only: inputs are placed on
+one CPU device (the kernel's own threads use every core, so no sharding over
+host devices is needed). It is compiled on first use (:mod:`._build`);
+:func:`available` is False, with :func:`unavailable_reason` saying why, where
+that cannot be done.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ... import validate
+from ...errors import InputError
+from ...restitution import VelocityDependent
+from ...state import State
+from ...x64 import require_x64
+from .._shared import CollapseGuard, EngineResult, checked_end_time
+from . import _build
+
+
+def available() -> bool:
+    """True when the kernel is built (building it now if needed) and JAX runs on CPU."""
+    return unavailable_reason() is None
+
+
+def unavailable_reason() -> str | None:
+    """Why the native engine cannot run here, or None when it can."""
+    if jax.default_backend() != "cpu":
+        return f"the native engine is CPU-only; the default JAX backend is {jax.default_backend()!r}"
+    loaded = _build.load()
+    return None if isinstance(loaded, str) else str(loaded)
+
+
+def default_threads() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+@dataclasses.dataclass(frozen=True)
+class NativeEngine:
+    """The C++ engine. threads: realizations run on this many threads at once
+    (None: every core this process may use)."""
+
+    threads: int | None = None
+
+    name = "native"
+
+    def __post_init__(self):
+        validate.optional_integer("threads", self.threads, 1)
+
+    def describe(self) -> dict:
+        """``threads`` 0 stands for "every core"."""
+        return dict(engine=self.name, threads=0 if self.threads is None else int(self.threads))
+
+    def advance(self, state: State, t: float, restitution: VelocityDependent, elastic_tolerance: float | None,
+                guard: CollapseGuard) -> EngineResult:
+        """Advance every realization exactly to absolute time ``t``; realizations
+        stopped by the guard come back at the time of their last collision."""
+        require_x64()
+        reason = unavailable_reason()
+        if reason is not None:
+            raise InputError(f"the native engine is not available: {reason}")
+        t = checked_end_time(state, t)
+        threads = default_threads() if self.threads is None else self.threads
+        tolerance = 0.0 if elastic_tolerance is None else float(elastic_tolerance)
+        device = jax.devices("cpu")[0]
+        put = lambda a: jax.device_put(jnp.asarray(a, jnp.float64), device)
+        model = jnp.stack([restitution.r0, restitution.delta, restitution.sigma, jnp.float64(tolerance)])
+        x, v, time, collisions, contacts, status = ffi_evolve(
+            put(state.position), put(state.velocity), put(state.time), put(jnp.full(state.time.shape, t)),
+            put(model), put(guard_buffer(guard)), length=float(state.length), step=bool(restitution.step),
+            threads=int(threads))
+        return EngineResult(State(x, v, time, state.length), collisions, contacts, status, time, self.name)
+
+
+def guard_buffer(guard: CollapseGuard) -> jax.Array:
+    """The guard as the kernel's float64 buffer, in the field order of the C
+    ``gj_guard`` struct (``granular_ffi.cc`` unpacks it)."""
+    values = guard.values()
+    return jnp.stack([jnp.float64(values.window), jnp.float64(values.patience), values.max_contact_share,
+                      values.max_collision_rate, values.contact_rate_floor])
+
+
+@functools.partial(jax.jit, static_argnames=("length", "step", "threads"))
+def ffi_evolve(x, v, time, t_end, model, guard, *, length, step, threads):
+    """The FFI call itself, jit-compatible, no checks: (R, N) float64 positions
+    (unwrapped, as :class:`State`) and velocities, (R,) start and end times,
+    model = [r0, delta, sigma, elastic tolerance] (tolerance 0: exact), guard
+    (:func:`guard_buffer`), static ring length, step (sigma = inf) and thread
+    count. Returns x, v, time reached, collisions, contact predictions, status."""
+    reason = unavailable_reason()
+    if reason is not None:
+        raise InputError(f"the native engine is not available: {reason}")
+    rows = x.shape[0]
+    shapes = (jax.ShapeDtypeStruct(x.shape, jnp.float64), jax.ShapeDtypeStruct(v.shape, jnp.float64),
+              jax.ShapeDtypeStruct((rows,), jnp.float64), jax.ShapeDtypeStruct((rows,), jnp.int64),
+              jax.ShapeDtypeStruct((rows,), jnp.int64), jax.ShapeDtypeStruct((rows,), jnp.int32))
+    call = jax.ffi.ffi_call(_build.TARGET, shapes, vmap_method="sequential", input_output_aliases={0: 0, 1: 1})
+    return call(x, v, time, t_end, model, guard, length=np.float64(length), step=np.int64(step),
+                threads=np.int64(threads))
