@@ -2,14 +2,14 @@
 
 Part 1 (modes). For each parameter set (``paper``: r0 0.5, sigma 3, delta 0.001,
 to t = 1000; ``step``: r0 0.5, sigma = inf, delta 0.004, to t = 1/delta = 250;
-``sigma3_delta0.004``: r0 0.5, sigma 3, delta 0.004, to t = 1000, the case
-DESIGN 3.2 quotes for the tolerance) the same R initial states are evolved
-by the exact engine and by every faster mode (``EventOptions(elastic_tolerance=
-eps)``, eps in 1e-3, 1e-2, 1e-1: a collision with 1 - r < eps is made elastic)
+``sigma3_delta0.004``: r0 0.5, sigma 3, delta 0.004, to t = 1000, where the
+tolerance matters most) the same R initial states are evolved by the exact
+engine and by every faster mode (``GranularGas(..., elastic_tolerance=eps)``,
+eps in 1e-3, 1e-2, 1e-1: a collision with 1 - r < eps is made elastic)
 through log-spaced output times, timing ``evolve`` only (wall and CPU seconds of
 all threads), and <rho^2>(t), E(x, t) and S_rhorho(k, t) are compared with the
-exact run (metrics: ``rho2_errors``, ``distribution_errors``, ``spectrum_errors``;
-definitions in the README (Run time against error)). For sigma = inf every r is 1 or r0, so no
+exact run (metrics of :mod:`granjax.accuracy`: ``rho2_errors``,
+``distribution_errors``, ``spectrum_errors``; docs/accuracy.md). For sigma = inf every r is 1 or r0, so no
 tolerance below 1 - r0 changes anything: the step rows check that the results
 are bit-identical.
 
@@ -41,150 +41,25 @@ from pathlib import Path
 
 import numpy as np
 
+from granjax.accuracy import distribution_errors, output_times, rho2_errors, spectrum_errors, stderr
+
 ROOT = Path(__file__).resolve().parent
 TOLERANCES = (None, 1e-3, 1e-2, 1e-1)
 PARAMETER_SETS = {
     "paper": dict(r0=0.5, delta=0.001, sigma=3.0, t_max=1000.0),
     "step": dict(r0=0.5, delta=0.004, sigma=math.inf, t_max=250.0),  # t_max = 1 / delta
-    # DESIGN 3.2's tolerance measurement (sigma 3, delta 0.004, t = 1000): where eps matters
+    # sigma 3, delta 0.004, t = 1000: 36-86% of collisions have 1 - r < 1e-3 .. 0.1, so eps matters here
     "sigma3_delta0.004": dict(r0=0.5, delta=0.004, sigma=3.0, t_max=1000.0),
 }
-BINS_PER_DECADE = 10
-RESOLVED = 3.0  # S bins enter the relative error where |<S>_exact| > RESOLVED stderr
-
-
-# --------------------------------------------------------------------------- metrics
-# Arrays are per realization: rho2 (R, T); E, S (R, T, K). "exact" and "mode" come
-# from the same initial states (row r of both is realization r).
-
-def _stderr(values: np.ndarray) -> np.ndarray:
-    """std (ddof = 1) over axis 0 / sqrt(R); inf for R = 1."""
-    r = values.shape[0]
-    if r < 2:
-        return np.full(values.shape[1:], np.inf)
-    return values.std(axis=0, ddof=1) / math.sqrt(r)
-
-
-def _ratio(num, den):
-    num, den = np.asarray(num, float), np.asarray(den, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.where(num == 0, 0.0, np.inf))
-    return out
-
-
-def rho2_errors(exact: np.ndarray, mode: np.ndarray) -> dict:
-    """Errors of <rho^2>(t), max over the output times t:
-
-    rel: |<rho2>_mode - <rho2>_exact| / <rho2>_exact;
-    over_stderr: |difference| / stderr of <rho2>_exact (the exact ensemble's error bar);
-    paired_z: |difference| / stderr of the paired difference (rho2_mode - rho2_exact
-        per realization); below ~2 the difference is not resolved by these R;
-    r_resolve: R at which the exact ensemble's stderr would fall to |difference|,
-        min over t of (std_exact / |difference|)^2 (inf when the difference is 0).
-    """
-    exact, mode = np.asarray(exact, float), np.asarray(mode, float)
-    diff = mode.mean(0) - exact.mean(0)
-    se = _stderr(exact)
-    se_pair = _stderr(mode - exact)
-    std = se * math.sqrt(exact.shape[0])
-    return dict(
-        rel=float(np.max(_ratio(np.abs(diff), exact.mean(0)))),
-        over_stderr=float(np.max(_ratio(np.abs(diff), se))),
-        paired_z=float(np.max(_ratio(np.abs(diff), se_pair))),
-        r_resolve=float(np.min(_ratio(std, np.abs(diff)) ** 2)),
-    )
-
-
-def log_bin_index(size: int, bins_per_decade: int = BINS_PER_DECADE) -> np.ndarray:
-    """Bin of each integer x = 1..size: floor(bins_per_decade log10 x), renumbered 0..B-1."""
-    x = np.arange(1, size + 1)
-    index = np.floor(np.log10(x) * bins_per_decade + 1e-9).astype(np.int64)
-    return np.unique(index, return_inverse=True)[1]
-
-
-def _binned(values: np.ndarray, index: np.ndarray, how: str) -> np.ndarray:
-    """Sum ("sum") or mean ("mean") of the last axis over the bins ``index``."""
-    onehot = np.zeros((index.size, index.max() + 1))
-    onehot[np.arange(index.size), index] = 1.0
-    out = values @ onehot
-    if how == "mean":
-        out /= onehot.sum(axis=0)
-    return out
-
-
-def _rms(values: np.ndarray) -> float:
-    values = values[np.isfinite(values)]
-    return float(np.sqrt(np.mean(values**2))) if values.size else 0.0
-
-
-def distribution_errors(exact: np.ndarray, mode: np.ndarray) -> dict:
-    """Errors of a run-length distribution E(x, t), x = 1..M (arrays (R, T, M)).
-
-    E is log-binned into bin masses P_b = sum_(x in b) E(x), bins 10 per decade
-    (edges 10^(j/10)); per output time, with D_b = <P_b>_mode - <P_b>_exact:
-    l1 = sum_b |D_b| (0..2, twice the total-variation distance of the binned
-    distributions); over_stderr = rms over bins of |D_b| / stderr(<P_b>_exact);
-    paired_z = rms over bins of |D_b| / stderr of the paired difference (~1 for
-    pure noise). Bins with a zero error bar (never populated) are left out.
-    Each is the max over output times.
-    """
-    index = log_bin_index(exact.shape[-1])
-    return _binned_errors(_binned(np.asarray(exact, float), index, "sum"),
-                          _binned(np.asarray(mode, float), index, "sum"), relative=False)
-
-
-def spectrum_errors(exact: np.ndarray, mode: np.ndarray) -> dict:
-    """Errors of S_rhorho(k, t), k = 2 pi j / M, j = 0..M/2 (arrays (R, T, M/2 + 1)).
-
-    k = 0 is dropped; S is log-binned in j (bin mean, 10 per decade); per output
-    time, with D_b = <S_b>_mode - <S_b>_exact: rel_l2 = sqrt(mean over resolved
-    bins of (D_b / <S_b>_exact)^2), a bin being resolved where |<S_b>_exact| >
-    3 stderr; over_stderr and paired_z as for E (all bins). Max over output times.
-    """
-    exact, mode = np.asarray(exact, float)[..., 1:], np.asarray(mode, float)[..., 1:]
-    index = log_bin_index(exact.shape[-1])
-    return _binned_errors(_binned(exact, index, "mean"), _binned(mode, index, "mean"), relative=True)
-
-
-def _binned_errors(exact: np.ndarray, mode: np.ndarray, relative: bool) -> dict:
-    diff = mode.mean(0) - exact.mean(0)  # (T, B)
-    se, se_pair, mean = _stderr(exact), _stderr(mode - exact), exact.mean(0)
-    keep = se > 0
-    size, over, paired = [], [], []
-    for t in range(diff.shape[0]):
-        d, k = np.abs(diff[t]), keep[t]
-        if relative:
-            resolved = np.abs(mean[t]) > RESOLVED * se[t]
-            size.append(_rms(d[resolved] / np.abs(mean[t][resolved])) if resolved.any() else 0.0)
-        else:
-            size.append(float(d.sum()))
-        over.append(_rms(_ratio(d[k], se[t][k])))
-        paired.append(_rms(_ratio(d[k], se_pair[t][k])))
-    name = "rel_l2" if relative else "l1"
-    return {name: max(size), "over_stderr": max(over), "paired_z": max(paired)}
 
 
 # --------------------------------------------------------------------------- runs
 
-def output_times(t_max: float) -> list[float]:
-    """1, 2, 5, 10, 20, 50, ... below t_max, then t_max."""
-    times, decade = [], 1.0
-    while True:
-        for m in (1.0, 2.0, 5.0):
-            if m * decade < t_max * (1 - 1e-12):
-                times.append(m * decade)
-            else:
-                return times + [float(t_max)]
-        decade *= 10
-
-
 def run_mode(g, n: int, realizations: int, seed: int, params: dict, tolerance, times) -> dict:
     """Evolve R realizations of the paper's initial state through ``times``; time
     evolve only; measure rho2, E, S_rhorho at every time (on the host, numpy)."""
-    from granjax.events import EventOptions
-
     restitution = g.velocity_dependent(params["r0"], params["delta"], params["sigma"])
-    model = g.GranularGas(restitution, EventOptions(elastic_tolerance=tolerance))
+    model = g.GranularGas(restitution, elastic_tolerance=tolerance)
     state = g.initial_state(seed, n, float(n), realizations)
     g.evolve(model, state, 1e-3)[1].block_until_ready()  # compile outside the clock
     wall = cpu = 0.0
@@ -231,7 +106,7 @@ def part_modes(g, args, emit) -> list[dict]:
                 collisions_over_exact=float(run["collisions"].sum() / exact["collisions"].sum()),
                 rho2_final_exact=float(exact["rho2"][:, -1].mean()),
                 rho2_final=float(run["rho2"][:, -1].mean()),
-                rho2_final_stderr=float(_stderr(exact["rho2"][:, -1:])[0]),
+                rho2_final_stderr=float(stderr(exact["rho2"][:, -1:])[0]),
                 bit_identical=all(np.array_equal(run[k], exact[k]) for k in ("rho2", "E", "S_rhorho")),
                 rho2=rho2_errors(exact["rho2"], run["rho2"]),
                 E=distribution_errors(exact["E"], run["E"]),
@@ -251,11 +126,8 @@ def _evolve_timed(g, model, state, t):
 
 
 def part_realizations(g, args, emit) -> dict:
-    from granjax.events import EventOptions
-
     params = PARAMETER_SETS["paper"]
-    model = g.GranularGas(g.velocity_dependent(params["r0"], params["delta"], params["sigma"]),
-                          EventOptions())
+    model = g.GranularGas(g.velocity_dependent(params["r0"], params["delta"], params["sigma"]))
     t = args.stat_time
     rows, spread = [], {}
     for n, counts_r in ((args.n, args.scaling), (args.n // 2, [max(args.scaling)])):
@@ -268,7 +140,7 @@ def part_realizations(g, args, emit) -> dict:
             counts, wall, cpu = counts + warm, wall + wall2, cpu + cpu2
             rho2 = np.asarray(g.measure(state, "rho2")["rho2"])
             mean = float(rho2.mean())
-            se = float(_stderr(rho2[:, None])[0])
+            se = float(stderr(rho2[:, None])[0])
             line = dict(part="realizations", n=n, realizations=r, t=t, seed=args.seed,
                         rho2=mean, rho2_stderr=se if math.isfinite(se) else None,
                         rho2_rel_stderr=se / mean if math.isfinite(se) else None,
@@ -333,7 +205,7 @@ def part_realizations(g, args, emit) -> dict:
         collisions_per_particle_small_warm=small_warm,
         collisions_per_realization_extrapolated=collisions_big,
         events_per_cpu_second=rate_cpu, cpu_seconds_per_realization=collisions_big / rate_cpu,
-        scenarios=scenarios, cores=cores, device="CPU (no GPU was lent to this task)",
+        scenarios=scenarios, cores=cores, device=device(),
     )
     emit(extrapolation)
     return dict(rows=rows, probe=probe, extrapolation=extrapolation)
@@ -467,7 +339,15 @@ def machine() -> dict:
         pass
     return dict(part="machine", cpu=cpu, cores=os.cpu_count(), jax=jax.__version__,
                 platform=jax.default_backend(), python=platform.python_version(),
-                load_average=os.getloadavg()[0], gpu="none (not lent to this task)")
+                load_average=os.getloadavg()[0], device=device())
+
+
+def device() -> str:
+    """The JAX devices this run used, e.g. "cpu: 2 x cpu"."""
+    import jax
+
+    devices = jax.devices()
+    return f"{jax.default_backend()}: {len(devices)} x {devices[0].device_kind}"
 
 
 def main(argv=None) -> int:

@@ -6,8 +6,8 @@ realization) and granjax (each engine, R realizations, every core: the native
 engine's threads, or one XLA host device per core for the jax engine) on the
 same interval [warmup_t, warmup_t + t] of the paper's defaults (N = 20000,
 r0 0.5, delta 0.001, sigma 3), and prints one JSON line per run, then the
-ratios against the bars: issue 3, >= 0.5x the binary-heap C; issue 6, >= 1x
-the 4-ary-heap C on one core, using every core. Wall-clock rates are only fair
+ratios against two bars: at least 0.5x the binary-heap C, and at least 1x the
+4-ary-heap C on one core, using every core. Wall-clock rates are only fair
 on an otherwise idle machine; each line also has CPU-second rates and the load
 average.
 
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
             rate = line["events_per_second"]
             line.update(over_c_binary=rate / binary, over_c_4ary=rate / quaternary,
                         per_cpu_second_over_c_4ary=line["events_per_cpu_second"] / quaternary_cpu,
-                        issue3_bar_met=rate >= 0.5 * binary, issue6_bar_met=rate >= quaternary)
+                        half_binary_c_bar_met=rate >= 0.5 * binary, single_core_4ary_c_bar_met=rate >= quaternary)
             print(json.dumps(line), flush=True)
             summary[f"{line['engine']}_R{r}"] = rate
     print(json.dumps(dict(summary=summary)))

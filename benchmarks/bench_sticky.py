@@ -4,7 +4,7 @@ Builds benchmarks/c/pav.c with the system ``cc -O2`` into benchmarks/build/ and
 times, from the paper's initial condition (L = N) to time t, the C projection of
 one realization (one core; for R realizations its time is multiplied by R) and
 ``granjax.bench.sticky.benchmark`` for the same N and R. Prints one JSON line
-per run and one with the ratio granjax / C (issue 2 bar: <= 2 at N = 1e6, R = 1).
+per run and one with the ratio granjax / C (bar: <= 2 at N = 1e6, R = 1).
 Both take the minimum over repeats; the C code runs before and after granjax
 and its better time is used. Wall-clock times are only fair on an idle machine:
 each line carries the load average.

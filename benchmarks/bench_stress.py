@@ -1,4 +1,4 @@
-"""Numerical stress benchmark of the exact granular engines (issue 6 item 6).
+"""Numerical stress benchmark of the exact granular engines.
 
 Pushes the engines where the paper could not go (sigma = 1/5 and 1/4,
 delta = 1e-4, N up to 2e6) and reports, per case, what it cost and what
@@ -8,7 +8,7 @@ coincident neighbours in the output, the collapse guard's verdict and message,
 and NaN. Each case runs in its own subprocess under a wall-clock timeout (a hang
 would show as "timeout"); the guard must end runaway cases before that.
 
-Prints one JSON line per case, then a markdown table (the README, Numerical stress, holds a
+Prints one JSON line per case, then a markdown table (docs/stress.md holds a
 measured one).
 
     python benchmarks/bench_stress.py                 # the 20 default cases, ~3-4 min on 2 cores
@@ -19,6 +19,7 @@ measured one).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -67,43 +68,42 @@ def run_case(name: str, seed: int) -> dict:
     import jax
     import numpy as np
 
-    from granjax import events
+    from granjax import CollapseGuard, GranularGas, Status, granular, sticky
+    from granjax.observables import box_fields
     from granjax.restitution import velocity_dependent
     from granjax.state import initial_state, kinetic_energy, momentum, ring_order_preserved
 
     p = dict(r0=0.5, engine="native", chunks=1, guard="default", compare=False) | CASES[name][1]
-    model = velocity_dependent(p["r0"], p["delta"], p["sigma"])
-    options = events.EventOptions(engine=p["engine"])
-    if p["guard"] == "off":
-        options = events.EventOptions(engine=p["engine"], max_contact_share=math.inf, max_collision_rate=math.inf)
-    elif p["guard"] == "share2":
-        options = events.EventOptions(engine=p["engine"], max_contact_share=2.0)
+    guard = dict(default=CollapseGuard(), off=CollapseGuard(max_contact_share=math.inf, max_collision_rate=math.inf),
+                 share2=CollapseGuard(max_contact_share=2.0))[p["guard"]]
+    gas = GranularGas(velocity_dependent(p["r0"], p["delta"], p["sigma"]), engine=granular.ENGINES[p["engine"]](),
+                      guard=guard)
     start = initial_state(seed, p["n"], float(p["n"]))
     jax.block_until_ready(start.position)
     record = dict(case=name, description=CASES[name][0], seed=seed,
                   **{k: p[k] for k in ("n", "sigma", "delta", "r0", "t", "engine", "chunks", "guard")})
     if p["engine"] == "jax":  # compile outside the timing: a tiny run with the same shapes
         tic = time.perf_counter()
-        jax.block_until_ready(events.run(start, 1e-9, model, options).state.position)
+        jax.block_until_ready(granular.advance(gas, start, 1e-9).state.position)
         record["compile_s"] = round(time.perf_counter() - tic, 2)
-    state, collisions, contacts, wall, status, reached = start, 0, 0, 0.0, events.OK, 0.0
+    state, collisions, contacts, wall, status, reached = start, 0, 0, 0.0, Status.OK, 0.0
     message = None
     for k in range(1, p["chunks"] + 1):
         tic = time.perf_counter()
-        result = events.run(state, p["t"] * k / p["chunks"], model, options)
+        result = granular.advance(gas, state, p["t"] * k / p["chunks"])
         jax.block_until_ready(result.state.position)
         wall += time.perf_counter() - tic
         collisions += int(result.collisions[0])
         contacts += int(result.contact_predictions[0])
-        state, status, reached = result.state, int(result.status[0]), float(result.time_reached[0])
-        if status != events.OK:
-            message = (f"inelastic collapse ({events.STATUS_NAMES[status]}) in realization 0 at "
+        state, status, reached = result.state, Status(int(result.status[0])), float(result.time_reached[0])
+        if status != Status.OK:
+            message = (f"inelastic collapse ({status.label}) in realization 0 at "
                        f"t = {reached:.6g} after {int(result.collisions[0])} collisions in this call")
             break
     x, v = np.asarray(state.position[0]), np.asarray(state.velocity[0])
     scale = float(np.sum(np.abs(np.asarray(start.velocity[0]))))
     record.update(
-        status=events.STATUS_NAMES[status], time_reached=reached, collisions=collisions,
+        status=status.label, time_reached=reached, collisions=collisions,
         wall_s=round(wall, 3), collisions_per_s=collisions / wall if wall > 0 else None,
         contact_share=contacts / collisions if collisions else 0.0,
         energy_start=float(kinetic_energy(start)[0]), energy=float(kinetic_energy(state)[0]),
@@ -112,26 +112,18 @@ def run_case(name: str, seed: int) -> dict:
         coincident_neighbours=int(np.sum(np.diff(x) == 0)),
         finite=bool(np.all(np.isfinite(x)) and np.all(np.isfinite(v))),
         guard_message=message)
-    # physics check: at t << 1/delta every granular gas follows the sticky gas (DESIGN 3.2)
-    from granjax import sticky
-    from granjax.observables import box_fields
-
-    glued, _ = sticky.evolve(start, reached)
+    # physics check: at t << 1/delta every granular gas follows the sticky gas
+    # (<rho^2> joins the sticky curve after t ~ 30 and leaves it at t ~ 1-7 / delta)
+    glued, _ = sticky.aggregate(start, reached)
     rho2 = lambda s: float(np.mean(np.asarray(box_fields(s, p["n"])[0][0], np.float64) ** 2))
     record.update(energy_sticky=float(kinetic_energy(glued)[0]), rho2=rho2(state), rho2_sticky=rho2(glued))
     if p["compare"]:  # the native engine on the same start and horizon
-        other = events.run(start, p["t"], model, dataclasses_replace(options, engine="native"))
+        other = granular.advance(dataclasses.replace(gas, engine=granular.NativeEngine()), start, p["t"])
         record.update(
-            native_collisions=int(other.collisions[0]), native_status=events.STATUS_NAMES[int(other.status[0])],
+            native_collisions=int(other.collisions[0]), native_status=Status(int(other.status[0])).label,
             max_position_difference=float(np.max(np.abs(np.asarray(other.state.position[0]) - x))),
             max_velocity_difference=float(np.max(np.abs(np.asarray(other.state.velocity[0]) - v))))
     return record
-
-
-def dataclasses_replace(options, **changes):
-    import dataclasses
-
-    return dataclasses.replace(options, **changes)
 
 
 def table(records) -> str:

@@ -196,17 +196,10 @@ def sorted_rows(x, v):
 
 def jax_engine_model(gj, r0, delta, sigma):
     """The granular gas on the pure-JAX engine with its default options (portable
-    math), through the public API: engines as strategy objects (GranularGas(...,
-    engine=JaxEngine())) or, in the older layout, EventOptions(engine="jax").
-    Returns the model and the engine's options (plain fields)."""
-    restitution = gj.velocity_dependent(r0, delta, sigma)
-    if hasattr(gj, "JaxEngine"):
-        engine = gj.JaxEngine()
-        fields = {k: v for k, v in engine.describe().items() if k != "engine"}
-        return gj.GranularGas(restitution, engine=engine), fields
-    options = gj.EventOptions(engine="jax")
-    return gj.GranularGas(restitution, options), dict(
-        events_per_turn=options.events_per_turn, portable_math=int(options.portable_math))
+    math); returns the model and the engine's options (plain fields)."""
+    engine = gj.JaxEngine()
+    fields = {k: v for k, v in engine.describe().items() if k != "engine"}
+    return gj.GranularGas(gj.velocity_dependent(r0, delta, sigma), engine=engine), fields
 
 
 def measure_jax(args) -> int:

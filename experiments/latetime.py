@@ -20,7 +20,7 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=20, times=(2000.0, 4000.0, 8
             sigma=math.inf, seed=3)
 
 expected_cost = (
-    "N = 20000, sigma inf, delta 0.004 to t = 8000: ~1.7e8 collisions per realization (DESIGN 3.2); "
+    "N = 20000, sigma inf, delta 0.004 to t = 8000: ~1.7e8 collisions per realization (counted with a sequential C heap code); "
     "20 realizations ~3.3e9 collisions, ~6 min at 1e7 collisions/s"
 )
 INTERVAL_FIT_FROM = 2.0  # boxes; to the coarsening length at the last time, log-binned

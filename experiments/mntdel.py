@@ -23,7 +23,7 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace
 
 expected_cost = (
     "per realization to t = 1e4 at N = 20000, delta 0.001: ~2.0e9 collisions at sigma 3 down to ~7e8 at "
-    "sigma inf (DESIGN 3.2), ~6e9 for the five sigmas; 10 realizations ~6e10 collisions, ~1.7 h at 1e7 "
+    "sigma inf (counted with a sequential C heap code), ~6e9 for the five sigmas; 10 realizations ~6e10 collisions, ~1.7 h at 1e7 "
     "collisions/s"
 )
 

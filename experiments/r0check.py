@@ -21,7 +21,7 @@ LATE_T_DELTA = 3.0
 
 expected_cost = (
     "per realization to t = 1e4 at N = 20000, sigma 3, delta 0.004: ~6e8 collisions at r0 0.5 "
-    "(DESIGN 3.2; r0 0.1 costs less, 0.8 more, ~2e9 for three r0); 10 realizations ~2e10 collisions, "
+    "(counted with a sequential C heap code; r0 0.1 costs less, 0.8 more, ~2e9 for three r0); 10 realizations ~2e10 collisions, "
     "~35 min at 1e7 collisions/s"
 )
 

@@ -20,7 +20,7 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace
 
 expected_cost = (
     "per realization to t = 1e4 at N = 20000: ~2.0e9 collisions (delta 0.001) + ~1e9 (0.002) + ~6e8 (0.004) "
-    "(DESIGN 3.2); 10 realizations ~3.6e10 collisions, ~1 h at 1e7 collisions/s (several hours on the "
+    "(counted with a sequential C heap code); 10 realizations ~3.6e10 collisions, ~1 h at 1e7 collisions/s (several hours on the "
     "pure-JAX engine at ~2e6/s)"
 )
 

@@ -22,7 +22,7 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=1, delta=0.004, r0=0.5, sigm
             starts=(0.0, 600.0, 8000.0), duration=7.0, step=0.1, window=500, seed=0)
 
 expected_cost = (
-    "one realization, N = 20000, sigma inf, delta 0.004 to t = 8007: ~1.7e8 collisions (DESIGN 3.2), "
+    "one realization, N = 20000, sigma inf, delta 0.004 to t = 8007: ~1.7e8 collisions (counted with a sequential C heap code), "
     "~20 s at 1e7 collisions/s (~1.5 min on the pure-JAX engine)"
 )
 

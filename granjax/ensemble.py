@@ -78,12 +78,19 @@ def log_bin(x, y, bins_per_decade: int = 10, stderr=None) -> LogBinned:
     x, y, se = x[keep], y[keep], se[keep]
     if x.size == 0:
         raise InputError("log_bin needs at least one point with x > 0")
-    index = np.floor(np.log10(x) * bins_per_decade + 1e-9).astype(np.int64)
-    bins, inverse, count = np.unique(index, return_inverse=True, return_counts=True)
+    inverse = log_bin_index(x, bins_per_decade)
+    count = np.bincount(inverse)
     mean_log_x = np.bincount(inverse, np.log(x)) / count
     mean_y = np.bincount(inverse, y) / count
     binned_se = np.sqrt(np.bincount(inverse, se**2)) / count
     return LogBinned(np.exp(mean_log_x), mean_y, binned_se, count)
+
+
+def log_bin_index(x, bins_per_decade: int = 10) -> np.ndarray:
+    """Logarithmic bin of each x > 0: floor(bins_per_decade log10 x) (edges
+    10^(j / bins_per_decade)), renumbered 0, 1, ... over the bins that occur."""
+    index = np.floor(np.log10(np.asarray(x, np.float64)) * bins_per_decade + 1e-9).astype(np.int64)
+    return np.unique(index, return_inverse=True)[1].reshape(-1)
 
 
 def local_slope(x, y) -> tuple[np.ndarray, np.ndarray]:
