@@ -15,6 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from . import observables
+
 REPOSITORY = Path(__file__).resolve().parents[1]
 OBSERVABLES_PAGE = REPOSITORY / "docs" / "observables.md"
 THUMBNAIL_WIDTH = 900
@@ -123,8 +125,6 @@ _COORDINATE_VALUES = {
 
 def observables_page() -> str:
     """The markdown of ``docs/observables.md``, rendered from :mod:`granjax.observables`."""
-    from . import observables
-
     specs = observables.schema(observables.ALL, n=16, length=16.0)
     defaults = dict(rho_max=observables.DEFAULT_RHO_MAX,
                     velocity_max=str(observables.DEFAULT_VELOCITY_MAX),

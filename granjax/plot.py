@@ -15,6 +15,9 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
+from .ensemble import log_bin
+from .errors import InputError
+
 GUIDE_STYLE = dict(color="black", linestyle="--", linewidth=1.0, marker="none")
 NOTE_STYLE = dict(fontsize=7, color="firebrick", style="italic")
 
@@ -175,13 +178,12 @@ def quicklook(dataset, max_times: int = 5) -> Figure:
     others at up to ``max_times`` output times (log-binned where the panel is
     log in x; correlations on the half ring). Averages over ``realization``;
     a ``model`` dimension (as in the demo) is drawn as separate line styles."""
-    from .ensemble import log_bin
-
     if "realization" in dataset.dims:
         dataset = dataset.mean("realization")
     panels = [panel for panel in _QUICKLOOK_PANELS if panel[0] in dataset]
     if not panels:
-        raise ValueError("the dataset holds none of the observables granjax plots")
+        raise InputError("the dataset holds none of the observables granjax plots (rho2, P_rho, E, O, C_rhorho, "
+                         "S_rhorho, C_vv, kinetic_energy); simulate with one of them")
     models = list(dataset["model"].values) if "model" in dataset.dims else [None]
     columns = min(len(panels), 3)
     rows = -(-len(panels) // columns)

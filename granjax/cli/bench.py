@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from ..bench.granular import benchmark as granular_benchmark
+from ..bench.sticky import benchmark as sticky_benchmark
 from . import common
 
 
@@ -28,16 +30,12 @@ def register(commands) -> None:
 
 
 def run_sticky(args) -> int:
-    from ..bench.sticky import benchmark
-
-    print(json.dumps(benchmark(args.n, args.realizations, args.t, seed=args.seed)))
+    print(json.dumps(sticky_benchmark(args.n, args.realizations, args.t, seed=args.seed)))
     return 0
 
 
 def run_granular(args) -> int:
-    from ..bench.granular import benchmark
-
-    result = benchmark(
+    result = granular_benchmark(
         args.n, args.realizations, args.t, r0=args.r0, delta=args.delta, sigma=args.sigma,
         seed=args.seed, engine=args.engine, elastic_tolerance=args.elastic_tolerance,
         warmup_t=args.warmup_t,
