@@ -1,10 +1,12 @@
-"""Fits and estimators the experiments apply to ensemble means: power laws,
-exponentials, the cusp exponent of a correlation, crossover times, and the
-formatting of a fitted number with its error."""
+"""Fits and estimators the experiments apply to ensembles: power laws,
+exponentials, the Porod exponent theta from a structure factor's tail and from
+a correlation's small-x form, crossover times, jackknife error bars over
+realizations, and the formatting of a fitted number with its error."""
 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -26,21 +28,49 @@ def fit_power_law(x, y, lo: float, hi: float) -> tuple[float, float, float]:
 
 
 def cusp_exponent(x, correlation, lo: float, hi: float) -> float:
-    """theta of C(x) = a + b x^theta fitted on lo <= x <= hi (theta on a grid
-    0.2..2 by 0.01, a and b by linear least squares): the Porod law is theta = 1,
-    the late-time granular gas theta ~ 0.8 (their 2007 PRL). NaN when the best
-    theta is an end of the grid: the data show no cusp of that form."""
+    """theta' of C(x) = a + b x^theta' fitted on lo <= x <= hi (theta' on a grid
+    0.2..2 by 0.01, a and b by linear least squares): a linear cusp (Porod) is
+    theta' = 1. NaN when the best theta' is an end of the grid (no cusp of that
+    form). In the paper's convention theta = theta' + 1 (:func:`correlation_theta`
+    also admits the power-law divergence theta' < 0)."""
+    return _best_power(x, correlation, lo, hi, np.arange(0.2, 2.0001, 0.01))
+
+
+def correlation_theta(x, correlation, lo: float, hi: float) -> float:
+    """The paper's theta (S(k) ~ k^-theta at large k; Porod: theta = 2) from the
+    small-x form of a correlation function in one dimension: C(x) = a + b x^(theta - 1)
+    fitted on lo <= x <= hi, theta - 1 on a grid -0.95..1.5 by 0.01 without
+    |theta - 1| < 0.02 (where x^(theta - 1) is a constant). A linear cusp gives
+    theta = 2, a power-law divergence x^-0.2 gives theta = 0.8. NaN when the
+    best exponent is an end of the grid."""
+    grid = np.arange(-0.95, 1.5001, 0.01)
+    exponent = _best_power(x, correlation, lo, hi, grid[np.abs(grid) >= 0.02 - 1e-12])
+    return exponent + 1.0
+
+
+def _best_power(x, correlation, lo, hi, grid) -> float:
+    """The exponent on ``grid`` that fits C = a + b x^exponent best (least squares
+    in a, b); NaN at the grid's ends or with fewer than four points."""
     x, correlation = np.ravel(np.asarray(x, float)), np.ravel(np.asarray(correlation, float))
-    keep = (x >= lo) & (x <= hi) & np.isfinite(correlation)
+    keep = (x >= lo) & (x <= hi) & np.isfinite(correlation) & (x > 0)
     if keep.sum() < 4:
         return math.nan
     x, correlation = x[keep], correlation[keep]
-    thetas = np.arange(0.2, 2.0001, 0.01)
-    residuals = [np.linalg.lstsq(np.stack([np.ones_like(x), x**theta], 1), correlation, rcond=None)[1]
-                 for theta in thetas]
+    residuals = [np.linalg.lstsq(np.stack([np.ones_like(x), x**power], 1), correlation, rcond=None)[1]
+                 for power in grid]
     residuals = [float(r[0]) if len(r) else math.inf for r in residuals]
     best = int(np.argmin(residuals))
-    return float(thetas[best]) if 0 < best < len(thetas) - 1 else math.nan
+    return float(grid[best]) if 0 < best < len(grid) - 1 else math.nan
+
+
+def structure_factor_theta(k, structure_factor, length: float, window: tuple[float, float]) -> tuple[float, float]:
+    """The paper's theta and its standard error from the tail of a structure
+    factor: S(k, t) / L ~ (k L)^-theta fitted on window[0] <= k L <= window[1]
+    (points with S <= 0 left out); Porod is theta = 2. NaNs when fewer than three
+    usable points are left."""
+    k, structure_factor = np.ravel(np.asarray(k, float)), np.ravel(np.asarray(structure_factor, float))
+    exponent, error, _ = fit_power_law(k * length, structure_factor / length, *window)
+    return -exponent, error
 
 
 def fit_exponential(x, y, lo: float, hi: float) -> tuple[float, float, float, float]:
@@ -87,3 +117,23 @@ def crossover_times(stacked, threshold: float = CROSSOVER_THRESHOLD) -> dict:
     sticky = rho2.sel(case="sticky").values
     return {case: crossover_time(times, rho2.sel(case=case).values, sticky, threshold)
             for case in stacked["case"].values if case != "sticky"}
+
+
+def jackknife(estimate: Callable[[np.ndarray], float], samples) -> tuple[float, float]:
+    """An estimate from the ensemble mean and its delete-one jackknife standard
+    error over realizations: ``estimate`` maps a mean over axis 0 of ``samples``
+    (realizations first) to a number; the error is sqrt((R - 1) / R sum_i
+    (e_(-i) - <e_(-i)>)^2), e_(-i) the estimate without realization i, so the
+    spread between realizations, not a fit's residuals, sets the error bar.
+    Leave-one-out estimates that are NaN are dropped; NaN error for R < 2."""
+    samples = np.asarray(samples, float)
+    full = float(estimate(samples.mean(axis=0)))
+    count = samples.shape[0]
+    if count < 2:
+        return full, math.nan
+    total = samples.sum(axis=0)
+    partial = np.array([float(estimate((total - samples[i]) / (count - 1))) for i in range(count)])
+    partial = partial[np.isfinite(partial)]
+    if partial.size < 2:
+        return full, math.nan
+    return full, float(math.sqrt((partial.size - 1) / partial.size * np.sum((partial - partial.mean()) ** 2)))

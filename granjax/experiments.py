@@ -19,17 +19,13 @@ What the experiments share (models, resumable ensemble pieces, labels) is in
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import importlib.util
-import json
-import math
 import os
 import time as wallclock
 from pathlib import Path
 from types import ModuleType
 from typing import Callable, Iterable
 
-import numpy as np
 
 from .errors import GranjaxError, InputError
 

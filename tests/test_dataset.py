@@ -8,7 +8,7 @@ import xarray as xr
 
 from granjax import dataset
 from granjax.errors import InputError
-from granjax import GranularGas, Output, SaveAt, StickyGas
+from granjax import GranularGas, StickyGas
 from granjax.restitution import velocity_dependent
 
 

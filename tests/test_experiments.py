@@ -1,14 +1,13 @@
 """The experiment registry and runner, every paper figure at --tiny, the plot
 helpers, and the run / plot / demo subcommands."""
 
-import math
 
 import numpy as np
 import pytest
 import xarray as xr
 from matplotlib.figure import Figure
 
-from granjax import SaveAt, StickyGas, analysis, initial_state, simulate, study
+from granjax import SaveAt, StickyGas, initial_state, simulate, study
 from granjax import experiments as ex
 from granjax import plot
 from granjax.cli import main
@@ -177,21 +176,6 @@ def test_run_note_names_small_runs():
     config = dict(length=200, realizations=2, mode="tiny")
     assert study.run_note(config, "L = 20000").startswith("TINY run (L = 200, 2 realizations; small L")
     assert study.run_note({**config, "mode": "full"}) == "full run: L = 200, 2 realizations"
-
-
-def test_fit_helpers_recover_known_laws():
-    x = np.arange(1.0, 200.0)
-    exponent, error, amplitude = analysis.fit_power_law(x, 3.0 * x**-0.5, 2.0, 100.0)
-    assert exponent == pytest.approx(-0.5) and amplitude == pytest.approx(3.0) and error < 1e-8
-    assert all(math.isnan(v) for v in analysis.fit_power_law(x, x, 500.0, 600.0))
-    assert analysis.cusp_exponent(x, 0.3 + 0.01 * x**0.8, 1.0, 100.0) == pytest.approx(0.8)
-    assert math.isnan(analysis.cusp_exponent(x, 1.0 / x, 1.0, 100.0))  # no cusp: best theta at the grid's end
-    a, _, b, _ = analysis.fit_exponential(x / 10, 3.0 * np.exp(-1.25 * x / 10), 0.1, 2.0)
-    assert (a, b) == pytest.approx((3.0, 1.25))
-    assert analysis.format_fit(0.6667, 0.0123) == "0.67 ± 0.01"
-    assert analysis.format_fit(1234.0, 56.0) == "1234 ± 56"
-    assert analysis.format_fit(math.nan, 1.0) == "n/a"
-    assert analysis.mean_and_spread([1.0, math.nan, 3.0]) == (2.0, 1.0)
 
 
 def test_scaling_figure_draws_curves_inset_and_note(tmp_path):

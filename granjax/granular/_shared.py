@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import validate
-from ..errors import InelasticCollapseError, InputError, ResourceError
+from ..errors import InelasticCollapseError, ResourceError
 from ..state import State
 
 

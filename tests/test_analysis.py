@@ -1,0 +1,68 @@
+"""Fits and estimators of granjax.analysis on synthetic data with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from granjax import analysis
+
+X = np.arange(1.0, 200.0)
+
+
+def test_power_law_and_exponential_fits_recover_known_laws():
+    exponent, error, amplitude = analysis.fit_power_law(X, 3.0 * X**-0.5, 2.0, 100.0)
+    assert exponent == pytest.approx(-0.5) and amplitude == pytest.approx(3.0) and error < 1e-8
+    assert all(math.isnan(v) for v in analysis.fit_power_law(X, X, 500.0, 600.0))
+    a, _, b, _ = analysis.fit_exponential(X / 10, 3.0 * np.exp(-1.25 * X / 10), 0.1, 2.0)
+    assert (a, b) == pytest.approx((3.0, 1.25))
+
+
+def test_cusp_exponent_keeps_its_convention():
+    assert analysis.cusp_exponent(X, 0.3 + 0.01 * X**0.8, 1.0, 100.0) == pytest.approx(0.8)
+    assert math.isnan(analysis.cusp_exponent(X, 1.0 / X, 1.0, 100.0))  # no cusp: best theta at the grid's end
+
+
+@pytest.mark.parametrize("power, theta", [(1.0, 2.0), (0.5, 1.5), (-0.2, 0.8), (-0.5, 0.5)])
+def test_correlation_theta_is_the_papers_theta(power, theta):
+    # C = a + b x^(theta - 1): a linear cusp is Porod (theta = 2), a divergence x^-0.2 is theta = 0.8
+    assert analysis.correlation_theta(X, 2.0 + 0.5 * X**power, 1.0, 100.0) == pytest.approx(theta)
+
+
+def test_correlation_theta_without_a_power_form_is_nan():
+    assert math.isnan(analysis.correlation_theta(X, np.exp(-X), 1.0, 100.0))
+    assert math.isnan(analysis.correlation_theta(X[:3], X[:3], 1.0, 100.0))
+
+
+def test_structure_factor_theta_from_the_scaled_tail():
+    length = 40.0
+    k = np.linspace(0.005, np.pi, 600)
+    s = length * 7.0 * (k * length) ** -0.8  # S / L = 7 (k L)^-0.8
+    theta, error = analysis.structure_factor_theta(k, s, length, (2.0, 50.0))
+    assert theta == pytest.approx(0.8) and error < 1e-8
+    negative = -s
+    assert all(math.isnan(v) for v in analysis.structure_factor_theta(k, negative, length, (2.0, 50.0)))
+
+
+def test_jackknife_of_a_mean_is_its_standard_error():
+    rng = np.random.default_rng(0)
+    samples = rng.normal(3.0, 1.0, size=(20, 4))
+    value, error = analysis.jackknife(lambda mean: mean[1], samples)
+    assert value == pytest.approx(samples[:, 1].mean())
+    assert error == pytest.approx(samples[:, 1].std(ddof=1) / math.sqrt(20))
+    assert math.isnan(analysis.jackknife(lambda mean: mean[0], samples[:1])[1])
+
+
+def test_jackknife_of_a_fitted_exponent_follows_the_spread_between_realizations():
+    rng = np.random.default_rng(1)
+    exponents = rng.normal(-2.2, 0.3, size=30)
+    samples = np.array([X**e for e in exponents])
+    value, error = analysis.jackknife(lambda mean: analysis.fit_power_law(X, mean, 2.0, 50.0)[0], samples)
+    assert -2.6 < value < -1.8 and 0.02 < error < 0.3
+
+
+def test_format_and_spread():
+    assert analysis.format_fit(0.6667, 0.0123) == "0.67 ± 0.01"
+    assert analysis.format_fit(1234.0, 56.0) == "1234 ± 56"
+    assert analysis.format_fit(math.nan, 1.0) == "n/a"
+    assert analysis.mean_and_spread([1.0, math.nan, 3.0]) == (2.0, 1.0)
