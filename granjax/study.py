@@ -55,9 +55,7 @@ def ensemble(model, config: dict, times, observables="all", save_state: bool = F
     saveat = SaveAt(np.asarray(times, dtype=np.float64), observables, state=save_state)
     if output_dir is None:
         return simulate(model, state, saveat)
-    key = json.dumps(dict(model=model.describe(), n=length, seed=int(config["seed"]),
-                          realizations=int(config["realizations"]), times=list(saveat.times),
-                          observables=list(saveat.observables), save_state=saveat.state), sort_keys=True)
+    key = piece_key(model, length, int(config["seed"]), int(config["realizations"]), saveat)
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     directory = Path(output_dir) / PIECES
     directory.mkdir(parents=True, exist_ok=True)
@@ -66,6 +64,14 @@ def ensemble(model, config: dict, times, observables="all", save_state: bool = F
         return open_dataset(path)
     return simulate(model, state, saveat, attrs=dict(command=f"granjax run ({config['mode']}) piece {key}"),
                     output=Output(path, checkpoint=directory / f"{digest}.checkpoint", resume=True))
+
+
+def piece_key(model, n: int, seed: int, realizations: int, saveat: SaveAt) -> str:
+    """What identifies a piece: the model and the engine that runs it here (whose
+    bits it produces), the initial condition and what is saved."""
+    return json.dumps(dict(model=model.describe(), runtime=model.provenance(), n=n, seed=seed,
+                           realizations=realizations, times=list(saveat.times),
+                           observables=list(saveat.observables), save_state=saveat.state), sort_keys=True)
 
 
 def cached_ensemble(output_dir: Path, label: str, model, config: dict, times, observables="all"):
