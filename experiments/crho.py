@@ -24,8 +24,9 @@ def run(config: dict, output_dir) -> list:
         length = mean["coarsening_length"].values
         curves, collapsed = study.time_curves(mean, "C_rhorho", "x", collapse, maximum=MAX_SCALED * length,
                                            log_binned=True)
-        theta = analysis.cusp_exponent(np.concatenate([c.x for c in collapsed]), np.concatenate([c.y for c in collapsed]),
-                                 *CUSP_WINDOW)
+        pooled = np.concatenate([c.x for c in collapsed]), np.concatenate([c.y for c in collapsed])
+        theta = analysis.cusp_exponent(*pooled, *CUSP_WINDOW)
+        porod_theta = analysis.correlation_theta(*pooled, *CUSP_WINDOW)
         collapsed.append(plot.Curve(np.array([0, MAX_SCALED]), np.array([1, 1]), r"$\langle\rho\rangle^2 = 1$",
                                     style=plot.GUIDE_STYLE))
         label = "0crho_inset" if gas == "sticky" else "crho_inset"
@@ -35,11 +36,15 @@ def run(config: dict, output_dir) -> list:
             inset_scale=("linear", "linear"), inset_position="upper right", legend_position="lower right",
             title=f"crho ({label}): {study.describe_gas(gas_config)}\n"
                   f"f3(z) = a + b z^theta on {CUSP_WINDOW[0]:g} <= z <= {CUSP_WINDOW[1]:g}: theta = "
-                  f"{analysis.format_fit(theta)} (Porod, linear: 1)",
+                  f"{analysis.format_fit(theta)} (Porod, linear: 1); paper's theta {analysis.format_fit(porod_theta)} "
+                  "(Porod: 2)",
             note=study.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
         written.append(study.write(mean[["C_rhorho", "C_rhorho_stderr", "coarsening_length"]], output_dir,
-                                f"crho_{gas}.nc", cusp_theta=theta, expected_theta=1.0,
+                                f"crho_{gas}.nc", cusp_theta=theta, expected_theta=1.0, theta=porod_theta,
+                                expected_porod_theta=2.0,
+                                theta_definition="the paper's theta (S ~ k^-theta): f3 = a + b z^(theta - 1) on the "
+                                                 "cusp window, theta - 1 in -0.95..1.5 (admits a divergence)",
                                 cusp_fit="C = a + b (x/L)^theta on 0.1 <= x/L <= 2, log-binned, times pooled",
                                 coarsening_length_definition="M / number of occupied runs"))
         written.append(plot.save(figure, output_dir / f"crho_{gas}.png"))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import analysis, plot, study, theory
+from granjax import analysis, ensemble, plot, study, theory
 
 NAME = "cvb"
 ORDER = 10
@@ -12,6 +12,8 @@ TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.C
 expected_cost = study.COMPARISON_COST
 MAX_SCALED = 3.0
 FIT_WINDOW = (0.1, 1.5)  # in x / L, at the last time
+LENGTHS = ("coarsening_length", "coarsening_length_empty", "coarsening_length_mass")
+"""The coarsening lengths granjax measures; the figure scales with the first."""
 
 
 def collapse(x, c_vv, t, length):
@@ -38,8 +40,20 @@ def run(config: dict, output_dir) -> list:
             title=f"cvb ({label}): {study.describe_gas(gas_config)}",
             note=study.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
-        written.append(study.write(mean[["C_vv", "C_vv_stderr", "coarsening_length"]], output_dir, f"cvb_{gas}.nc",
+        per_length = {}
+        for name in LENGTHS:
+            scale = float(mean[name].isel(time=-1))
+            values = mean["C_vv"].isel(time=-1)
+            x = values["x"].values.astype(float)
+            keep = (x >= 1) & (x <= MAX_SCALED * scale)
+            binned = ensemble.log_bin(x[keep], values.values[keep])
+            z, f4 = theory.velocity_correlation_collapse(binned.x, binned.y, float(times[-1]), scale)
+            fit = analysis.fit_exponential(z, f4, *FIT_WINDOW)
+            per_length.update({f"f4_amplitude_{name}": fit[0], f"f4_amplitude_stderr_{name}": fit[1],
+                               f"f4_rate_{name}": fit[2], f"f4_rate_stderr_{name}": fit[3]})
+        written.append(study.write(mean[["C_vv", "C_vv_stderr", *LENGTHS]], output_dir, f"cvb_{gas}.nc",
                                 f4_amplitude=a, f4_amplitude_stderr=a_error, f4_rate=b, f4_rate_stderr=b_error,
+                                **per_length, figure_coarsening_length="coarsening_length",
                                 fit_window="0.1 <= x / L <= 1.5 at the last time, log-binned in x",
                                 paper_granular_fit="3.0 exp(-1.25 x / L)"))
         written.append(plot.save(figure, output_dir / f"cvb_{gas}.png"))

@@ -11,15 +11,33 @@ ORDER = 9
 TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.COMPARISON["full"]
 expected_cost = study.COMPARISON_COST
 FIT_WINDOW = (2.0, 10.0)  # in k L, and k <= 1 (a box)
+# S_rhorho is the transform of rho_mean^2 - C' (C' = C_rhorho with C'(0) = 2 C(1) - C(2)), as the paper
+# defines it; its negative is the connected structure factor (the transform of C' - rho_mean^2). theta is
+# fitted on whichever of the two is positive in the window, per realization ensemble (jackknife errors).
 
 
 def collapse(k, s, t, length):
     return theory.structure_factor_collapse(k, s, length)
 
 
+def tail_theta(raw, sign: float):
+    """theta of sign * S_rhorho with all output times pooled, and its jackknife error."""
+    k = raw["k"].values
+    keep = (k > 0) & (k <= 1.0)
+
+    def estimate(s, lengths):
+        return analysis.scaled_tail_theta(k[keep], sign * s[:, keep], lengths, FIT_WINDOW)
+
+    return analysis.jackknife(estimate, raw["S_rhorho"].values, raw["coarsening_length"].values)
+
+
 def run(config: dict, output_dir) -> list:
     written = []
-    for gas, (mean, gas_config) in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir)):
+    raws = [raw for raw, _ in study.comparison_runs(config, output_dir)]
+    for gas, (mean, gas_config), raw in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir),
+                                            raws):
+        theta_paper, theta_paper_error = tail_theta(raw, 1.0)
+        theta_connected, theta_connected_error = tail_theta(raw, -1.0)
         curves, collapsed = study.time_curves(mean, "S_rhorho", "k", collapse, minimum=1e-12, maximum=1.0,
                                            log_binned=True)
         scaled_k = np.concatenate([c.x for c in collapsed])
@@ -33,12 +51,18 @@ def run(config: dict, output_dir) -> list:
             inset_ylabel=r"$S_{\rho\rho}/\mathcal{L}$", inset_position="lower left",
             title=f"dcorr ({label}): {study.describe_gas(gas_config)}\n"
                   f"tail fit on {FIT_WINDOW[0]:g} <= kL <= {FIT_WINDOW[1]:g}: {analysis.format_fit(exponent, error)} "
-                  f"(Porod: -2; theta = {-exponent - 1:.2f})",
+                  f"(Porod: -2); theta = {analysis.format_fit(theta_paper, theta_paper_error)} (jackknife)",
             note=study.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
         written.append(study.write(mean[["S_rhorho", "S_rhorho_stderr", "S_rhorho_raw", "coarsening_length"]],
                                 output_dir, f"dcorr_{gas}.nc", S_rhorho_exponent=exponent,
                                 S_rhorho_exponent_stderr=error, expected_exponent=-2.0,
+                                theta=theta_paper, theta_stderr=theta_paper_error, theta_connected=theta_connected,
+                                theta_connected_stderr=theta_connected_error, expected_theta=2.0,
+                                theta_definition="S/L ~ (kL)^-theta on the window, output times pooled, log-binned "
+                                                 "in kL; theta: S_rhorho as defined (rho_mean^2 - C'); "
+                                                 "theta_connected: -S_rhorho (C' - rho_mean^2); errors: "
+                                                 "delete-one jackknife over realizations",
                                 fit_window="2 <= k L <= 10, k <= 1, all output times pooled, log-binned"))
         written.append(plot.save(figure, output_dir / f"dcorr_{gas}.png"))
     return written

@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-from .ensemble import power_law_fit
+from .ensemble import log_bin, power_law_fit
 from .errors import InputError
 from .theory import crossover_time
 
@@ -119,21 +119,50 @@ def crossover_times(stacked, threshold: float = CROSSOVER_THRESHOLD) -> dict:
             for case in stacked["case"].values if case != "sticky"}
 
 
-def jackknife(estimate: Callable[[np.ndarray], float], samples) -> tuple[float, float]:
-    """An estimate from the ensemble mean and its delete-one jackknife standard
-    error over realizations: ``estimate`` maps a mean over axis 0 of ``samples``
-    (realizations first) to a number; the error is sqrt((R - 1) / R sum_i
-    (e_(-i) - <e_(-i)>)^2), e_(-i) the estimate without realization i, so the
-    spread between realizations, not a fit's residuals, sets the error bar.
-    Leave-one-out estimates that are NaN are dropped; NaN error for R < 2."""
-    samples = np.asarray(samples, float)
-    full = float(estimate(samples.mean(axis=0)))
-    count = samples.shape[0]
+def jackknife(estimate: Callable[..., float], *samples) -> tuple[float, float]:
+    """An estimate from ensemble means and its delete-one jackknife standard
+    error over realizations: each of ``samples`` has the realizations on axis 0,
+    and ``estimate(*means)`` maps their means over axis 0 to a number; the error
+    is sqrt((R - 1) / R sum_i (e_(-i) - <e_(-i)>)^2), e_(-i) the estimate without
+    realization i, so the spread between realizations, not a fit's residuals,
+    sets the error bar. Leave-one-out estimates that are NaN are dropped; NaN
+    error for R < 2."""
+    samples = [np.asarray(sample, float) for sample in samples]
+    count = samples[0].shape[0]
+    full = float(estimate(*(sample.mean(axis=0) for sample in samples)))
     if count < 2:
         return full, math.nan
-    total = samples.sum(axis=0)
-    partial = np.array([float(estimate((total - samples[i]) / (count - 1))) for i in range(count)])
+    totals = [sample.sum(axis=0) for sample in samples]
+    partial = np.array([float(estimate(*((total - sample[i]) / (count - 1) for total, sample in zip(totals, samples))))
+                        for i in range(count)])
     partial = partial[np.isfinite(partial)]
     if partial.size < 2:
         return full, math.nan
     return full, float(math.sqrt((partial.size - 1) / partial.size * np.sum((partial - partial.mean()) ** 2)))
+
+
+def scaled_tail_theta(k, structure_factor, lengths, window: tuple[float, float]) -> float:
+    """theta of S(k, t) / L(t) ~ (k L)^-theta with the output times pooled:
+    ``structure_factor`` (T, K) at wavenumbers ``k`` (K,), coarsening lengths
+    ``lengths`` (T,); the points (k L, S / L) with S > 0 are log-binned in k L
+    (10 bins per decade) and fitted on window[0] <= k L <= window[1]."""
+    k, lengths = np.asarray(k, float), np.asarray(lengths, float)
+    z = (k[None, :] * lengths[:, None]).ravel()
+    y = (np.asarray(structure_factor, float) / lengths[:, None]).ravel()
+    keep = (z > 0) & (y > 0) & np.isfinite(y)
+    if keep.sum() < 3:
+        return math.nan
+    binned = log_bin(z[keep], y[keep])
+    return -fit_power_law(binned.x, binned.y, *window)[0]
+
+
+def structure_factor(correlation, background: float = 0.0, replace_origin: bool = True) -> np.ndarray:
+    """sum_(x=0..M-1) [C'(x) - background] cos(k x) at k = 2 pi j / M, j = 0..M/2, of
+    correlations C (..., M) on the ring; C'(0) = 2 C(1) - C(2) (the linear
+    extrapolation, as for ``S_rhorho``) with ``replace_origin``, else C(0). The
+    connected density structure factor is ``background = rho_mean^2``, which is
+    -S_rhorho; it is linear in C, so it commutes with ensemble means."""
+    c = np.array(correlation, dtype=np.float64)
+    if replace_origin:
+        c[..., 0] = 2 * c[..., 1] - c[..., 2]
+    return np.fft.rfft(c - background, axis=-1).real

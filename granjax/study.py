@@ -141,6 +141,19 @@ COMPARISON_COST = (
 )
 
 
+def comparison_runs(config: dict, output_dir: Path, observables="all"):
+    """((sticky raw dataset, its config), (granular raw dataset, its config)): the
+    per-realization data of :func:`comparison_ensembles` (for jackknife errors)."""
+    mode = config["mode"]
+    sticky_config = {**config["sticky"], "mode": mode}
+    granular_config = {**config["granular"], "mode": mode}
+    granular = granular_gas(granular_config["r0"], granular_config["delta"], granular_config["sigma"])
+    return ((ensemble(sticky_gas(), sticky_config, sticky_config["times"], observables, output_dir=output_dir),
+             sticky_config),
+            (ensemble(granular, granular_config, granular_config["times"], observables, output_dir=output_dir),
+             granular_config))
+
+
 def comparison_ensembles(config: dict, output_dir: Path, observables="all"):
     """((sticky mean, its config), (granular mean, its config)) of the shared
     comparison runs ``config`` (one of :data:`COMPARISON`, plus "mode"), cached

@@ -66,3 +66,30 @@ def test_format_and_spread():
     assert analysis.format_fit(1234.0, 56.0) == "1234 ± 56"
     assert analysis.format_fit(math.nan, 1.0) == "n/a"
     assert analysis.mean_and_spread([1.0, math.nan, 3.0]) == (2.0, 1.0)
+
+
+def test_scaled_tail_theta_pools_the_output_times():
+    k = np.linspace(0.001, np.pi, 2000)
+    lengths = np.array([20.0, 40.0, 80.0])
+    s = lengths[:, None] * 5.0 * (k[None, :] * lengths[:, None]) ** -2.0  # one g3(z) = 5 z^-2 for every t
+    assert analysis.scaled_tail_theta(k, s, lengths, (2.0, 100.0)) == pytest.approx(2.0, rel=1e-4)  # bin means
+    assert math.isnan(analysis.scaled_tail_theta(k, -s, lengths, (2.0, 100.0)))
+
+
+def test_jackknife_takes_several_fields():
+    rng = np.random.default_rng(2)
+    a, b = rng.normal(2.0, 0.1, size=(10, 3)), rng.normal(4.0, 0.1, size=10)
+    value, error = analysis.jackknife(lambda mean_a, mean_b: mean_a[0] / mean_b, a, b)
+    assert value == pytest.approx(a[:, 0].mean() / b.mean()) and 0 < error < 0.1
+
+
+def test_structure_factor_of_a_correlation():
+    m = 64
+    x = np.minimum(np.arange(m), m - np.arange(m))
+    c = 1.0 + 0.5 * np.exp(-x / 3.0)
+    raw = analysis.structure_factor(c, background=1.0, replace_origin=False)
+    direct = np.array([np.sum((c - 1.0) * np.cos(2 * np.pi * j * np.arange(m) / m)) for j in range(m // 2 + 1)])
+    np.testing.assert_allclose(raw, direct, atol=1e-12)
+    peaked = c.copy()
+    peaked[0] += 10.0  # a self term at x = 0 only: the replacement removes it
+    np.testing.assert_allclose(analysis.structure_factor(peaked, 1.0), analysis.structure_factor(c, 1.0), atol=1e-12)

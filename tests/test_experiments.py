@@ -81,12 +81,12 @@ def tiny_gallery(tmp_path_factory):
 
 
 EXPECTED_FILES = {
-    "xt": ["xt.nc", "xt.png"],
+    "xt": ["xt.nc", "xt.png", "xt_crossover.nc", "xt_crossover.png"],
     "S3deltas": ["S3deltas.nc", "S3deltas.png"],
     "mntdel0.001": ["mntdel0.001.nc", "mntdel0.001.png"],
     "r0check": ["r0check.nc", "r0check.png"],
     "opgp": ["opgp_sticky.nc", "opgp_granular.nc", "opgp.png"],
-    "latetime": ["latetime.nc", "latetime.png"],
+    "latetime": ["latetime.nc", "latetime.png", "latetime_theta.png"],
     **{name: [f"{name}_{gas}.{ext}" for gas in ("sticky", "granular") for ext in ("nc", "png")]
        for name in ("pmass", "epgp", "crho", "dcorr", "cvb", "iia")},
 }
@@ -125,11 +125,16 @@ FITTED = {
     "pmass_sticky.nc": ("P_rho_exponent", "P_rho_exponent_stderr"),
     "epgp_granular.nc": ("empty_length_exponent", "empty_length_exponent_stderr"),
     "opgp_sticky.nc": ("exponential_width",),
-    "crho_sticky.nc": ("cusp_theta",),
-    "dcorr_sticky.nc": ("S_rhorho_exponent", "S_rhorho_exponent_stderr"),
-    "cvb_granular.nc": ("f4_amplitude", "f4_rate"),
+    "crho_sticky.nc": ("cusp_theta", "theta"),
+    "dcorr_sticky.nc": ("S_rhorho_exponent", "S_rhorho_exponent_stderr", "theta", "theta_stderr",
+                        "theta_connected"),
+    "cvb_granular.nc": ("f4_amplitude", "f4_rate", "f4_rate_coarsening_length_empty",
+                        "f4_amplitude_coarsening_length_mass"),
     "iia_sticky.nc": ("mean_abs_log_deviation",),
-    "latetime.nc": ("E_exponent", "O_exponent", "cusp_theta", "cusp_theta_mean"),
+    "latetime.nc": ("E_exponent", "O_exponent", "cusp_theta", "cusp_theta_mean", "E_exponent_stderr_per_time",
+                    "theta_density_per_time", "theta_occupation_per_time", "theta_velocity_per_time",
+                    "theta_occupation_correlation_per_time"),
+    "xt_crossover.nc": ("t1", "t1_stderr", "thresholds"),
 }
 
 
