@@ -140,12 +140,13 @@ def _remove_stale_temporaries(path: str) -> None:
             os.remove(stale)
 
 
-def write_netcdf(ds: xr.Dataset, path, overwrite: bool = False) -> str:
+def write_netcdf(ds: xr.Dataset, path, overwrite: bool = False, encoding: dict | None = None) -> str:
     """Write ``ds`` to ``path`` (netCDF4) atomically; an existing ``path`` without
-    ``overwrite`` raises :class:`InputError` and is left untouched."""
+    ``overwrite`` raises :class:`InputError` and is left untouched. ``encoding``:
+    per-variable netCDF settings (e.g. ``dict(zlib=True)``), as for xarray."""
     path = check_output_path(path, overwrite)
     with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
     return path
 
 
