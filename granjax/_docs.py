@@ -7,15 +7,25 @@ table of :mod:`granjax.observables` (names, dims, ``long_name``, ``units``,
 
 ``python -m granjax._docs thumbnails SRC DEST`` writes small copies of the PNG
 figures in SRC into DEST (``make figures`` uses it for ``docs/figures``).
+
+``python -m granjax._docs publish RUN [--log LOG]`` copies the results of a
+``granjax run NAME --full --output RUN`` into ``docs/figures/full`` (thumbnails)
+and ``docs/data/full`` (the experiments' ensemble-mean datasets, compressed,
+without particle states, long coordinates thinned), with the experiment's
+command and wall time from the runner's LOG in the attributes.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from . import observables
+from .dataset import attribute_value, open_dataset, write_netcdf
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 OBSERVABLES_PAGE = REPOSITORY / "docs" / "observables.md"
@@ -177,6 +187,55 @@ def thumbnails(source, destination, width: int = THUMBNAIL_WIDTH) -> list[Path]:
     return written
 
 
+THINNED_DIMS = ("x", "k", "run_length", "rho")
+THINNED_POINTS = 400
+"""A coordinate longer than this keeps 0 and ~400 log-spaced indices in a published dataset."""
+
+
+def publish(run: Path, docs: Path = REPOSITORY / "docs", log: Path | None = None) -> list[Path]:
+    """Thumbnails of the figures of ``run`` into ``docs/figures/full``, and each
+    experiment dataset (every ``*.nc`` in ``run`` except the cached comparison
+    means) into ``docs/data/full``: particle states dropped, the coordinates in
+    :data:`THINNED_DIMS` thinned to log-spaced indices when longer than
+    :data:`THINNED_POINTS`, zlib-compressed, with ``experiment_command`` and
+    ``experiment_wall_time_s`` read from the runner's ``log``."""
+    run, docs = Path(run), Path(docs)
+    walls = _wall_times(log) if log is not None else {}
+    written = thumbnails(run, docs / "figures" / "full")
+    target = docs / "data" / "full"
+    target.mkdir(parents=True, exist_ok=True)
+    for path in sorted(run.glob("*.nc")):
+        if path.name.startswith("comparison_"):
+            continue
+        ds = open_dataset(path)
+        ds = ds.drop_vars([name for name, v in ds.variables.items() if "particle" in v.dims])
+        thinned = []
+        for dim in THINNED_DIMS:
+            if dim in ds.dims and ds.sizes[dim] > THINNED_POINTS:
+                size = ds.sizes[dim]
+                keep = np.unique(np.concatenate([[0], np.geomspace(1, size - 1, THINNED_POINTS).round()]))
+                ds = ds.isel({dim: keep.astype(int)})
+                thinned.append(f"{dim}: {keep.size} of {size} (0 and log-spaced indices)")
+        experiment = next((name for name in walls if path.stem == name or path.stem.startswith(name + "_")), None)
+        ds.attrs.update(
+            published_from=f"{path.name} of a full run",
+            thinned="; ".join(thinned) if thinned else "none",
+            experiment_command=f"granjax run {experiment} --full" if experiment else "none",
+            experiment_wall_time_s=attribute_value(walls.get(experiment)),
+        )
+        encoding = {name: dict(zlib=True, complevel=6) for name in ds.data_vars}
+        out = target / path.name
+        write_netcdf(ds, out, overwrite=True, encoding=encoding)
+        written.append(out)
+    return written
+
+
+def _wall_times(log: Path) -> dict:
+    """{experiment: wall seconds} from lines ``=== NAME rc=0 wall=S s ...`` of a runner log."""
+    found = re.findall(r"^=== (\S+) rc=0 wall=(\d+) s", Path(log).read_text(), flags=re.MULTILINE)
+    return {name: float(seconds) for name, seconds in found}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m granjax._docs", description=__doc__.split("\n\n")[0])
     parser.add_argument("--output", type=Path, default=OBSERVABLES_PAGE,
@@ -186,7 +245,14 @@ def main(argv: list[str] | None = None) -> int:
     thumbs.add_argument("source", metavar="SRC", type=Path)
     thumbs.add_argument("destination", metavar="DEST", type=Path)
     thumbs.add_argument("--width", type=int, default=THUMBNAIL_WIDTH)
+    published = commands.add_parser("publish", help="copy a full run's figures and ensemble means into docs/")
+    published.add_argument("run", metavar="RUN", type=Path)
+    published.add_argument("--log", type=Path, help="runner log with '=== NAME rc=0 wall=S s' lines")
     args = parser.parse_args(argv)
+    if args.command == "publish":
+        for path in publish(args.run, log=args.log):
+            print(f"wrote {path} ({path.stat().st_size // 1024} KB)")
+        return 0
     if args.command == "thumbnails":
         for path in thumbnails(args.source, args.destination, args.width):
             print(f"wrote {path} ({path.stat().st_size // 1024} KB)")
