@@ -20,13 +20,23 @@ def collapse(rho, p, t, length):
     return theory.density_distribution_collapse(rho, p, t)
 
 
+def small_density_fit(mean):
+    """(exponent, fit stderr, amplitude) of t^(4/3) P = f1(rho / t^(2/3)) ~ z^a on the window,
+    rho >= FIT_RHO_MIN, log-binned, output times pooled; and the curves it was fitted on."""
+    curves, collapsed = study.time_curves(mean, "P_rho", "rho", collapse, log_binned=True)
+    pooled = [(z, y) for curve, scaled in zip(curves, collapsed) for rho, z, y in zip(curve.x, scaled.x, scaled.y)
+              if rho >= FIT_RHO_MIN]
+    return analysis.fit_power_law(*np.array(pooled).T, *FIT_WINDOW), curves, collapsed
+
+
 def run(config: dict, output_dir) -> list:
     written = []
-    for gas, (mean, gas_config) in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir)):
-        curves, collapsed = study.time_curves(mean, "P_rho", "rho", collapse, log_binned=True)
-        pooled = [(z, y) for curve, scaled in zip(curves, collapsed) for rho, z, y in zip(curve.x, scaled.x, scaled.y)
-                  if rho >= FIT_RHO_MIN]
-        exponent, error, amplitude = analysis.fit_power_law(*np.array(pooled).T, *FIT_WINDOW)
+    raws = [raw for raw, _ in study.comparison_runs(config, output_dir)]
+    for gas, (mean, gas_config), raw in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir),
+                                            raws):
+        (exponent, error, amplitude), curves, collapsed = small_density_fit(mean)
+        _, jackknife_error = analysis.jackknife(
+            lambda p: small_density_fit(mean[["P_rho"]].copy(data={"P_rho": p}))[0][0], raw["P_rho"].values)
         last = curves[-1]
         middle = len(last.x) // 2
         curves.append(plot.power_law_guide(np.concatenate([c.x for c in curves]), -0.5,
@@ -37,11 +47,13 @@ def run(config: dict, output_dir) -> list:
         figure = plot.scaling_figure(
             curves, collapsed, xlabel=r"$\rho$", ylabel=r"$P(\rho,t)$",
             inset_xlabel=r"$\rho/t^{2/3}$", inset_ylabel=r"$t^{4/3}P(\rho,t)$", inset_position="lower left",
-            title=f"pmass ({label}): {study.describe_gas(gas_config)}",
+            title=f"pmass ({label}): {study.describe_gas(gas_config)}\n"
+                  f"small-z slope {analysis.format_fit(exponent, jackknife_error)} (jackknife; expected -1/2)",
             note=study.run_note(gas_config, "L = 20000" + (", delta = 0.001, t = 200-1600" if gas == "granular" else "")),
         )
         written.append(study.write(mean[["P_rho", "P_rho_stderr", "P_rho_overflow"]], output_dir, f"pmass_{gas}.nc",
                                 P_rho_exponent=exponent, P_rho_exponent_stderr=error, expected_exponent=-0.5,
+                                P_rho_exponent_jackknife_stderr=jackknife_error,
                                 fit_window="0.02 <= rho / t^(2/3) <= 0.3 and rho >= 4, log-binned, all output times pooled"))
         written.append(plot.save(figure, output_dir / f"pmass_{gas}.png"))
     return written
