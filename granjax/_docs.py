@@ -8,6 +8,9 @@ table of :mod:`granjax.observables` (names, dims, ``long_name``, ``units``,
 ``python -m granjax._docs thumbnails SRC DEST`` writes small copies of the PNG
 figures in SRC into DEST (``make figures`` uses it for ``docs/figures``).
 
+``python -m granjax._docs reproduction`` rewrites ``docs/reproduction.md`` from
+the datasets in ``docs/data/full`` (:mod:`granjax._reproduction`).
+
 ``python -m granjax._docs publish RUN [--log LOG]`` copies the results of a
 ``granjax run NAME --full --output RUN`` into ``docs/figures/full`` (thumbnails)
 and ``docs/data/full`` (the experiments' ensemble-mean datasets, compressed,
@@ -25,10 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from . import observables
+from ._reproduction import reproduction_page
 from .dataset import attribute_value, open_dataset, write_netcdf
 
 REPOSITORY = Path(__file__).resolve().parents[1]
 OBSERVABLES_PAGE = REPOSITORY / "docs" / "observables.md"
+REPRODUCTION_PAGE = REPOSITORY / "docs" / "reproduction.md"
+FULL_DATA = REPOSITORY / "docs" / "data" / "full"
 THUMBNAIL_WIDTH = 900
 
 _HEADER = """\
@@ -248,7 +254,12 @@ def main(argv: list[str] | None = None) -> int:
     published = commands.add_parser("publish", help="copy a full run's figures and ensemble means into docs/")
     published.add_argument("run", metavar="RUN", type=Path)
     published.add_argument("--log", type=Path, help="runner log with '=== NAME rc=0 wall=S s' lines")
+    commands.add_parser("reproduction", help="rewrite docs/reproduction.md from docs/data/full")
     args = parser.parse_args(argv)
+    if args.command == "reproduction":
+        REPRODUCTION_PAGE.write_text(reproduction_page(FULL_DATA), encoding="utf-8")
+        print(f"wrote {REPRODUCTION_PAGE}")
+        return 0
     if args.command == "publish":
         for path in publish(args.run, log=args.log):
             print(f"wrote {path} ({path.stat().st_size // 1024} KB)")

@@ -159,3 +159,13 @@ def test_readme_cheat_sheet_shows_every_command_with_exactly_its_flags():
         assert sheet[command] == options, (
             f"granjax {command}: missing in README {sorted(options - sheet[command])}, "
             f"not in the CLI {sorted(sheet[command] - options)}")
+
+
+def test_reproduction_page_matches_the_published_data():
+    from granjax._docs import FULL_DATA, REPRODUCTION_PAGE
+    from granjax._reproduction import reproduction_page
+
+    if not FULL_DATA.is_dir():
+        pytest.skip("no published full-size data (docs/data/full)")
+    assert REPRODUCTION_PAGE.read_text(encoding="utf-8") == reproduction_page(FULL_DATA), (
+        "docs/reproduction.md is stale: run `python -m granjax._docs reproduction`")

@@ -1,0 +1,338 @@
+"""The claim-by-claim reproduction page, rendered from the published full-size datasets.
+
+Each claim of the paper is a :class:`Claim`: where the paper makes it, what it
+says, the paper's number, and a function that reads the full-size datasets in
+``docs/data/full`` and returns granjax's number (with its error bar), how it was
+measured and a verdict by a stated rule. ``python -m granjax._docs reproduction``
+writes ``docs/reproduction.md``; ``tests/test_docs.py`` fails when the page no
+longer matches the data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .analysis import format_fit
+from .dataset import open_dataset
+from .theory import collapse_quality, rho2_delta_collapse
+
+REPRODUCED, NOT_REPRODUCED, UNDECIDED = "reproduced", "not reproduced", "not decidable at this size"
+TOLERANCE_SIGMAS = 2.0
+"""A number agrees with the paper when it is within 2 standard errors (plus the paper's reading precision)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Finding:
+    value: str
+    method: str
+    verdict: str
+    reason: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    where: str
+    claim: str
+    paper: str
+    measure: Callable[[Path], Finding]
+    needs: tuple[str, ...]
+
+
+def _attrs(data: Path, name: str) -> dict:
+    return open_dataset(data / f"{name}.nc").attrs
+
+
+def _size(attrs: dict) -> str:
+    return f"N = L = {int(attrs['n'])}, R = {int(attrs['realizations'])}" if "n" in attrs else ""
+
+
+def _agrees(value: float, error: float, expected: float, precision: float) -> bool:
+    return abs(value - expected) <= TOLERANCE_SIGMAS * (error if math.isfinite(error) else 0.0) + precision
+
+
+def _verdict(agrees: bool, value: float, error: float, expected: float, precision: float) -> tuple[str, str]:
+    gap = f"distance from {expected:.3g} {'<=' if agrees else '>'} 2 x {error:.2g} + {precision:g}"
+    return (REPRODUCED if agrees else NOT_REPRODUCED), gap
+
+
+def _exponent_claim(value, error, expected, precision, method) -> Finding:
+    if not (math.isfinite(value) and math.isfinite(error)):
+        return Finding(format_fit(value, error), method, UNDECIDED, "no finite fit or error bar")
+    verdict, reason = _verdict(_agrees(value, error, expected, precision), value, error, expected, precision)
+    return Finding(format_fit(value, error), method, verdict, reason)
+
+
+def _chi2_constant(values, errors) -> tuple[float, int]:
+    """chi^2 per degree of freedom of the values against their weighted mean."""
+    values, errors = np.asarray(values, float), np.asarray(errors, float)
+    keep = np.isfinite(values) & np.isfinite(errors) & (errors > 0)
+    values, errors = values[keep], errors[keep]
+    if values.size < 2:
+        return math.nan, 0
+    weights = errors**-2
+    mean = np.sum(weights * values) / np.sum(weights)
+    return float(np.sum(weights * (values - mean) ** 2) / (values.size - 1)), values.size - 1
+
+
+def _growth(data: Path) -> Finding:
+    s3 = _attrs(data, "S3deltas")
+    mnt = _attrs(data, "mntdel0.001")
+    cases = [c.strip() for c in str(mnt["fit_cases"]).split(",")]
+    granular = float(np.asarray(mnt["rho2_exponent"])[cases.index("sigma = 3")])
+    granular_error = float(np.asarray(mnt["rho2_exponent_stderr"])[cases.index("sigma = 3")])
+    sticky, sticky_error = float(s3["sticky_rho2_exponent"]), float(s3["sticky_rho2_exponent_stderr"])
+    finding = _exponent_claim(granular, granular_error, 2 / 3, 0.03,
+                              f"granular sigma 3, delta 0.001: power-law fit of <rho^2> on {mnt['fit_window']} "
+                              f"(fit error); sticky {format_fit(sticky, sticky_error)}; {_size(mnt)}")
+    return finding
+
+
+def _delta_collapse(data: Path) -> Finding:
+    ds = open_dataset(data / "S3deltas.nc")
+    times = ds["time"].values
+    cases = [c for c in ds["case"].values if c != "sticky"]
+    raw = [(times, ds["rho2"].sel(case=c).values) for c in cases]
+    scaled = [rho2_delta_collapse(times, ds["rho2"].sel(case=c).values, float(ds["delta"].sel(case=c)))
+              for c in cases]
+    late = [(x[x >= 0.1], y[x >= 0.1]) for x, y in scaled]
+    quality, unscaled = collapse_quality(late), collapse_quality(raw)
+    agrees = quality < 0.1 * unscaled
+    return Finding(f"{quality:.4f} (unscaled curves: {unscaled:.3f})",
+                   f"mean squared log deviation between the delta^(2/3) <rho^2>(t delta) curves of delta = "
+                   f"0.001, 0.002, 0.004 on t delta >= 0.1; {_size(ds.attrs)}",
+                   REPRODUCED if agrees else NOT_REPRODUCED,
+                   f"collapsed deviation {'<' if agrees else '>='} 1/10 of the unscaled one")
+
+
+def _t1_delta(data: Path) -> Finding:
+    s3 = _attrs(data, "S3deltas")
+    values = np.asarray(s3["t1_times_delta"], float)
+    deltas = np.asarray([float(case.split("=")[1]) for case in str(s3["t1_cases"]).split(",")])
+    errors = np.asarray(s3["t1_stderr"], float) * deltas
+    chi2, dof = _chi2_constant(values, errors)
+    shown = ", ".join(f"{format_fit(v, e)}" for v, e in zip(values, errors))
+    if not math.isfinite(chi2):
+        return Finding(shown, "t_1 delta per delta", UNDECIDED, "fewer than two finite t_1")
+    return Finding(f"t_1 delta = {shown} (delta 0.001, 0.002, 0.004)",
+                   f"t_1: first fall of <rho^2>/<rho^2>_sticky below {s3['crossover_threshold']:g} per realization; "
+                   f"mean and standard error; {_size(s3)}",
+                   REPRODUCED if chi2 < 3 else NOT_REPRODUCED,
+                   f"t_1 delta constant over delta: chi^2/dof = {chi2:.2f} ({dof} dof) {'<' if chi2 < 3 else '>='} 3")
+
+
+def _t1_sigma(data: Path) -> Finding:
+    mnt = _attrs(data, "mntdel0.001")
+    cases = [c.strip() for c in str(mnt["t1_cases"]).split(",")]
+    t1, error = np.asarray(mnt["t1"], float), np.asarray(mnt["t1_stderr"], float)
+    shown = ", ".join(f"{c.split('=')[1].strip()}: {format_fit(v, e)}" for c, v, e in zip(cases, t1, error))
+    ordered = all(t1[i] + TOLERANCE_SIGMAS * math.hypot(error[i], error[i + 1]) >= t1[i + 1]
+                  for i in range(len(t1) - 1))
+    finite = math.isfinite(t1[-1]) and t1[-1] > 0
+    return Finding(f"t_1 by sigma {shown}", f"delta 0.001, r0 0.5; t_1 as in S3deltas; {_size(mnt)}",
+                   REPRODUCED if ordered and finite else NOT_REPRODUCED,
+                   f"non-increasing in sigma within 2 errors: {ordered}; finite at sigma = inf: {finite}")
+
+
+def _t1_r0(data: Path) -> Finding:
+    r0 = _attrs(data, "r0check")
+    t1, error = np.asarray(r0["t1"], float), np.asarray(r0["t1_stderr"], float)
+    chi2, dof = _chi2_constant(t1, error)
+    shown = ", ".join(format_fit(v, e) for v, e in zip(t1, error))
+    return Finding(f"t_1 = {shown} (r0 0.1, 0.5, 0.8); late <rho^2> spread {float(r0['late_rho2_relative_spread']):.1%}",
+                   f"sigma 3, delta 0.004; {_size(r0)}", REPRODUCED if chi2 < 3 else NOT_REPRODUCED,
+                   f"chi^2/dof = {chi2:.2f} ({dof} dof) against one t_1")
+
+
+def _t1_fig1(data: Path) -> Finding:
+    xt = _attrs(data, "xt_crossover")
+    thresholds, t1, error = (np.asarray(xt[k], float) for k in ("thresholds", "t1", "t1_stderr"))
+    shown = ", ".join(f"{h:g}: {format_fit(v, e)}" for h, v, e in zip(thresholds, t1, error))
+    standard = int(np.argmin(np.abs(thresholds - 0.9)))
+    agrees = _agrees(t1[standard], error[standard], 1500.0, 150.0)
+    matching = [f"{h:g}" for h, v, e in zip(thresholds, t1, error) if _agrees(v, e, 1500.0, 150.0)]
+    return Finding(f"t_1 by threshold {shown}", f"sigma inf, delta 0.004, r0 0.5; {xt['t1_definition']}; "
+                   f"{_size(xt)}", REPRODUCED if agrees else NOT_REPRODUCED,
+                   "at the 0.9 threshold used for every other t_1 here; "
+                   + (f"1500 +- 10% is met at threshold(s) {', '.join(matching)}" if matching
+                      else "no threshold tried gives 1500 +- 10%"))
+
+
+def _pmass(data: Path) -> Finding:
+    sticky, granular = _attrs(data, "pmass_sticky"), _attrs(data, "pmass_granular")
+    s = (float(sticky["P_rho_exponent"]), float(sticky["P_rho_exponent_jackknife_stderr"]))
+    g = (float(granular["P_rho_exponent"]), float(granular["P_rho_exponent_jackknife_stderr"]))
+    finding = _exponent_claim(*g, -0.5, 0.05, f"slope of t^(4/3) P against rho/t^(2/3) on {granular['fit_window']}; "
+                              f"jackknife errors; sticky {format_fit(*s)}; granular {_size(granular)}")
+    return dataclasses.replace(finding, value=f"granular {finding.value}")
+
+
+def _epgp(data: Path) -> Finding:
+    sticky, granular = _attrs(data, "epgp_sticky"), _attrs(data, "epgp_granular")
+    g = (float(granular["empty_length_exponent"]), float(granular["empty_length_exponent_jackknife_stderr"]))
+    s = (float(sticky["empty_length_exponent"]), float(sticky["empty_length_exponent_jackknife_stderr"]))
+    finding = _exponent_claim(*g, 2 / 3, 0.03, f"mean empty run length ~ t^a over the output times, jackknife "
+                              f"errors; sticky {format_fit(*s)}; granular {_size(granular)}")
+    return dataclasses.replace(finding, value=f"granular a = {finding.value}")
+
+
+def _reach(ds, variable: str) -> float:
+    """Smallest run length that holds 99% of the runs at the last output time."""
+    o = ds[variable].isel(time=-1).values
+    lengths = ds["run_length"].values
+    return float(lengths[np.argmax(np.cumsum(o) >= 0.99 * o.sum())])
+
+
+def _opgp(data: Path) -> Finding:
+    sticky, granular = open_dataset(data / "opgp_sticky.nc"), open_dataset(data / "opgp_granular.nc")
+    reach = _reach(sticky, "O"), _reach(granular, "O")
+    widths = [np.asarray(ds.attrs["exponential_width"], float) for ds in (sticky, granular)]
+    shrinking = all(w[-1] <= w[0] for w in widths)
+    within = reach[0] <= 4 and reach[1] <= 10
+    return Finding(f"99% of occupied runs within {reach[0]:g} (sticky) and {reach[1]:g} (granular) boxes; widths "
+                   f"{widths[0][0]:.2f} -> {widths[0][-1]:.2f} (sticky), {widths[1][0]:.2f} -> {widths[1][-1]:.2f} "
+                   "(granular)", f"{sticky.attrs['fit']}, first and last output time; {_size(granular.attrs)}",
+                   REPRODUCED if within and shrinking else NOT_REPRODUCED,
+                   f"reach <= 4 and <= 10 boxes: {within}; width at the last time <= the first: {shrinking}")
+
+
+def _crho(data: Path) -> Finding:
+    sticky, granular = _attrs(data, "crho_sticky"), _attrs(data, "crho_granular")
+    values = float(sticky["theta"]), float(granular["theta"])
+    agrees = all(math.isfinite(v) and abs(v - 2.0) <= 0.25 for v in values)
+    return Finding(f"theta = {values[0]:.2f} (sticky), {values[1]:.2f} (granular)",
+                   f"{granular['theta_definition']}; no error bar (grid fit); {_size(granular)}",
+                   REPRODUCED if agrees else NOT_REPRODUCED, "|theta - 2| <= 0.25 for both gases")
+
+
+def _dcorr(data: Path) -> Finding:
+    sticky, granular = _attrs(data, "dcorr_sticky"), _attrs(data, "dcorr_granular")
+    finding = _exponent_claim(float(granular["theta"]), float(granular["theta_stderr"]), 2.0, 0.1,
+                              f"{granular['theta_definition']}; window {granular['fit_window']}; sticky "
+                              f"{format_fit(float(sticky['theta']), float(sticky['theta_stderr']))}; "
+                              f"{_size(granular)}")
+    return dataclasses.replace(finding, value=f"granular theta = {finding.value}")
+
+
+def _cvb(data: Path) -> Finding:
+    sticky, granular = _attrs(data, "cvb_sticky"), _attrs(data, "cvb_granular")
+    rows = []
+    best = None
+    for name in ("coarsening_length", "coarsening_length_empty", "coarsening_length_mass"):
+        a, b = float(granular[f"f4_amplitude_{name}"]), float(granular[f"f4_rate_{name}"])
+        sticky_amplitude = float(sticky[f"f4_amplitude_{name}"])
+        ratio = a / sticky_amplitude if sticky_amplitude else math.nan
+        rows.append(f"{name}: {a:.2f} exp(-{b:.2f} x/L), granular/sticky amplitude {ratio:.1f}")
+        distance = abs(a - 3.0) / 3.0 + abs(b - 1.25) / 1.25
+        best = min(best or (math.inf, name), (distance, name))
+    a, b = float(granular["f4_amplitude"]), float(granular["f4_rate"])
+    close = abs(a - 3.0) <= 0.3 * 3.0 and abs(b - 1.25) <= 0.3 * 1.25
+    return Finding("; ".join(rows), f"exponential fit of t^2 C_vv on {granular['fit_window']}; the figure uses "
+                   f"{granular['figure_coarsening_length']}; {_size(granular)}",
+                   REPRODUCED if close else NOT_REPRODUCED,
+                   f"amplitude and rate within 30% of 3.0 and 1.25 with the figure's L; closest L: {best[1]}")
+
+
+def _iia(data: Path) -> Finding:
+    sticky, granular = _attrs(data, "iia_sticky"), _attrs(data, "iia_granular")
+    values = float(sticky["mean_abs_log_deviation"]), float(granular["mean_abs_log_deviation"])
+    agrees = max(values) <= 0.05
+    return Finding(f"mean |log(IIA / measured)| = {values[0]:.3f} (sticky), {values[1]:.3f} (granular)",
+                   f"{granular['definition']}; {_size(granular)}", REPRODUCED if agrees else NOT_REPRODUCED,
+                   "within 5% on average over 0.1 <= sL <= 100")
+
+
+def _late_intervals(data: Path) -> Finding:
+    late = _attrs(data, "latetime")
+    parts, verdicts = [], []
+    for variable in ("E", "O"):
+        values = np.asarray(late[f"{variable}_exponent_per_time"], float)
+        errors = np.asarray(late[f"{variable}_exponent_stderr_per_time"], float)
+        parts.append(f"{variable}: " + ", ".join(format_fit(v, e) for v, e in zip(values, errors)))
+        verdicts.append(_agrees(values[-1], errors[-1], -2.2, 0.2))
+    times = ", ".join(f"{t:g}" for t in open_dataset(data / "latetime.nc")["time"].values)
+    return Finding("; ".join(parts) + f" (t = {times})", f"{late['fit_windows'].split(';')[0]}; jackknife; "
+                   f"{_size(late)}", REPRODUCED if all(verdicts) else NOT_REPRODUCED,
+                   "exponent at the last time within 2 errors + 0.2 of -2.2 for both E and O")
+
+
+def _late_theta(data: Path) -> Finding:
+    late = _attrs(data, "latetime")
+    names = ("theta_density", "theta_velocity", "theta_occupation", "theta_occupation_correlation")
+    parts, verdicts = [], []
+    for name in names:
+        value, error = (float(np.asarray(late[f"{name}{suffix}_per_time"], float)[-1]) for suffix in ("", "_stderr"))
+        parts.append(f"{name.removeprefix('theta_')}: {format_fit(value, error)}")
+        verdicts.append(_agrees(value, error, 0.8, 0.1))
+    return Finding("; ".join(parts) + " (last output time)", f"{late['theta_definitions']}; jackknife; "
+                   f"{_size(late)}", REPRODUCED if all(verdicts[:2]) else NOT_REPRODUCED,
+                   "density and velocity theta within 2 errors + 0.1 of 0.8")
+
+
+CLAIMS = (
+    Claim("Sec. III, Fig. 2", "<rho^2> ~ t^(2/3) for t_c < t < t_1, overlapping the sticky gas", "2/3", _growth,
+          ("S3deltas", "mntdel0.001")),
+    Claim("Sec. III, Fig. 2 inset", "delta^(2/3) <rho^2> collapses against t delta", "excellent collapse",
+          _delta_collapse, ("S3deltas",)),
+    Claim("Sec. III, eq. (sdeltas)", "t_1 ~ 1/delta", "t_1 delta constant", _t1_delta, ("S3deltas",)),
+    Claim("Sec. III, Fig. 3", "t_1 grows as sigma decreases and is finite at sigma = inf", "qualitative",
+          _t1_sigma, ("mntdel0.001",)),
+    Claim("Sec. III, text", "t_1 does not depend on r0", "no r0 dependence", _t1_r0, ("r0check",)),
+    Claim("Sec. III, Fig. 1 caption", "t_1 ~ 1500 for r0 0.5, delta 0.004, sigma inf", "1500", _t1_fig1,
+          ("xt_crossover",)),
+    Claim("Sec. IV A, Figs. 0pmass2, pd", "P(rho, t) = t^(-4/3) f1(rho / t^(2/3)), f1(z) ~ z^(-1/2)", "-1/2",
+          _pmass, ("pmass_sticky", "pmass_granular")),
+    Claim("Sec. IV B, Figs. 0epgp, epgp", "E(x, t) = t^(-2/3) f2(x / t^(2/3))", "2/3", _epgp,
+          ("epgp_sticky", "epgp_granular")),
+    Claim("Sec. IV B, Fig. 0opgp", "O(x, t) exponential; sticky runs within ~3 boxes, granular within ~9; "
+          "width decreasing marginally", "3, 9", _opgp, ("opgp_sticky", "opgp_granular")),
+    Claim("Sec. IV C, Figs. 0crho, crho", "C_rhorho = f3(x / L), linear at small x / L (Porod)", "theta = 2",
+          _crho, ("crho_sticky", "crho_granular")),
+    Claim("Sec. IV C, Figs. 0dcorr0G, dcorr", "S_rhorho = L g3(k L), g3 ~ (k L)^-2", "theta = 2", _dcorr,
+          ("dcorr_sticky", "dcorr_granular")),
+    Claim("Sec. IV D, Fig. cvb", "C_vv = t^-2 f4(x / L); granular f4 -> 3.0 exp(-1.25 x / L); sticky and "
+          "granular differ by ~6 at small x / L", "3.0, 1.25, 6", _cvb, ("cvb_sticky", "cvb_granular")),
+    Claim("Sec. VI, Fig. IIA", "the IIA gives C~(s) from O and E", "agreement", _iia, ("iia_sticky", "iia_granular")),
+    Claim("Sec. IV B (2007 PRL)", "t >> t_1: E and O ~ x^-2.2", "-2.2", _late_intervals, ("latetime",)),
+    Claim("Sec. II (2007 PRL)", "t >> t_1: theta ~ 0.8 in the density and velocity structure functions", "0.8",
+          _late_theta, ("latetime",)),
+)
+
+_HEADER = """\
+<!-- Generated by `python -m granjax._docs reproduction` from docs/data/full: do not edit by hand. -->
+
+# Reproduction, claim by claim
+
+Every claim of Shinde, Das & Rajesh, PRE 79, 021303 (2009) (and of their 2007 PRL as
+this paper states it), in the paper's order, measured at the paper's size (N = L = 20000
+unless a row says otherwise) from the datasets in [data/full](data/full) (figures in
+[figures/full](figures/full); the experiments of [experiments.md](experiments.md)). A
+number agrees with the paper when it is within {sigmas:g} standard errors plus the
+paper's reading precision, as each row's rule says; the error bars are delete-one
+jackknife errors over realizations where a row says so, else the standard error of the
+realizations' mean or of a fit (a lower bound: points of one run are correlated).
+
+| # | where | claim | paper | granjax | how measured | verdict |
+| --- | --- | --- | --- | --- | --- | --- |
+"""
+
+
+def reproduction_page(data: Path) -> str:
+    """The markdown of docs/reproduction.md from the datasets in ``data``."""
+    data = Path(data)
+    rows = []
+    for number, claim in enumerate(CLAIMS, 1):
+        missing = [name for name in claim.needs if not (data / f"{name}.nc").exists()]
+        if missing:
+            finding = Finding("-", "-", "not run at full size", f"missing {', '.join(missing)}")
+        else:
+            finding = claim.measure(data)
+        cells = (str(number), claim.where, claim.claim, claim.paper, finding.value, finding.method)
+        cells = [cell.replace("|", "\\|") for cell in cells]
+        reason = finding.reason.replace("|", "\\|")
+        rows.append("| " + " | ".join(cells) + f" | **{finding.verdict}** ({reason}) |")
+    return _HEADER.format(sigmas=TOLERANCE_SIGMAS) + "\n".join(rows) + "\n"
