@@ -1,0 +1,64 @@
+"""The package's shape: no import cycle between granjax's modules, and a public API
+that re-exports what the docs use."""
+
+import ast
+from pathlib import Path
+
+import granjax
+
+PACKAGE = Path(granjax.__file__).resolve().parent
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports(path: Path) -> set[str]:
+    """granjax modules that ``path`` imports, at any depth of the file."""
+    name = module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names if alias.name.startswith("granjax")}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.startswith("granjax"):
+                if node.module:  # "from .a import b": a (and b, if b is a module)
+                    found.add(target)
+                found |= {f"{target}.{alias.name}" for alias in node.names}
+    return found
+
+
+def test_no_import_cycle_between_modules():
+    modules = {module_name(path): path for path in PACKAGE.rglob("*.py")}
+    graph = {name: sorted(target for target in imports(path) if target in modules and target != name)
+             for name, path in modules.items()}
+    state, stack = {}, []
+
+    def visit(name):
+        state[name] = "open"
+        stack.append(name)
+        for target in graph[name]:
+            if state.get(target) == "open":
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(target):] + [target]))
+            if target not in state:
+                visit(target)
+        stack.pop()
+        state[name] = "done"
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name)
+
+
+def test_public_api():
+    for name in ("GranularGas", "StickyGas", "JaxEngine", "NativeEngine", "AutoEngine", "CollapseGuard", "Status",
+                 "SaveAt", "Output", "simulate", "evolve", "initial_state", "velocity_dependent", "enable_x64"):
+        assert name in granjax.__all__ and hasattr(granjax, name), name
+    assert granjax.__version__ != ""
