@@ -28,7 +28,7 @@ expected_cost = (
 )
 INTERVAL_FIT_FROM = 2.0  # boxes; E and O are fitted on 2 <= x <= L(t), log-binned
 CORRELATION_WINDOW = (1.0, 0.5)  # x from 1 box to 0.5 L(t)
-TAIL_WINDOW = (3.0, 30.0)  # k L
+TAIL_WINDOW = (30.0, 300.0)  # k L >> 1: wavelengths from L/5 to L/50, inside the spread clusters
 LATE = 2.0  # t delta from which a time counts as t >> t_1 (t_1 delta ~ 1.2 at sigma = inf)
 
 
