@@ -7,7 +7,9 @@ strategy :class:`AutoEngine`, :class:`JaxEngine` or :class:`NativeEngine`, and a
 :class:`CollapseGuard`), states (:func:`initial_state`, :func:`state_from_arrays`),
 :func:`evolve` to one time, :func:`simulate` to many output times with on-device
 observables (:class:`SaveAt` says what to save, :class:`Output` where the files
-go) returning an ``xarray.Dataset``, and the ensemble and theory helpers. Call
+go) returning an ``xarray.Dataset``, on this process or a Dask cluster
+(``simulate(..., cluster=...)``, :func:`connect`, :func:`simulate_many`), blocks
+of one ensemble joined by :func:`merge_runs`, and the ensemble and theory helpers. Call
 :func:`enable_x64` first: granjax needs float64 and never switches it on by
 itself on import.
 """
@@ -15,6 +17,7 @@ itself on import.
 from . import analysis, ensemble, granular, observables, sticky, theory
 from ._version import __version__
 from .dataset import open_dataset, write_netcdf
+from .distributed import connect, merge_runs, simulate_many
 from .ensemble import ensemble_mean, local_slope, log_bin, power_law_fit
 from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
 from .granular import (AutoEngine, CollapseGuard, EngineResult, GranularGas, JaxEngine, NativeEngine,
@@ -31,8 +34,9 @@ from .x64 import enable_x64, require_x64
 __all__ = [
     "AutoEngine", "CollapseGuard", "EngineResult", "GranjaxError", "GranularGas", "InelasticCollapseError",
     "InputError", "JaxEngine", "Model", "NativeEngine", "Output", "ResourceError", "SaveAt", "State", "Status",
-    "StickyGas", "__version__", "analysis", "collapse_quality", "constant", "crossover_time", "elastic",
+    "StickyGas", "__version__", "analysis", "collapse_quality", "connect", "constant", "crossover_time", "elastic",
     "enable_x64", "ensemble", "ensemble_mean", "evolve", "granular", "iia_correlation_laplace", "initial_state",
-    "local_slope", "log_bin", "measure", "observables", "open_dataset", "power_law_fit", "require_x64",
-    "simulate", "state_from_arrays", "sticky", "theory", "velocity_dependent", "write_netcdf",
+    "local_slope", "log_bin", "measure", "merge_runs", "observables", "open_dataset", "power_law_fit",
+    "require_x64", "simulate", "simulate_many", "state_from_arrays", "sticky", "theory", "velocity_dependent",
+    "write_netcdf",
 ]

@@ -12,7 +12,8 @@ optional checkpoint (:mod:`granjax.checkpoint`) is written between units, never
 inside a compiled call; a killed run loses at most the unit in progress and
 ``resume=True`` continues it to bits identical to an uninterrupted run (the
 engines are deterministic in (state, t), and realization r's initial condition
-does not depend on the chunking).
+does not depend on the chunking). With ``cluster`` the same units run on a Dask
+cluster (:mod:`granjax.distributed`), every chunk at once.
 """
 
 from __future__ import annotations
@@ -123,7 +124,7 @@ class Output:
 
 def simulate(model: Model, state: State, saveat: SaveAt, *, realization_chunk: int | None = None,
              first_realization: int = 0, progress: bool | None = None, attrs: dict | None = None,
-             output: Output | None = None) -> xr.Dataset:
+             output: Output | None = None, cluster=None) -> xr.Dataset:
     """Evolve ``state`` under ``model`` to each output time of ``saveat`` and measure.
 
     Science: ``model`` (:class:`granjax.StickyGas`, :class:`granjax.GranularGas`),
@@ -135,8 +136,44 @@ def simulate(model: Model, state: State, saveat: SaveAt, *, realization_chunk: i
     a bar on a terminal only; ``attrs``: extra global attributes (seed, the
     command line in ``command``, ...).
     Files: ``output`` (:class:`Output`): the netCDF file and the checkpoint.
+    Scale-out: ``cluster``: None (this process), ``"local"``, ``"local:W"`` (W
+    worker processes on this machine), a scheduler address ``"tcp://HOST:PORT"``,
+    a scheduler file, or a ``dask.distributed.Client``; the result is the same,
+    bit for bit (:mod:`granjax.distributed`, docs/scaling.md).
     All input is validated before any computation and before any file is touched.
     """
+    if cluster is not None:
+        from .distributed import simulate_on_cluster
+
+        return simulate_on_cluster(model, state, saveat, cluster, realization_chunk=realization_chunk,
+                                   first_realization=first_realization, progress=progress, attrs=attrs,
+                                   output=output)
+    run = _prepare(model, state, saveat, realization_chunk, first_realization, attrs, output)
+    resumed = None
+    if run.checkpoint is not None and os.path.exists(run.checkpoint):
+        from .distributed import refuse_cluster_checkpoint
+
+        refuse_cluster_checkpoint(run.checkpoint)
+        resumed = _checkpoint.load(run.checkpoint, run.plan.parameters)
+    results, wall_time = _run(run.plan, resumed, run.checkpoint, progress)
+    return _finish(run, results, wall_time, resumed is not None, _checkpoint.remove)
+
+
+@dataclasses.dataclass
+class _Run:
+    """A validated :func:`simulate` call: the plan and where its results go."""
+
+    plan: "_Plan"
+    attrs: dict
+    output: Output | None
+
+    @property
+    def checkpoint(self) -> str | None:
+        return None if self.output is None else self.output.checkpoint
+
+
+def _prepare(model, state, saveat, realization_chunk, first_realization, attrs, output) -> _Run:
+    """Validate a :func:`simulate` call; an existing checkpoint must come with ``resume``."""
     require_x64()
     check_model(model)
     if not isinstance(state, State):
@@ -146,30 +183,42 @@ def simulate(model: Model, state: State, saveat: SaveAt, *, realization_chunk: i
                          f"{type(saveat).__name__}")
     if output is not None and not isinstance(output, Output):
         raise InputError(f"output must be a granjax.Output; got {type(output).__name__}")
-    plan = _Plan.build(model, state, saveat, realization_chunk)
     first_realization = validate.integer("first_realization", first_realization, 0)
-    attrs = dict(attrs or {})
-    resumed = None
-    checkpoint = None if output is None else output.checkpoint
+    plan = _Plan.build(model, state, saveat, realization_chunk, first_realization)
     if output is not None and output.path is not None:
         dataset.check_output_path(output.path, output.overwrite)
+    checkpoint = None if output is None else output.checkpoint
     if checkpoint is not None:
         if os.path.exists(checkpoint):
             if not output.resume:
                 raise InputError(
                     f"{checkpoint}: a checkpoint exists; resume it (resume=True, --resume) or delete it"
                 )
-            resumed = _checkpoint.load(checkpoint, plan.parameters)
         else:
             dataset.check_output_path(checkpoint)
+    return _Run(plan, dict(attrs or {}), output)
 
-    results, wall_time = _run(plan, resumed, checkpoint, progress)
-    ds = _dataset(plan, results, attrs, wall_time, resumed is not None, first_realization)
+
+def _finish(run: _Run, results: dict, wall_time: float, resumed: bool, remove_checkpoint) -> xr.Dataset:
+    """The dataset of a completed run, written to its output (then its checkpoint is deleted)."""
+    ds = _dataset(run.plan, results, run.attrs, wall_time, resumed)
+    output = run.output
     if output is not None and output.path is not None:
         dataset.write_netcdf(ds, output.path, output.overwrite)
-        if checkpoint is not None:
-            _checkpoint.remove(checkpoint)
+        if output.checkpoint is not None:
+            remove_checkpoint(output.checkpoint)
     return ds
+
+
+@dataclasses.dataclass(frozen=True)
+class _Work:
+    """What advancing and measuring a chunk needs (a cluster worker gets this,
+    not the whole initial state). ``first_realization``: global index of row 0."""
+
+    model: object
+    saveat: SaveAt
+    boxes: int
+    first_realization: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,9 +232,10 @@ class _Plan:
     chunk: int
     specs: dict
     parameters: dict
+    first_realization: int = 0
 
     @classmethod
-    def build(cls, model, state, saveat, realization_chunk):
+    def build(cls, model, state, saveat, realization_chunk, first_realization: int = 0):
         n, r = state.particles, state.realizations
         start = float(np.max(np.asarray(state.time)))
         if saveat.times[0] < start:
@@ -204,7 +254,11 @@ class _Plan:
             rho_max=saveat.rho_max, velocity_max=saveat.velocity_max, velocity_bins=saveat.velocity_bins,
             save_state=saveat.state, realization_chunk=chunk,
         )
-        return cls(model, state, saveat, boxes, chunk, specs, parameters)
+        return cls(model, state, saveat, boxes, chunk, specs, parameters, first_realization)
+
+    @property
+    def work(self) -> _Work:
+        return _Work(self.model, self.saveat, self.boxes, self.first_realization)
 
     @property
     def units(self) -> int:
@@ -233,12 +287,10 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
     done = resumed.done if resumed is not None else 0
     previous = resumed.wall_time if resumed is not None else 0.0
     started = _clock.perf_counter()
-    show = progress if progress is not None else sys.stderr.isatty()
     for unit, measured in enumerate(resumed.units if resumed is not None else ()):
         _store(plan, results, unit, measured)
     current = counts = None
-    with tqdm(total=plan.units, initial=done, disable=not show, desc="simulate", unit="output",
-              file=sys.stderr, dynamic_ncols=True) as bar:
+    with progress_bar(plan.units, done, progress) as bar:
         for unit in range(done, plan.units):
             c, j = divmod(unit, len(times))
             rows = plan.rows(c)
@@ -249,27 +301,49 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
                 current = State(jnp.asarray(resumed.position), jnp.asarray(resumed.velocity),
                                 jnp.asarray(resumed.time), plan.state.length)
                 counts = resumed.collisions
-            current, collisions = _advance(plan, current, rows, times[j])
-            counts = counts + np.asarray(collisions).astype(np.int64)
-            measured = _measure(plan, current)
-            measured["collisions"] = counts
+            current, counts, measured = _unit(plan.work, current, rows, times[j], counts)
             _store(plan, results, unit, measured)
             bar.set_postfix_str(f"t={times[j]:g}, realizations {rows.start}-{rows.stop - 1}", refresh=False)
             if checkpoint is not None:
-                _checkpoint.save(checkpoint, _checkpoint.Checkpoint(
-                    plan.parameters, unit + 1, np.asarray(current.position), np.asarray(current.velocity),
-                    np.asarray(current.time), counts, previous + _clock.perf_counter() - started,
-                ), measured)
+                _save_unit(checkpoint, plan.parameters, unit + 1, current, counts,
+                           previous + _clock.perf_counter() - started, measured)
             bar.update()
     return results, previous + _clock.perf_counter() - started
 
 
-def _advance(plan: _Plan, state: State, rows: slice, t: float):
+def _save_unit(path, parameters: dict, done: int, state: State, counts, wall_time: float, measured: dict) -> None:
+    """Checkpoint that ``done`` units are complete: the last one's measurements,
+    the state and cumulative collisions of its chunk, the wall time so far."""
+    _checkpoint.save(path, _checkpoint.Checkpoint(
+        parameters, done, np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time),
+        counts, wall_time,
+    ), measured)
+
+
+def progress_bar(total: int, done: int, progress: bool | None) -> tqdm:
+    """The bar of completed work units (``progress`` None: only on a terminal)."""
+    show = progress if progress is not None else sys.stderr.isatty()
+    return tqdm(total=total, initial=done, disable=not show, desc="simulate", unit="output", file=sys.stderr,
+                dynamic_ncols=True)
+
+
+def _unit(work: _Work, state: State, rows: slice, t: float, counts: np.ndarray):
+    """One work unit: the chunk ``state`` (rows ``rows``) advanced to ``t`` and
+    measured. Returns the new state, the cumulative collisions and the
+    measurements (``collisions`` included)."""
+    state, collisions = _advance(work, state, rows, t)
+    counts = counts + np.asarray(collisions).astype(np.int64)
+    measured = _measure(work, state)
+    measured["collisions"] = counts
+    return state, counts, measured
+
+
+def _advance(work: _Work, state: State, rows: slice, t: float):
     """``evolve`` one chunk to ``t``; a collapse is reported with the global realization index."""
     try:
-        return plan.model.evolve(state, t)
+        return work.model.evolve(state, t)
     except InelasticCollapseError as error:
-        realization = rows.start + error.realization
+        realization = work.first_realization + rows.start + error.realization
         raise InelasticCollapseError(
             f"{error} (global realization {realization}, on the way to output time {t:g}; "
             "results up to the previous output time are in the checkpoint, if any)",
@@ -292,15 +366,15 @@ def _rows(state: State, rows: slice) -> State:
     return State(state.position[rows], state.velocity[rows], state.time[rows], state.length)
 
 
-def _measure(plan: _Plan, state: State) -> dict:
+def _measure(work: _Work, state: State) -> dict:
     """Observables (and the wrapped state) of one chunk at one time, on the host.
 
     Each realization is measured alone, by one executable for shape (1, N): XLA's
     batched FFTs and fusions round differently with the batch size and the row's
     place in it (1 ulp in C_rhorho and S_rhorho seen on CPU), and this keeps every
     result independent of the realization chunking."""
-    saveat = plan.saveat
-    rows = [saveat.measure(_rows(state, slice(r, r + 1)), plan.boxes) for r in range(state.realizations)]
+    saveat = work.saveat
+    rows = [saveat.measure(_rows(state, slice(r, r + 1)), work.boxes) for r in range(state.realizations)]
     rows = jax.device_get(rows)
     values = {name: np.concatenate([row[name] for row in rows]) for name in saveat.observables}
     if saveat.state:
@@ -308,11 +382,11 @@ def _measure(plan: _Plan, state: State) -> dict:
     return values
 
 
-def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed: bool,
-             first_realization: int) -> xr.Dataset:
+def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed: bool) -> xr.Dataset:
     """Assemble the CF-style dataset: dims (realization, time, ...), every
     dimension with a coordinate, provenance in the global attributes."""
-    state, saveat = plan.state, plan.saveat
+    state, saveat, first_realization = plan.state, plan.saveat, plan.first_realization
+    attrs = dict(attrs)
     coords = dict(
         realization=("realization", first_realization + np.arange(state.realizations, dtype=np.int64),
                      _COORDINATE_ATTRS["realization"]),

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import validate
 from .errors import InputError
 from .x64 import require_x64
 
@@ -59,18 +60,28 @@ def wrap(position: jax.Array, length: float) -> jax.Array:
     return jnp.where(folded >= length, 0.0, folded)
 
 
-def initial_state(seed: int, n: int, length: float, realizations: int = 1) -> State:
+MAX_REALIZATION_INDEX = 2**32 - 1
+"""Largest realization index r: ``fold_in`` reads r as a 32-bit unsigned integer."""
+
+
+def initial_state(seed: int, n: int, length: float, realizations: int = 1, first_realization: int = 0) -> State:
     """The paper's initial condition, R realizations at once.
 
     Positions i.i.d. uniform on [0, L), sorted; velocities i.i.d. standard normal
     with the per-realization mean subtracted (zero total momentum). Realization r
     is drawn from ``fold_in(PRNGKey(seed), r)``, so it does not depend on how many
     realizations are drawn with it (chunks over realizations reproduce a big run).
+    The rows are realizations ``first_realization`` .. ``first_realization + R - 1``
+    of the seed's sequence (one block of a larger ensemble).
     """
     require_x64()
     _check_sizes(n, length, realizations)
+    first_realization = validate.integer("first_realization", first_realization, 0)
+    if first_realization + int(realizations) - 1 > MAX_REALIZATION_INDEX:
+        raise InputError(f"realization indices must be <= {MAX_REALIZATION_INDEX}; got first_realization "
+                         f"{first_realization} with {realizations} realizations")
     keys = jax.vmap(lambda r: jax.random.fold_in(jax.random.PRNGKey(seed), r))(
-        jnp.arange(realizations)
+        first_realization + jnp.arange(realizations)
     )
     return _draw(keys, n, float(length))
 

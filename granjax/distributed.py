@@ -1,0 +1,570 @@
+"""One ensemble over many processes: on a Dask cluster, or as separate jobs merged afterwards.
+
+A cluster run (``simulate(..., cluster=SPEC)``, ``granjax simulate --cluster SPEC``)
+is cut into the checkpoint's work units, one realization chunk advanced to one
+output time. The client submits the next unit of each chunk as soon as the
+previous one returns the chunk's state, so every chunk advances at once on the
+cluster. A unit's inputs are plain arrays inside its task: a worker that dies
+(killed, out of memory) loses only the unit it was running, and Dask runs that
+unit again elsewhere from the same inputs. The engines are deterministic in
+(state, t) and each realization is measured alone, so the result is the
+single-process result, bit for bit.
+
+The client keeps the checkpoint: a directory with one standard checkpoint
+(:mod:`granjax.checkpoint`) per realization chunk, ``chunk-<c>``, written after
+each unit of that chunk; a killed client resumes with ``resume=True`` and runs
+only the missing units. :func:`simulate_many` runs several simulations as one
+set of tasks (a parameter sweep).
+
+Job arrays without Dask: blocks of one ensemble (``first_realization``) run
+anywhere and are joined by :func:`merge_runs` (``granjax merge``).
+
+Dask is the optional extra ``granjax[distributed]``; it is imported only here,
+and only when a cluster is asked for.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import dataclasses
+import datetime
+import importlib
+import importlib.util
+import os
+import pickle
+import re
+import sys
+import time as _clock
+import uuid
+
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+
+from . import checkpoint as _checkpoint
+from . import validate
+from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
+from .granular import AutoEngine, GranularGas, NativeEngine, resolve
+from .granular.native import default_threads
+from .simulate import _finish, _prepare, _rows, _save_unit, _store, _unit, progress_bar
+from .state import State
+from .x64 import enable_x64
+
+INSTALL_HINT = "pip install 'granjax[distributed]'"
+CHUNK_PREFIX = "chunk-"
+
+
+def _dask():
+    """The ``distributed`` package, or one :class:`InputError` that says what to install."""
+    try:
+        return importlib.import_module("distributed")
+    except ImportError:
+        raise InputError(f"a cluster needs Dask (dask.distributed), which is not installed: {INSTALL_HINT}") from None
+
+
+# -- cluster specifications --------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Cluster:
+    """A cluster to run on: ``workers`` processes of an embedded LocalCluster, a
+    scheduler ``address`` or a ``scheduler_file``; ``client``, once connected
+    (:func:`connect`), the ``dask.distributed.Client`` (pass this object as
+    ``cluster`` to run many simulations on one connection)."""
+
+    text: str
+    workers: int | None = None
+    address: str | None = None
+    scheduler_file: str | None = None
+    client: object = None
+
+    @property
+    def engine_threads(self) -> int | None:
+        """Native-engine threads per unit: a local worker's share of this machine's
+        cores; None: each worker's own cores over its task slots."""
+        return None if self.workers is None else max(1, default_threads() // self.workers)
+
+    @property
+    def default_chunk(self) -> int:
+        """Realizations per chunk when none is given: enough for one unit to keep
+        a worker's engine threads busy."""
+        return self.engine_threads or 1
+
+
+def parse_cluster(cluster) -> Cluster:
+    """``"local"``, ``"local:W"``, ``"tcp://HOST:PORT"`` (any ``scheme://``), the
+    path of a scheduler file, a ``dask.distributed.Client`` or a :class:`Cluster`."""
+    dask_distributed = _dask()
+    if isinstance(cluster, Cluster):
+        return cluster
+    if isinstance(cluster, dask_distributed.Client):
+        return Cluster(f"client of {cluster.scheduler.address}", client=cluster)
+    if not isinstance(cluster, str):
+        raise InputError(f"cluster must be a string (local, local:W, tcp://HOST:PORT, a scheduler file) or a "
+                         f"dask.distributed.Client; got {type(cluster).__name__}")
+    text = cluster.strip()
+    if text == "local":
+        return Cluster(text, workers=default_threads())
+    if text.startswith("local:"):
+        count = text.split(":", 1)[1]
+        if not count.isdigit():
+            raise InputError(f"cluster local:W needs a whole number of workers W >= 1; got {text!r}")
+        return Cluster(text, workers=validate.integer("the number of workers", int(count), 1))
+    if "://" in text:
+        return Cluster(text, address=text)
+    if os.path.isfile(text):
+        return Cluster(text, scheduler_file=text)
+    raise InputError(f"cluster must be local, local:W, a scheduler address tcp://HOST:PORT or an existing "
+                     f"scheduler file; got {text!r}")
+
+
+def _worker_environment(threads: int) -> dict:
+    """Environment of a local worker: as many XLA host devices as its engine threads."""
+    flags = re.sub(r"--xla_force_host_platform_device_count=\S*", "", os.environ.get("XLA_FLAGS", ""))
+    return dict(XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count={threads}".strip())
+
+
+@contextlib.contextmanager
+def connect(cluster):
+    """The connected :class:`Cluster` for ``cluster`` (:func:`parse_cluster`;
+    its ``client`` is the ``dask.distributed.Client``). An embedded LocalCluster
+    (``local``, ``local:W``: W worker processes of one task slot each) starts
+    here and shuts down on exit; a connected cluster or a Client passed in is
+    used as it is and stays open."""
+    spec = parse_cluster(cluster)
+    if spec.client is not None:
+        yield spec
+        return
+    dask_distributed = _dask()
+    if spec.workers is not None:
+        with dask_distributed.LocalCluster(
+                n_workers=spec.workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                env=_worker_environment(spec.engine_threads)) as local:
+            with dask_distributed.Client(local, set_as_default=False) as client:
+                yield dataclasses.replace(spec, client=client)
+        return
+    target = dict(address=spec.address) if spec.address else dict(scheduler_file=spec.scheduler_file)
+    try:
+        client = dask_distributed.Client(**target, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as error:
+        raise InputError(f"cannot reach the Dask scheduler {spec.text}: {error} (is it running? is the address "
+                         "right?)") from None
+    with client:
+        yield dataclasses.replace(spec, client=client)
+
+
+def _describe(client, spec: Cluster) -> str:
+    """The cluster as a provenance attribute."""
+    info = client.scheduler_info()
+    workers = info.get("workers", {})
+    slots = sum(int(worker.get("nthreads", 1)) for worker in workers.values())
+    kind = "LocalCluster" if spec.workers is not None else "scheduler"
+    threads = (f"{spec.engine_threads} engine thread(s) per unit" if spec.engine_threads is not None
+               else "engine threads per unit: a worker's cores over its task slots")
+    return f"dask.distributed {kind} {info.get('address', '?')}: {len(workers)} workers, {slots} task slots, {threads}"
+
+
+def _announce_dashboard(client, spec: Cluster) -> None:
+    """Print the dashboard's address (an embedded cluster has one only with bokeh installed)."""
+    if spec.workers is not None and importlib.util.find_spec("bokeh") is None:
+        return
+    if "dashboard" in client.scheduler_info().get("services", {}):
+        print(f"granjax: Dask dashboard at {client.dashboard_link}", file=sys.stderr)
+
+
+# -- what runs on a worker ---------------------------------------------------------------------------------------
+
+
+def _portable(model):
+    """``model`` with an :class:`AutoEngine` resolved here, so that every worker
+    runs the engine (and so the bits) of a single-process run on this machine."""
+    if isinstance(model, GranularGas) and isinstance(model.engine, AutoEngine):
+        return dataclasses.replace(model, engine=resolve(model.engine))
+    return model
+
+
+def _on_this_worker(model, threads: int | None):
+    """``model`` with a native engine of unspecified threads given this worker's share."""
+    if isinstance(model, GranularGas) and isinstance(model.engine, NativeEngine) and model.engine.threads is None:
+        if threads is None:
+            slots = _dask().get_worker().state.nthreads
+            threads = max(1, default_threads() // max(1, slots))
+        return dataclasses.replace(model, engine=NativeEngine(threads))
+    return model
+
+
+@dataclasses.dataclass(frozen=True)
+class _Failure:
+    """A granjax error raised on a worker, in a form that crosses processes
+    (exceptions with extra constructor arguments do not unpickle)."""
+
+    kind: type
+    message: str
+    details: tuple = ()
+
+    @classmethod
+    def of(cls, error: GranjaxError) -> "_Failure":
+        details = (error.realization, error.time, error.collisions) if isinstance(error, InelasticCollapseError) else ()
+        return cls(type(error), str(error), details)
+
+    def error(self) -> GranjaxError:
+        return self.kind(self.message, *self.details)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Chunk:
+    """A chunk's state after its last completed unit (host arrays) and its cumulative collisions."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    time: np.ndarray
+    collisions: np.ndarray
+
+    def state(self, length: float) -> State:
+        return State(self.position, self.velocity, self.time, length)
+
+
+def _unit_task(work: bytes, chunk: _Chunk, length: float, rows: slice, t: float, threads: int | None):
+    """One work unit on a worker: ``chunk`` advanced to ``t`` and measured.
+    ``work`` is pickled so that it is unpickled only after float64 is on (its
+    model holds float64 JAX arrays). Returns (the chunk after the unit, the
+    measurements) or a :class:`_Failure`."""
+    enable_x64()
+    work = pickle.loads(work)
+    work = dataclasses.replace(work, model=_on_this_worker(work.model, threads))
+    state = State(jnp.asarray(chunk.position), jnp.asarray(chunk.velocity), jnp.asarray(chunk.time), length)
+    try:
+        state, counts, measured = _unit(work, state, rows, t, chunk.collisions)
+    except GranjaxError as error:
+        return _Failure.of(error)
+    after = _Chunk(np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time), counts)
+    return after, measured
+
+
+# -- the client side ---------------------------------------------------------------------------------------------
+
+
+def refuse_cluster_checkpoint(path) -> None:
+    """:class:`InputError` when ``path`` is the checkpoint of a cluster run (a
+    single-process run cannot continue it)."""
+    if os.path.isdir(path) and any(name.startswith(CHUNK_PREFIX) for name in os.listdir(path)):
+        raise InputError(f"{path}: the checkpoint of a cluster run; resume it on a cluster (cluster=..., "
+                         "--cluster SPEC, any cluster) or delete it")
+
+
+def _remove_checkpoint(path) -> None:
+    """Delete a cluster checkpoint: each chunk's files, then the directory if empty."""
+    if not os.path.isdir(path):
+        return
+    for name in os.listdir(path):
+        if name.startswith(CHUNK_PREFIX):
+            _checkpoint.remove(os.path.join(path, name))
+    with contextlib.suppress(OSError):
+        os.rmdir(path)
+
+
+class _ClusterRun:
+    """One :func:`granjax.simulate` call on a cluster: the next unit of each
+    chunk, the chunk checkpoints and the host results."""
+
+    def __init__(self, run):
+        self.run = run
+        self.plan = plan = run.plan
+        self.work = pickle.dumps(dataclasses.replace(plan.work, model=_portable(plan.model)))
+        self.results = {}
+        self.done = [0] * plan.chunks
+        self.chunks = {}
+        self.previous_wall_time = 0.0
+        self.resumed = False
+        self.dataset = None
+        self.key = uuid.uuid4().hex[:8]
+        self._resume()
+
+    @property
+    def times(self):
+        return self.plan.saveat.times
+
+    @property
+    def completed(self) -> int:
+        return sum(self.done)
+
+    @property
+    def finished(self) -> bool:
+        return self.completed == self.plan.units
+
+    def _chunk_checkpoint(self, c: int) -> str:
+        return os.path.join(self.run.checkpoint, f"{CHUNK_PREFIX}{c:06d}")
+
+    def _parameters(self, c: int) -> dict:
+        return dict(self.plan.parameters, chunk=c)
+
+    def _resume(self) -> None:
+        path = self.run.checkpoint
+        if path is None or not os.path.exists(path):
+            return
+        if not os.path.isdir(path) or os.path.exists(os.path.join(path, _checkpoint.PROGRESS)):
+            raise InputError(f"{path}: the checkpoint of a single-process run; resume it without a cluster or "
+                             "delete it")
+        expected = {os.path.basename(self._chunk_checkpoint(c)) for c in range(self.plan.chunks)}
+        strangers = sorted(set(os.listdir(path)) - expected)
+        if strangers:
+            raise InputError(f"{path}: {strangers[0]} is not part of a cluster checkpoint of this run "
+                             "(another chunking?); delete the checkpoint or rerun with the original parameters")
+        for c in range(self.plan.chunks):
+            if not os.path.exists(self._chunk_checkpoint(c)):
+                continue
+            saved = _checkpoint.load(self._chunk_checkpoint(c), self._parameters(c))
+            if saved is None:
+                continue
+            for j, measured in enumerate(saved.units):
+                _store(self.plan, self.results, c * len(self.times) + j, measured)
+            self.done[c] = saved.done
+            self.chunks[c] = _Chunk(saved.position, saved.velocity, saved.time, saved.collisions)
+            self.previous_wall_time = max(self.previous_wall_time, saved.wall_time)
+            self.resumed = True
+
+    def next_unit(self, c: int):
+        """(time index, task arguments) of chunk ``c``'s next unit, or None when it is done."""
+        j = self.done[c]
+        if j == len(self.times):
+            self.chunks.pop(c, None)
+            return None
+        rows = self.plan.rows(c)
+        if j == 0:
+            state = _rows(self.plan.state, rows)
+            self.chunks[c] = _Chunk(np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time),
+                                    np.zeros(rows.stop - rows.start, np.int64))
+        return j, (self.work, self.chunks[c], self.plan.state.length, rows, self.times[j])
+
+    def record(self, c: int, j: int, chunk: _Chunk, measured: dict, wall_time: float) -> None:
+        """Unit (c, j) came back: store it, checkpoint it, remember the chunk's state."""
+        _store(self.plan, self.results, c * len(self.times) + j, measured)
+        self.done[c] = j + 1
+        self.chunks[c] = chunk
+        if self.run.checkpoint is not None:
+            _save_unit(self._chunk_checkpoint(c), self._parameters(c), j + 1,
+                                 chunk.state(self.plan.state.length), chunk.collisions,
+                                 self.previous_wall_time + wall_time, measured)
+
+    def finish(self, wall_time: float, cluster: str) -> None:
+        self.run.attrs.setdefault("cluster", cluster)
+        self.dataset = _finish(self.run, self.results, self.previous_wall_time + wall_time, self.resumed,
+                                         _remove_checkpoint)
+        self.results = {}
+
+
+def _unit_result(future, run: _ClusterRun, c: int, j: int):
+    """The result of a unit's future; a granjax error on the worker is raised as
+    itself, a worker that died too often as a :class:`ResourceError`."""
+    dask_distributed = _dask()
+    rows = run.plan.rows(c)
+    where = (f"realizations {run.plan.first_realization + rows.start}-{run.plan.first_realization + rows.stop - 1} "
+             f"to t = {run.times[j]:g}")
+    try:
+        result = future.result()
+    except dask_distributed.KilledWorker:
+        raise ResourceError(
+            f"Dask workers died again and again running {where} (killed, or out of memory?); give the workers "
+            "more memory or use a smaller realization chunk; the checkpoint keeps the completed units") from None
+    except (concurrent.futures.CancelledError, OSError) as error:
+        raise ResourceError(f"lost the Dask cluster running {where} ({error}); the checkpoint keeps the completed "
+                            "units: rerun with resume (--resume)") from None
+    if isinstance(result, _Failure):
+        raise result.error()
+    return result
+
+
+def _drive(spec: Cluster, runs: list[_ClusterRun], progress) -> None:
+    """Run every unit of ``runs`` on the connected cluster ``spec``, each chunk's
+    units in order, all chunks of all runs at once; a run is finished (its file
+    written) when its last unit returns."""
+    dask_distributed = _dask()
+    client = spec.client
+    cluster = _describe(client, spec)
+    _announce_dashboard(client, spec)
+    started = _clock.perf_counter()
+    pending = {}
+
+    def submit(run: _ClusterRun, c: int):
+        unit = run.next_unit(c)
+        if unit is None:
+            return None
+        j, arguments = unit
+        future = client.submit(_unit_task, *arguments, spec.engine_threads, key=f"granjax-{run.key}-{c}-{j}",
+                               priority=-c, pure=False)
+        pending[future] = (run, c, j)
+        return future
+
+    for run in runs:
+        for c in range(run.plan.chunks):
+            submit(run, c)
+    total = sum(run.plan.units for run in runs)
+    try:
+        with progress_bar(total, sum(run.completed for run in runs), progress) as bar:
+            for run in runs:
+                if run.finished:
+                    run.finish(0.0, cluster)
+            futures = dask_distributed.as_completed(list(pending), loop=client.loop)
+            for future in futures:
+                run, c, j = pending.pop(future)
+                chunk, measured = _unit_result(future, run, c, j)
+                run.record(c, j, chunk, measured, _clock.perf_counter() - started)
+                bar.set_postfix_str(f"t={run.times[j]:g}, chunk {c}", refresh=False)
+                bar.update()
+                following = submit(run, c)
+                if following is not None:
+                    futures.add(following)
+                elif run.finished:
+                    run.finish(_clock.perf_counter() - started, cluster)
+    finally:
+        if pending:
+            client.cancel(list(pending))
+
+
+SIMULATE_ARGUMENTS = ("model", "state", "saveat", "realization_chunk", "first_realization", "attrs", "output")
+
+
+def simulate_many(jobs, cluster, *, progress: bool | None = None) -> list[xr.Dataset]:
+    """Run several simulations at once on ``cluster`` (one set of tasks for the
+    whole cluster). Each job is a dict of :func:`granjax.simulate` arguments:
+    ``model``, ``state``, ``saveat`` and optionally ``realization_chunk`` (None:
+    a worker's engine threads, 1 for ``local``), ``first_realization``, ``attrs``,
+    ``output``. Every job is validated before anything runs. Returns the
+    datasets in the order of ``jobs``."""
+    spec = parse_cluster(cluster)
+    runs = []
+    for job in jobs:
+        unknown = sorted(set(job) - set(SIMULATE_ARGUMENTS))
+        missing = [name for name in SIMULATE_ARGUMENTS[:3] if name not in job]
+        if unknown or missing:
+            raise InputError(f"a job is a dict of simulate() arguments; unknown: {', '.join(unknown) or 'none'}, "
+                             f"missing: {', '.join(missing) or 'none'}")
+        chunk = job.get("realization_chunk")
+        run = _prepare(job["model"], job["state"], job["saveat"],
+                                 spec.default_chunk if chunk is None else chunk, job.get("first_realization", 0),
+                                 job.get("attrs"), job.get("output"))
+        runs.append(_ClusterRun(run))
+    with connect(spec) as connected:
+        _drive(connected, runs, progress)
+    return [run.dataset for run in runs]
+
+
+def simulate_on_cluster(model, state, saveat, cluster, **arguments) -> xr.Dataset:
+    """:func:`granjax.simulate` with ``cluster``."""
+    progress = arguments.pop("progress", None)
+    return simulate_many([dict(model=model, state=state, saveat=saveat, **arguments)], cluster, progress=progress)[0]
+
+
+# -- job arrays: merging blocks of realizations ------------------------------------------------------------------
+
+_BLOCK_ATTRS = frozenset({
+    "history", "wall_time_s", "realizations", "first_realization", "initial_state_sha256", "resumed", "device",
+    "cluster", "realization_chunk", "threads", "initial_condition",
+})
+"""Global attributes that describe one block (or only how it ran, not its bits)."""
+
+
+def _kind_of_initial_condition(ds: xr.Dataset) -> str:
+    """"random" or "file" (the attribute reads "random (seed S)" or "file PATH")."""
+    return str(ds.attrs.get("initial_condition", "none")).split(" ", 1)[0]
+
+
+def _short(value) -> str:
+    text = str(value.tolist() if isinstance(value, np.ndarray) else value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _same_value(a, b) -> bool:
+    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+
+
+def _run_differences(a: xr.Dataset, b: xr.Dataset) -> list[str]:
+    """What makes ``a`` and ``b`` different runs (not blocks of one)."""
+    differ = []
+    for key in sorted((set(a.attrs) | set(b.attrs)) - _BLOCK_ATTRS):
+        if key not in a.attrs or key not in b.attrs:
+            differ.append(f"{key} (only in one)")
+        elif not _same_value(a.attrs[key], b.attrs[key]):
+            differ.append(f"{key} ({_short(a.attrs[key])} vs {_short(b.attrs[key])})")
+    if _kind_of_initial_condition(a) != _kind_of_initial_condition(b):
+        differ.append(f"initial condition ({a.attrs.get('initial_condition')} vs {b.attrs.get('initial_condition')})")
+    if set(a.data_vars) != set(b.data_vars):
+        differ.append(f"variables ({', '.join(sorted(set(a.data_vars) ^ set(b.data_vars)))} in only one)")
+    for name in sorted(set(a.coords) & set(b.coords) - {"realization"}):
+        if a[name].dims != b[name].dims or not _same_value(a[name].values, b[name].values):
+            differ.append(f"coordinate {name}")
+    for name in sorted(set(a.data_vars) & set(b.data_vars)):
+        if a[name].dims != b[name].dims or a[name].dtype != b[name].dtype:
+            differ.append(f"variable {name} (dims or dtype)")
+    return differ
+
+
+def _ranges(values) -> str:
+    """1, 2, 3, 7 -> "1-3, 7"."""
+    values = sorted(int(v) for v in values)
+    spans, start = [], values[0]
+    for previous, value in zip(values, values[1:] + [None]):
+        if value != previous + 1:
+            spans.append(f"{start}" if start == previous else f"{start}-{previous}")
+            start = value
+    return ", ".join(spans)
+
+
+def merge_runs(datasets, names=None, *, allow_gaps: bool = False, command: str | None = None) -> xr.Dataset:
+    """One dataset from blocks of realizations of the same run (e.g. the jobs of
+    a job array, each with its own ``first_realization``): equal, bit for bit, to
+    one run of all the realizations. The blocks must agree in everything but
+    their realizations (model, engine, times, observables, boxes, seed, kind of
+    initial condition, versions); their realizations must be disjoint and, unless
+    ``allow_gaps``, leave none out between the first and the last. ``names``
+    label the blocks in messages and in the merged ``history``."""
+    datasets = list(datasets)
+    names = [f"block {index}" for index in range(len(datasets))] if names is None else [str(n) for n in names]
+    if not datasets or len(names) != len(datasets):
+        raise InputError("merge needs one or more datasets (and one name for each)")
+    for ds, name in zip(datasets, names):
+        if "realization" not in ds.dims or "first_realization" not in ds.attrs:
+            raise InputError(f"{name}: not a dataset of granjax simulate (no realization dimension and run "
+                             "attributes); merge the files that granjax simulate wrote")
+    reference = datasets[0]
+    for ds, name in zip(datasets[1:], names[1:]):
+        differ = _run_differences(reference, ds)
+        if differ:
+            raise InputError(f"{names[0]} and {name} are not blocks of the same run: they differ in "
+                             f"{'; '.join(differ)}")
+    owner = {}
+    for ds, name in zip(datasets, names):
+        for realization in ds["realization"].values.tolist():
+            if realization in owner:
+                clash = [r for r in ds["realization"].values.tolist() if owner.get(r) == owner[realization]]
+                raise InputError(f"{owner[realization]} and {name} both hold realizations {_ranges(clash)}; each "
+                                 "realization must come from one file")
+            owner[realization] = name
+    everything = sorted(owner)
+    missing = sorted(set(range(everything[0], everything[-1] + 1)) - set(everything))
+    if missing and not allow_gaps:
+        raise InputError(f"realizations {_ranges(missing)} are missing between {everything[0]} and "
+                         f"{everything[-1]}; merge every block (or allow gaps, --allow-gaps, to merge a subset)")
+    order = sorted(range(len(datasets)), key=lambda index: int(datasets[index]["realization"].min()))
+    merged = xr.concat([datasets[index] for index in order], dim="realization", data_vars="minimal",
+                       coords="minimal", compat="equals", join="exact", combine_attrs="override")
+    merged = merged.sortby("realization")
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    attrs = dict(reference.attrs)
+    attrs.pop("initial_state_sha256", None)
+    attrs.update(
+        history="\n".join([f"{stamp}: {command or 'granjax.merge_runs'}"]
+                          + [f"[{names[index]}] {datasets[index].attrs.get('history', '')}" for index in order]),
+        realizations=np.int64(len(everything)), first_realization=np.int64(everything[0]),
+        wall_time_s=np.float64(sum(float(ds.attrs.get("wall_time_s", 0.0)) for ds in datasets)),
+        resumed="true" if any(ds.attrs.get("resumed") == "true" for ds in datasets) else "false",
+        merged_from=", ".join(names[index] for index in order),
+        initial_state_sha256_per_block=", ".join(str(datasets[index].attrs.get("initial_state_sha256", "none"))
+                                                 for index in order),
+    )
+    merged.attrs = attrs
+    return merged
+
+
+__all__ = ["Cluster", "connect", "merge_runs", "parse_cluster", "simulate_many"]
