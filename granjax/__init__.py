@@ -17,7 +17,7 @@ itself on import.
 from . import analysis, ensemble, granular, observables, sticky, theory
 from ._version import __version__
 from .dataset import open_dataset, write_netcdf
-from .distributed import connect, merge_runs, simulate_many
+from .distributed import connect, merge_runs
 from .ensemble import ensemble_mean, local_slope, log_bin, power_law_fit
 from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
 from .granular import (AutoEngine, CollapseGuard, EngineResult, GranularGas, JaxEngine, NativeEngine,
@@ -25,7 +25,7 @@ from .granular import (AutoEngine, CollapseGuard, EngineResult, GranularGas, Jax
 from .model import Model, evolve
 from .observables import measure
 from .restitution import constant, elastic, velocity_dependent
-from .simulate import Output, SaveAt, simulate
+from .simulate import Output, SaveAt, simulate, simulate_many
 from .state import State, initial_state, state_from_arrays
 from .sticky import StickyGas
 from .theory import collapse_quality, crossover_time, iia_correlation_laplace

@@ -13,8 +13,8 @@ single-process result, bit for bit.
 The client keeps the checkpoint: a directory with one standard checkpoint
 (:mod:`granjax.checkpoint`) per realization chunk, ``chunk-<c>``, written after
 each unit of that chunk; a killed client resumes with ``resume=True`` and runs
-only the missing units. :func:`simulate_many` runs several simulations as one
-set of tasks (a parameter sweep).
+only the missing units. :func:`granjax.simulate_many` runs several simulations
+as one set of tasks (a parameter sweep).
 
 Job arrays without Dask: blocks of one ensemble (``first_realization``) run
 anywhere and are joined by :func:`merge_runs` (``granjax merge``).
@@ -47,7 +47,7 @@ from . import validate
 from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
 from .granular import AutoEngine, GranularGas, NativeEngine, resolve
 from .granular.native import default_threads
-from .simulate import _finish, _prepare, _rows, _save_unit, _store, _unit, progress_bar
+from ._progress import progress_bar
 from .state import State
 from .x64 import enable_x64
 
@@ -82,7 +82,7 @@ class Cluster:
     @property
     def engine_threads(self) -> int | None:
         """Native-engine threads per unit: a local worker's share of this machine's
-        cores; None: each worker's own cores over its task slots."""
+        cores; None: each worker's share of its host (:func:`_host_share`)."""
         return None if self.workers is None else max(1, default_threads() // self.workers)
 
     @property
@@ -138,11 +138,10 @@ def connect(cluster):
         return
     dask_distributed = _dask()
     if spec.workers is not None:
-        with dask_distributed.LocalCluster(
-                n_workers=spec.workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                env=_worker_environment(spec.engine_threads)) as local:
-            with dask_distributed.Client(local, set_as_default=False) as client:
-                yield dataclasses.replace(spec, client=client)
+        local = dask_distributed.LocalCluster(n_workers=spec.workers, threads_per_worker=1, processes=True,
+                                              dashboard_address=":0", env=_worker_environment(spec.engine_threads))
+        with local, dask_distributed.Client(local, set_as_default=False) as client:
+            yield dataclasses.replace(spec, client=client)
         return
     target = dict(address=spec.address) if spec.address else dict(scheduler_file=spec.scheduler_file)
     try:
@@ -161,7 +160,7 @@ def _describe(client, spec: Cluster) -> str:
     slots = sum(int(worker.get("nthreads", 1)) for worker in workers.values())
     kind = "LocalCluster" if spec.workers is not None else "scheduler"
     threads = (f"{spec.engine_threads} engine thread(s) per unit" if spec.engine_threads is not None
-               else "engine threads per unit: a worker's cores over its task slots")
+               else "engine threads per unit: a host's cores over its task slots")
     return f"dask.distributed {kind} {info.get('address', '?')}: {len(workers)} workers, {slots} task slots, {threads}"
 
 
@@ -184,13 +183,22 @@ def _portable(model):
     return model
 
 
+def _host_share() -> int:
+    """Native-engine threads for one task slot of this worker: its host's cores
+    over the task slots of all workers on the host (dask-jobqueue, for one,
+    starts one worker process per core)."""
+    dask_distributed = _dask()
+    worker = dask_distributed.get_worker()
+    workers = dask_distributed.get_client().scheduler_info()["workers"].values()
+    slots = sum(int(info["nthreads"]) for info in workers if info["host"] == worker.ip)
+    return max(1, default_threads() // max(1, slots, worker.state.nthreads))
+
+
 def _on_this_worker(model, threads: int | None):
-    """``model`` with a native engine of unspecified threads given this worker's share."""
+    """``model`` with a native engine of unspecified threads given ``threads``
+    (None: this worker's share of its host, :func:`_host_share`)."""
     if isinstance(model, GranularGas) and isinstance(model.engine, NativeEngine) and model.engine.threads is None:
-        if threads is None:
-            slots = _dask().get_worker().state.nthreads
-            threads = max(1, default_threads() // max(1, slots))
-        return dataclasses.replace(model, engine=NativeEngine(threads))
+        return dataclasses.replace(model, engine=NativeEngine(_host_share() if threads is None else threads))
     return model
 
 
@@ -204,7 +212,7 @@ class _Failure:
     details: tuple = ()
 
     @classmethod
-    def of(cls, error: GranjaxError) -> "_Failure":
+    def of(cls, error: GranjaxError) -> _Failure:
         details = (error.realization, error.time, error.collisions) if isinstance(error, InelasticCollapseError) else ()
         return cls(type(error), str(error), details)
 
@@ -226,16 +234,16 @@ class _Chunk:
 
 
 def _unit_task(work: bytes, chunk: _Chunk, length: float, rows: slice, t: float, threads: int | None):
-    """One work unit on a worker: ``chunk`` advanced to ``t`` and measured.
-    ``work`` is pickled so that it is unpickled only after float64 is on (its
-    model holds float64 JAX arrays). Returns (the chunk after the unit, the
-    measurements) or a :class:`_Failure`."""
+    """One work unit on a worker: ``chunk`` advanced to ``t`` and measured by
+    ``work`` (a pickled ``granjax.simulate`` work description, unpickled only
+    after float64 is on: its model holds float64 JAX arrays). Returns (the chunk
+    after the unit, the measurements) or a :class:`_Failure`."""
     enable_x64()
     work = pickle.loads(work)
     work = dataclasses.replace(work, model=_on_this_worker(work.model, threads))
     state = State(jnp.asarray(chunk.position), jnp.asarray(chunk.velocity), jnp.asarray(chunk.time), length)
     try:
-        state, counts, measured = _unit(work, state, rows, t, chunk.collisions)
+        state, counts, measured = work.unit(state, rows, t, chunk.collisions)
     except GranjaxError as error:
         return _Failure.of(error)
     after = _Chunk(np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time), counts)
@@ -265,8 +273,9 @@ def _remove_checkpoint(path) -> None:
 
 
 class _ClusterRun:
-    """One :func:`granjax.simulate` call on a cluster: the next unit of each
-    chunk, the chunk checkpoints and the host results."""
+    """One validated :func:`granjax.simulate` call (``run``: its plan, attributes
+    and output) on a cluster: the next unit of each chunk, the chunk
+    checkpoints and the host results."""
 
     def __init__(self, run):
         self.run = run
@@ -318,7 +327,7 @@ class _ClusterRun:
             if saved is None:
                 continue
             for j, measured in enumerate(saved.units):
-                _store(self.plan, self.results, c * len(self.times) + j, measured)
+                self.plan.store(self.results, c * len(self.times) + j, measured)
             self.done[c] = saved.done
             self.chunks[c] = _Chunk(saved.position, saved.velocity, saved.time, saved.collisions)
             self.previous_wall_time = max(self.previous_wall_time, saved.wall_time)
@@ -332,25 +341,24 @@ class _ClusterRun:
             return None
         rows = self.plan.rows(c)
         if j == 0:
-            state = _rows(self.plan.state, rows)
-            self.chunks[c] = _Chunk(np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time),
-                                    np.zeros(rows.stop - rows.start, np.int64))
+            state = self.plan.state
+            self.chunks[c] = _Chunk(np.asarray(state.position[rows]), np.asarray(state.velocity[rows]),
+                                    np.asarray(state.time[rows]), np.zeros(rows.stop - rows.start, np.int64))
         return j, (self.work, self.chunks[c], self.plan.state.length, rows, self.times[j])
 
     def record(self, c: int, j: int, chunk: _Chunk, measured: dict, wall_time: float) -> None:
         """Unit (c, j) came back: store it, checkpoint it, remember the chunk's state."""
-        _store(self.plan, self.results, c * len(self.times) + j, measured)
+        self.plan.store(self.results, c * len(self.times) + j, measured)
         self.done[c] = j + 1
         self.chunks[c] = chunk
         if self.run.checkpoint is not None:
-            _save_unit(self._chunk_checkpoint(c), self._parameters(c), j + 1,
-                                 chunk.state(self.plan.state.length), chunk.collisions,
-                                 self.previous_wall_time + wall_time, measured)
+            self.plan.save_unit(self._chunk_checkpoint(c), j + 1, chunk.state(self.plan.state.length),
+                                chunk.collisions, self.previous_wall_time + wall_time, measured, self._parameters(c))
 
     def finish(self, wall_time: float, cluster: str) -> None:
         self.run.attrs.setdefault("cluster", cluster)
-        self.dataset = _finish(self.run, self.results, self.previous_wall_time + wall_time, self.resumed,
-                                         _remove_checkpoint)
+        self.dataset = self.run.finish(self.results, self.previous_wall_time + wall_time, self.resumed,
+                                       _remove_checkpoint)
         self.results = {}
 
 
@@ -419,41 +427,19 @@ def _drive(spec: Cluster, runs: list[_ClusterRun], progress) -> None:
                     run.finish(_clock.perf_counter() - started, cluster)
     finally:
         if pending:
-            client.cancel(list(pending))
+            with contextlib.suppress(Exception):  # the cluster may be gone already
+                client.cancel(list(pending))
 
 
-SIMULATE_ARGUMENTS = ("model", "state", "saveat", "realization_chunk", "first_realization", "attrs", "output")
-
-
-def simulate_many(jobs, cluster, *, progress: bool | None = None) -> list[xr.Dataset]:
-    """Run several simulations at once on ``cluster`` (one set of tasks for the
-    whole cluster). Each job is a dict of :func:`granjax.simulate` arguments:
-    ``model``, ``state``, ``saveat`` and optionally ``realization_chunk`` (None:
-    a worker's engine threads, 1 for ``local``), ``first_realization``, ``attrs``,
-    ``output``. Every job is validated before anything runs. Returns the
-    datasets in the order of ``jobs``."""
+def run_on_cluster(runs, cluster, progress=None) -> list[xr.Dataset]:
+    """Run validated :func:`granjax.simulate` calls (``runs``) together on
+    ``cluster``; their checkpoints are read before the cluster starts. Returns
+    their datasets in order."""
     spec = parse_cluster(cluster)
-    runs = []
-    for job in jobs:
-        unknown = sorted(set(job) - set(SIMULATE_ARGUMENTS))
-        missing = [name for name in SIMULATE_ARGUMENTS[:3] if name not in job]
-        if unknown or missing:
-            raise InputError(f"a job is a dict of simulate() arguments; unknown: {', '.join(unknown) or 'none'}, "
-                             f"missing: {', '.join(missing) or 'none'}")
-        chunk = job.get("realization_chunk")
-        run = _prepare(job["model"], job["state"], job["saveat"],
-                                 spec.default_chunk if chunk is None else chunk, job.get("first_realization", 0),
-                                 job.get("attrs"), job.get("output"))
-        runs.append(_ClusterRun(run))
+    cluster_runs = [_ClusterRun(run) for run in runs]
     with connect(spec) as connected:
-        _drive(connected, runs, progress)
-    return [run.dataset for run in runs]
-
-
-def simulate_on_cluster(model, state, saveat, cluster, **arguments) -> xr.Dataset:
-    """:func:`granjax.simulate` with ``cluster``."""
-    progress = arguments.pop("progress", None)
-    return simulate_many([dict(model=model, state=state, saveat=saveat, **arguments)], cluster, progress=progress)[0]
+        _drive(connected, cluster_runs, progress)
+    return [run.dataset for run in cluster_runs]
 
 
 # -- job arrays: merging blocks of realizations ------------------------------------------------------------------
@@ -567,4 +553,4 @@ def merge_runs(datasets, names=None, *, allow_gaps: bool = False, command: str |
     return merged
 
 
-__all__ = ["Cluster", "connect", "merge_runs", "parse_cluster", "simulate_many"]
+__all__ = ["Cluster", "connect", "merge_runs", "parse_cluster", "refuse_cluster_checkpoint", "run_on_cluster"]

@@ -21,20 +21,20 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
-import sys
 import time as _clock
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import xarray as xr
-from tqdm import tqdm
 
 from . import dataset
 from ._version import __version__
 from . import observables as _observables
 from . import checkpoint as _checkpoint
 from . import validate
+from ._progress import progress_bar
+from .distributed import parse_cluster, refuse_cluster_checkpoint, run_on_cluster
 from .errors import InelasticCollapseError, InputError
 from .model import Model, check_model
 from .state import State
@@ -143,33 +143,66 @@ def simulate(model: Model, state: State, saveat: SaveAt, *, realization_chunk: i
     All input is validated before any computation and before any file is touched.
     """
     if cluster is not None:
-        from .distributed import simulate_on_cluster
-
-        return simulate_on_cluster(model, state, saveat, cluster, realization_chunk=realization_chunk,
-                                   first_realization=first_realization, progress=progress, attrs=attrs,
-                                   output=output)
+        job = dict(model=model, state=state, saveat=saveat, realization_chunk=realization_chunk,
+                   first_realization=first_realization, attrs=attrs, output=output)
+        return simulate_many([job], cluster, progress=progress)[0]
     run = _prepare(model, state, saveat, realization_chunk, first_realization, attrs, output)
     resumed = None
     if run.checkpoint is not None and os.path.exists(run.checkpoint):
-        from .distributed import refuse_cluster_checkpoint
-
         refuse_cluster_checkpoint(run.checkpoint)
         resumed = _checkpoint.load(run.checkpoint, run.plan.parameters)
     results, wall_time = _run(run.plan, resumed, run.checkpoint, progress)
-    return _finish(run, results, wall_time, resumed is not None, _checkpoint.remove)
+    return run.finish(results, wall_time, resumed is not None, _checkpoint.remove)
+
+
+SIMULATE_ARGUMENTS = ("model", "state", "saveat", "realization_chunk", "first_realization", "attrs", "output")
+
+
+def simulate_many(jobs, cluster, *, progress: bool | None = None) -> list[xr.Dataset]:
+    """Run several simulations at once on a Dask ``cluster`` (as in
+    :func:`simulate`, or a connected :class:`granjax.distributed.Cluster`): one
+    set of tasks, every chunk of every job, for the whole cluster (a parameter
+    sweep). Each job is a dict of :func:`simulate` arguments: ``model``,
+    ``state``, ``saveat`` and optionally ``realization_chunk`` (None on a cluster:
+    a worker's engine threads, 1 for ``local``), ``first_realization``, ``attrs``,
+    ``output``. Every job is validated before anything runs; each job's file is
+    written when its last unit returns. Returns the datasets in job order."""
+    spec = parse_cluster(cluster)
+    runs = []
+    for job in jobs:
+        unknown = sorted(set(job) - set(SIMULATE_ARGUMENTS))
+        missing = [name for name in SIMULATE_ARGUMENTS[:3] if name not in job]
+        if unknown or missing:
+            raise InputError(f"a job is a dict of simulate() arguments; unknown: {', '.join(unknown) or 'none'}, "
+                             f"missing: {', '.join(missing) or 'none'}")
+        chunk = job.get("realization_chunk")
+        runs.append(_prepare(job["model"], job["state"], job["saveat"], spec.default_chunk if chunk is None else chunk,
+                             job.get("first_realization", 0), job.get("attrs"), job.get("output")))
+    return run_on_cluster(runs, spec, progress)
 
 
 @dataclasses.dataclass
 class _Run:
     """A validated :func:`simulate` call: the plan and where its results go."""
 
-    plan: "_Plan"
+    plan: _Plan
     attrs: dict
     output: Output | None
 
     @property
     def checkpoint(self) -> str | None:
         return None if self.output is None else self.output.checkpoint
+
+    def finish(self, results: dict, wall_time: float, resumed: bool, remove_checkpoint) -> xr.Dataset:
+        """The dataset of the completed run, written to its output (then
+        ``remove_checkpoint`` deletes its checkpoint)."""
+        ds = _dataset(self.plan, results, self.attrs, wall_time, resumed)
+        output = self.output
+        if output is not None and output.path is not None:
+            dataset.write_netcdf(ds, output.path, output.overwrite)
+            if output.checkpoint is not None:
+                remove_checkpoint(output.checkpoint)
+        return ds
 
 
 def _prepare(model, state, saveat, realization_chunk, first_realization, attrs, output) -> _Run:
@@ -199,17 +232,6 @@ def _prepare(model, state, saveat, realization_chunk, first_realization, attrs, 
     return _Run(plan, dict(attrs or {}), output)
 
 
-def _finish(run: _Run, results: dict, wall_time: float, resumed: bool, remove_checkpoint) -> xr.Dataset:
-    """The dataset of a completed run, written to its output (then its checkpoint is deleted)."""
-    ds = _dataset(run.plan, results, run.attrs, wall_time, resumed)
-    output = run.output
-    if output is not None and output.path is not None:
-        dataset.write_netcdf(ds, output.path, output.overwrite)
-        if output.checkpoint is not None:
-            remove_checkpoint(output.checkpoint)
-    return ds
-
-
 @dataclasses.dataclass(frozen=True)
 class _Work:
     """What advancing and measuring a chunk needs (a cluster worker gets this,
@@ -219,6 +241,16 @@ class _Work:
     saveat: SaveAt
     boxes: int
     first_realization: int = 0
+
+    def unit(self, state: State, rows: slice, t: float, counts: np.ndarray):
+        """One work unit: the chunk ``state`` (rows ``rows``) advanced to ``t``
+        and measured. Returns the new state, the cumulative collisions and the
+        measurements (``collisions`` included)."""
+        state, collisions = _advance(self, state, rows, t)
+        counts = counts + np.asarray(collisions).astype(np.int64)
+        measured = _measure(self, state)
+        measured["collisions"] = counts
+        return state, counts, measured
 
 
 @dataclasses.dataclass(frozen=True)
@@ -271,6 +303,25 @@ class _Plan:
     def rows(self, c: int) -> slice:
         return slice(c * self.chunk, min(self.state.realizations, (c + 1) * self.chunk))
 
+    def store(self, results: dict, unit: int, measured: dict) -> None:
+        """Put one unit's measurements into the (R, T, ...) host arrays ``results``."""
+        c, j = divmod(unit, len(self.saveat.times))
+        for name, value in measured.items():
+            if name not in results:
+                results[name] = np.zeros((self.state.realizations, len(self.saveat.times)) + value.shape[1:],
+                                         value.dtype)
+            results[name][self.rows(c), j] = value
+
+    def save_unit(self, path, done: int, state: State, counts, wall_time: float, measured: dict,
+                  parameters: dict | None = None) -> None:
+        """Checkpoint at ``path`` that ``done`` units are complete: the last one's
+        measurements, the state and cumulative collisions of its chunk, the wall
+        time so far, under ``parameters`` (default: the run's)."""
+        _checkpoint.save(path, _checkpoint.Checkpoint(
+            self.parameters if parameters is None else parameters, done, np.asarray(state.position),
+            np.asarray(state.velocity), np.asarray(state.time), counts, wall_time,
+        ), measured)
+
 
 def state_hash(state: State) -> str:
     """SHA-256 over the initial positions, velocities, times and the ring length."""
@@ -288,7 +339,7 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
     previous = resumed.wall_time if resumed is not None else 0.0
     started = _clock.perf_counter()
     for unit, measured in enumerate(resumed.units if resumed is not None else ()):
-        _store(plan, results, unit, measured)
+        plan.store(results, unit, measured)
     current = counts = None
     with progress_bar(plan.units, done, progress) as bar:
         for unit in range(done, plan.units):
@@ -301,41 +352,14 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
                 current = State(jnp.asarray(resumed.position), jnp.asarray(resumed.velocity),
                                 jnp.asarray(resumed.time), plan.state.length)
                 counts = resumed.collisions
-            current, counts, measured = _unit(plan.work, current, rows, times[j], counts)
-            _store(plan, results, unit, measured)
+            current, counts, measured = plan.work.unit(current, rows, times[j], counts)
+            plan.store(results, unit, measured)
             bar.set_postfix_str(f"t={times[j]:g}, realizations {rows.start}-{rows.stop - 1}", refresh=False)
             if checkpoint is not None:
-                _save_unit(checkpoint, plan.parameters, unit + 1, current, counts,
-                           previous + _clock.perf_counter() - started, measured)
+                plan.save_unit(checkpoint, unit + 1, current, counts, previous + _clock.perf_counter() - started,
+                               measured)
             bar.update()
     return results, previous + _clock.perf_counter() - started
-
-
-def _save_unit(path, parameters: dict, done: int, state: State, counts, wall_time: float, measured: dict) -> None:
-    """Checkpoint that ``done`` units are complete: the last one's measurements,
-    the state and cumulative collisions of its chunk, the wall time so far."""
-    _checkpoint.save(path, _checkpoint.Checkpoint(
-        parameters, done, np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time),
-        counts, wall_time,
-    ), measured)
-
-
-def progress_bar(total: int, done: int, progress: bool | None) -> tqdm:
-    """The bar of completed work units (``progress`` None: only on a terminal)."""
-    show = progress if progress is not None else sys.stderr.isatty()
-    return tqdm(total=total, initial=done, disable=not show, desc="simulate", unit="output", file=sys.stderr,
-                dynamic_ncols=True)
-
-
-def _unit(work: _Work, state: State, rows: slice, t: float, counts: np.ndarray):
-    """One work unit: the chunk ``state`` (rows ``rows``) advanced to ``t`` and
-    measured. Returns the new state, the cumulative collisions and the
-    measurements (``collisions`` included)."""
-    state, collisions = _advance(work, state, rows, t)
-    counts = counts + np.asarray(collisions).astype(np.int64)
-    measured = _measure(work, state)
-    measured["collisions"] = counts
-    return state, counts, measured
 
 
 def _advance(work: _Work, state: State, rows: slice, t: float):
@@ -349,15 +373,6 @@ def _advance(work: _Work, state: State, rows: slice, t: float):
             "results up to the previous output time are in the checkpoint, if any)",
             realization, error.time, error.collisions,
         ) from error
-
-
-def _store(plan: _Plan, results: dict, unit: int, measured: dict) -> None:
-    """Put one unit's measurements into the (R, T, ...) host arrays."""
-    c, j = divmod(unit, len(plan.saveat.times))
-    for name, value in measured.items():
-        if name not in results:
-            results[name] = np.zeros((plan.state.realizations, len(plan.saveat.times)) + value.shape[1:], value.dtype)
-        results[name][plan.rows(c), j] = value
 
 
 def _rows(state: State, rows: slice) -> State:
@@ -412,4 +427,4 @@ def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed:
     return ds
 
 
-__all__ = ["Output", "SaveAt", "simulate", "state_hash"]
+__all__ = ["Output", "SaveAt", "simulate", "simulate_many", "state_hash"]
