@@ -1,12 +1,23 @@
 """What the experiments share: the paper's models, ensembles run as resumable
 pieces, the comparison runs of the paper's Sec. IV, stacked cases, and the
-labels and curves their figures use."""
+labels and curves their figures use.
+
+On a cluster (:func:`run_experiments_on_cluster`) the experiments run in
+rounds: each runs until it asks for a piece that is not computed yet, every
+piece asked for in the round is computed at once as one set of tasks on the
+cluster (every parameter set times every realization chunk), and the
+experiments run again. The helpers that need several pieces (:func:`run_cases`,
+:func:`comparison_ensembles`) ask for all of them before waiting, so a figure
+with several deltas or sigmas uses the whole cluster at once.
+"""
 
 from __future__ import annotations
 
+import contextvars
 import hashlib
 import json
 import math
+import time as wallclock
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +28,9 @@ from .ensemble import ensemble_mean, log_bin
 from .granular import GranularGas
 from .plot import Curve, power_law_guide
 from .restitution import velocity_dependent
-from .simulate import Output, SaveAt, simulate
+from .distributed import connect, parse_cluster
+from .errors import GranjaxError
+from .simulate import Output, SaveAt, simulate, simulate_many
 from .state import initial_state
 from .sticky import StickyGas
 from .theory import STICKY_RHO2_EXPONENT
@@ -53,17 +66,21 @@ def ensemble(model, config: dict, times, observables="all", save_state: bool = F
     length = int(config["length"])
     state = initial_state(config["seed"], length, float(length), int(config["realizations"]))
     saveat = SaveAt(np.asarray(times, dtype=np.float64), observables, state=save_state)
-    if output_dir is None:
-        return simulate(model, state, saveat)
     key = piece_key(model, length, int(config["seed"]), int(config["realizations"]), saveat)
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
+    sweep = _SWEEP.get()
+    if output_dir is None:
+        job = dict(model=model, state=state, saveat=saveat)
+        return simulate(**job) if sweep is None else sweep.piece(digest, job)
     directory = Path(output_dir) / PIECES
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"{digest}.nc"
     if path.exists():
         return open_dataset(path)
-    return simulate(model, state, saveat, attrs=dict(command=f"granjax run ({config['mode']}) piece {key}"),
-                    output=Output(path, checkpoint=directory / f"{digest}.checkpoint", resume=True))
+    job = dict(model=model, state=state, saveat=saveat,
+               attrs=dict(command=f"granjax run ({config['mode']}) piece {key}"),
+               output=Output(path, checkpoint=directory / f"{digest}.checkpoint", resume=True))
+    return simulate(**job) if sweep is None else sweep.piece(digest, job, keep=False)
 
 
 def piece_key(model, n: int, seed: int, realizations: int, saveat: SaveAt) -> str:
@@ -90,6 +107,98 @@ def cached_ensemble(output_dir: Path, label: str, model, config: dict, times, ob
     mean.attrs["experiment_cache_key"] = digest
     write_netcdf(mean, path, overwrite=True)
     return mean
+
+
+class _PiecesPending(Exception):
+    """Raised inside an experiment on a cluster when it asks for pieces that the
+    current round has not computed yet (caught by :func:`run_experiments_on_cluster`)."""
+
+
+class _Sweep:
+    """The pieces that the experiments of one cluster run ask for: computed ones
+    (held in memory unless kept as files) and the ones still to compute."""
+
+    def __init__(self, cluster):
+        self.cluster = cluster
+        self.pending = {}
+        self.computed = {}
+
+    def piece(self, digest: str, job: dict, keep: bool = True):
+        """The dataset of ``job`` if this sweep computed it (``keep``: it has no
+        file, so it is held here), else note the job and raise :class:`_PiecesPending`."""
+        if digest in self.computed:
+            return self.computed[digest]
+        self.pending[digest] = (job, keep)
+        raise _PiecesPending(digest)
+
+    def compute(self) -> int:
+        """Compute every pending piece as one set of tasks; returns how many."""
+        digests = list(self.pending)
+        datasets = simulate_many([self.pending[digest][0] for digest in digests], self.cluster)
+        for digest, dataset in zip(digests, datasets):
+            if self.pending[digest][1]:
+                self.computed[digest] = dataset
+        self.pending = {}
+        return len(digests)
+
+
+_SWEEP = contextvars.ContextVar("granjax_sweep", default=None)
+
+
+def gathered(calls) -> list:
+    """The results of ``calls`` (functions without arguments) in order. On a
+    cluster every call asks for its pieces before any waits, so that they are
+    computed together."""
+    results, waiting = [], None
+    for call in calls:
+        try:
+            results.append(call())
+        except _PiecesPending as pending:
+            waiting = pending
+    if waiting is not None:
+        raise waiting
+    return results
+
+
+def run_experiments_on_cluster(experiments, mode: str, output_dir: Path, cluster, report=print) -> list[Path]:
+    """Run ``experiments`` (:func:`granjax.experiments.select`) into
+    ``output_dir`` with their simulations on a Dask ``cluster``
+    (:func:`granjax.distributed.connect`): in rounds, each computing every piece
+    that the experiments ask for as one set of tasks."""
+    cluster = parse_cluster(cluster)
+    experiments = list(experiments)
+    for experiment in experiments:
+        report(f"== {experiment.name} ({mode}): {experiment.summary}")
+        if mode == "full":
+            report(f"   expected cost: {experiment.expected_cost}")
+    written = []
+    start = wallclock.perf_counter()
+    with connect(cluster) as connected:
+        sweep = _Sweep(connected)
+        token = _SWEEP.set(sweep)
+        try:
+            while experiments:
+                waiting = []
+                for experiment in experiments:
+                    try:
+                        paths = experiment.run(mode, output_dir)
+                    except _PiecesPending:
+                        waiting.append(experiment)
+                        continue
+                    report(f"== {experiment.name}: done after {wallclock.perf_counter() - start:.1f} s")
+                    written += paths
+                    for path in paths:
+                        report(f"   wrote {path}")
+                if waiting:
+                    if not sweep.pending:
+                        raise GranjaxError(f"{waiting[0].name} waits for a piece that no one asked for")
+                    report(f"== simulating {len(sweep.pending)} piece(s) for {', '.join(e.name for e in waiting)} "
+                           "on the cluster")
+                    sweep.compute()
+                experiments = waiting
+        finally:
+            _SWEEP.reset(token)
+    return written
 
 
 def write(dataset, output_dir: Path, filename: str, **attrs) -> Path:
@@ -161,12 +270,13 @@ def comparison_ensembles(config: dict, output_dir: Path, observables="all"):
     mode = config["mode"]
     sticky_config = {**config["sticky"], "mode": mode}
     granular_config = {**config["granular"], "mode": mode}
-    sticky = cached_ensemble(output_dir, f"comparison_{mode}_sticky", sticky_gas(), sticky_config,
-                             sticky_config["times"], observables)
-    granular = cached_ensemble(
-        output_dir, f"comparison_{mode}_granular",
-        granular_gas(granular_config["r0"], granular_config["delta"], granular_config["sigma"]),
-        granular_config, granular_config["times"], observables)
+    granular_model = granular_gas(granular_config["r0"], granular_config["delta"], granular_config["sigma"])
+    sticky, granular = gathered([
+        lambda: cached_ensemble(output_dir, f"comparison_{mode}_sticky", sticky_gas(), sticky_config,
+                                sticky_config["times"], observables),
+        lambda: cached_ensemble(output_dir, f"comparison_{mode}_granular", granular_model, granular_config,
+                                granular_config["times"], observables),
+    ])
     return (sticky, sticky_config), (granular, granular_config)
 
 
@@ -176,10 +286,9 @@ def run_cases(cases: dict, config: dict, times, observables="all", output_dir=No
     models' parameters, NaN where a model has none). ``rho2_per_realization``
     keeps <rho^2> of every realization (for t_1 with an error bar). With
     ``output_dir`` each case is a resumable, shared piece (:func:`ensemble`)."""
-    means = []
-    for model in cases.values():
-        raw = ensemble(model, config, times, observables, output_dir=output_dir)
-        means.append(ensemble_mean(raw).assign(rho2_per_realization=raw["rho2"]))
+    raws = gathered(lambda model=model: ensemble(model, config, times, observables, output_dir=output_dir)
+                    for model in cases.values())
+    means = [ensemble_mean(raw).assign(rho2_per_realization=raw["rho2"]) for raw in raws]
     stacked = xr.concat(means, dim=xr.Variable("case", list(cases)), combine_attrs="drop_conflicts")
     for key in ("r0", "delta", "sigma"):
         values = [float(model.describe().get(key, np.nan)) for model in cases.values()]

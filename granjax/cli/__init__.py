@@ -1,4 +1,4 @@
-"""The ``granjax`` command: evolve, simulate, bench, run, plot, demo.
+"""The ``granjax`` command: evolve, simulate, merge, bench, run, plot, demo.
 
 Errors that granjax raises on purpose (bad input, collapse) print one line
 ``granjax: error: ...`` and exit with status 2; they never show a traceback.
@@ -21,14 +21,14 @@ def _use_every_core() -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bench, evolve, figures, simulate
+    from . import bench, evolve, figures, merge, simulate
 
     parser = argparse.ArgumentParser(
         prog="granjax",
         description="Exact simulations of the 1D freely cooling granular gas and the sticky gas.",
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (evolve, simulate, bench, figures):
+    for module in (evolve, simulate, merge, bench, figures):
         module.register(commands)
     return parser
 

@@ -13,7 +13,8 @@ from ..ensemble import ensemble_mean
 from ..errors import InputError
 from ..experiments import discover, run_experiments, select
 from ..plot import Curve, quicklook, save, scaling_figure
-from ..study import combined_attrs, ensemble, granular_gas, rho2_guide, sticky_gas, time_curves
+from ..study import (combined_attrs, ensemble, granular_gas, rho2_guide, run_experiments_on_cluster, sticky_gas,
+                     time_curves)
 from ..theory import empty_interval_collapse
 
 
@@ -29,6 +30,11 @@ def register(commands) -> None:
     for mode in ("quick", "full", "tiny"):
         modes.add_argument(f"--{mode}", dest="mode", action="store_const", const=mode)
     run.add_argument("--output", metavar="DIR", default="results", help="output folder (default results)")
+    run.add_argument(
+        "--cluster", metavar="SPEC",
+        help="run the experiments' simulations (every parameter set and realization chunk) at once on a Dask "
+             "cluster: local, local:W, tcp://HOST:PORT or a scheduler file (needs granjax[distributed])",
+    )
     run.set_defaults(handler=run_command, mode="quick")
 
     plot = commands.add_parser("plot", help="quick-look figure of a simulation dataset (.nc)")
@@ -52,7 +58,11 @@ def run_command(args) -> int:
         for name, experiment in experiments.items():
             print(f"{name:12s} {experiment.summary}\n{'':12s} full: {experiment.expected_cost}")
         return 0
-    run_experiments(select(args.name, experiments), args.mode, Path(args.output))
+    chosen = select(args.name, experiments)
+    if args.cluster is None:
+        run_experiments(chosen, args.mode, Path(args.output))
+    else:
+        run_experiments_on_cluster(chosen, args.mode, Path(args.output), args.cluster)
     return 0
 
 

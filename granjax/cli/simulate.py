@@ -6,7 +6,10 @@ the endpoints are exactly A and B) or ``linspace:A,B,K``. All input is checked
 before any computation and before any file is touched. A checkpoint
 (default OUT.nc.checkpoint) is written after every output time of every
 realization chunk; ``--resume`` continues an interrupted run bit for bit; the
-checkpoint is deleted once OUT.nc is written.
+checkpoint is deleted once OUT.nc is written. ``--cluster`` runs the same units
+on a Dask cluster, ``--first-realization`` runs one block of a larger ensemble
+(a job array; ``granjax merge`` joins the blocks); the results are the same, bit
+for bit.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 from ..dataset import check_output_path
 from ..errors import InputError
 from ..simulate import Output, SaveAt, simulate
+from ..state import initial_state
 from . import common
 
 
@@ -52,6 +56,17 @@ def register(commands) -> None:
     long_run.add_argument(
         "--progress", action=argparse.BooleanOptionalAction, default=None,
         help="progress bar (default: only on a terminal)",
+    )
+    scale_out = parser.add_argument_group("scale out (docs/scaling.md)")
+    scale_out.add_argument(
+        "--cluster", metavar="SPEC",
+        help="run on a Dask cluster: local (one worker per core), local:W (W workers), tcp://HOST:PORT or a "
+             "scheduler file (needs granjax[distributed]); the result is the same, bit for bit",
+    )
+    scale_out.add_argument(
+        "--first-realization", type=int, metavar="K",
+        help="this run holds realizations K .. K+R-1 of the seed's sequence (default 0; a block of a job "
+             "array: granjax merge joins the blocks)",
     )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing OUT.nc")
     parser.add_argument("--output", required=True, metavar="OUT.nc")
@@ -87,7 +102,7 @@ def run(args) -> int:
     saveat = SaveAt(parse_times(args.times), args.observables, args.boxes, args.save_state, args.rho_max)
     check_output_path(args.output, args.overwrite)
     model = common.model_from_args(args)
-    state, _ = common.state_from_args(args)
+    state = _initial_state(args)
     provenance = dict(command=command_line(args), times_spec=args.times)
     if args.input is None:
         provenance.update(seed=args.seed, initial_condition=f"random (seed {args.seed})")
@@ -96,9 +111,10 @@ def run(args) -> int:
     checkpoint = args.checkpoint or args.output + ".checkpoint"
     try:
         simulate(
-            model, state, saveat, realization_chunk=args.realization_chunk, progress=args.progress,
-            attrs=provenance,
+            model, state, saveat, realization_chunk=args.realization_chunk, first_realization=_first_realization(args),
+            progress=args.progress, attrs=provenance,
             output=Output(args.output, checkpoint=checkpoint, resume=args.resume, overwrite=args.overwrite),
+            cluster=args.cluster,
         )
     except KeyboardInterrupt:
         if os.path.exists(checkpoint):
@@ -107,6 +123,18 @@ def run(args) -> int:
         raise
     print(f"wrote {args.output}")
     return 0
+
+
+def _initial_state(args):
+    """The initial state: the file, or realizations K .. K+R-1 of the seed's random sequence."""
+    if args.input is not None or args.n is None:
+        return common.state_from_args(args)[0]
+    length = args.length if args.length is not None else float(args.n)
+    return initial_state(args.seed, args.n, length, args.realizations, first_realization=_first_realization(args))
+
+
+def _first_realization(args) -> int:
+    return 0 if args.first_realization is None else args.first_realization
 
 
 def command_line(args) -> str:
