@@ -155,11 +155,16 @@ def _t1_fig1(data: Path) -> Finding:
     standard = int(np.argmin(np.abs(thresholds - 0.9)))
     agrees = _agrees(t1[standard], error[standard], 1500.0, 150.0)
     matching = [f"{h:g}" for h, v, e in zip(thresholds, t1, error) if _agrees(v, e, 1500.0, 150.0)]
+    ds = open_dataset(data / "xt_crossover.nc")
+    ratio = ds["rho2"].sel(case="granular").values / ds["rho2"].sel(case="sticky").values
+    at_1500 = float(np.interp(math.log(1500.0), np.log(ds["time"].values), ratio))
     return Finding(f"t_1 by threshold {shown}", f"sigma inf, delta 0.004, r0 0.5; {xt['t1_definition']}; "
                    f"{_size(xt)}", REPRODUCED if agrees else NOT_REPRODUCED,
                    "at the 0.9 threshold used for every other t_1 here; "
                    + (f"1500 +- 10% is met at threshold(s) {', '.join(matching)}" if matching
-                      else "no threshold tried gives 1500 +- 10%"))
+                      else "no threshold tried gives 1500 +- 10%")
+                   + f"; at t = 1500 the ratio is {at_1500:.2f}, so the paper's t_1 reads the crossover where "
+                     f"the granular <rho^2> is ~{at_1500:.0%} of the sticky one")
 
 
 def _pmass(data: Path) -> Finding:
