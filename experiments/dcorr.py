@@ -10,7 +10,9 @@ NAME = "dcorr"
 ORDER = 9
 TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.COMPARISON["full"]
 expected_cost = study.COMPARISON_COST
-FIT_WINDOW = (2.0, 10.0)  # in k L, and k <= 1 (a box)
+# in k L, and k <= 1 (a box): the tail where S/L stays above its noise; at the paper's size (sticky R = 50,
+# granular R = 20) S/L falls from ~0.3 at k L = 1.5 to ~0.01 at k L = 5, the level of its scatter beyond
+FIT_WINDOW = (1.0, 5.0)
 # S_rhorho is the transform of rho_mean^2 - C' (C' = C_rhorho with C'(0) = 2 C(1) - C(2)), as the paper
 # defines it; its negative is the connected structure factor (the transform of C' - rho_mean^2). theta is
 # fitted on whichever of the two is positive in the window, per realization ensemble (jackknife errors).
@@ -63,6 +65,7 @@ def run(config: dict, output_dir) -> list:
                                                  "in kL; theta: S_rhorho as defined (rho_mean^2 - C'); "
                                                  "theta_connected: -S_rhorho (C' - rho_mean^2); errors: "
                                                  "delete-one jackknife over realizations",
-                                fit_window="2 <= k L <= 10, k <= 1, all output times pooled, log-binned"))
+                                fit_window=f"{FIT_WINDOW[0]:g} <= k L <= {FIT_WINDOW[1]:g}, k <= 1, all output times "
+                                           "pooled, log-binned"))
         written.append(plot.save(figure, output_dir / f"dcorr_{gas}.png"))
     return written

@@ -96,17 +96,23 @@ def _delta_collapse(data: Path) -> Finding:
     ds = open_dataset(data / "S3deltas.nc")
     times = ds["time"].values
     cases = [c for c in ds["case"].values if c != "sticky"]
-    raw = [(times, ds["rho2"].sel(case=c).values) for c in cases]
-    scaled = [rho2_delta_collapse(times, ds["rho2"].sel(case=c).values, float(ds["delta"].sel(case=c)))
-              for c in cases]
-    late = [(x[x >= 0.1], y[x >= 0.1]) for x, y in scaled]
-    quality, unscaled = collapse_quality(late), collapse_quality(raw)
-    agrees = quality < 0.1 * unscaled
-    return Finding(f"{quality:.4f} (unscaled curves: {unscaled:.3f})",
+    scaled, noise = [], []
+    for case in cases:
+        delta = float(ds["delta"].sel(case=case))
+        late = times * delta >= 0.1
+        rho2 = ds["rho2"].sel(case=case).values
+        x, y = rho2_delta_collapse(times, rho2, delta)
+        scaled.append((x[late], y[late]))
+        noise.append((ds["rho2_stderr"].sel(case=case).values / rho2)[late] ** 2)
+    quality = collapse_quality(scaled)
+    expected = 2 * float(np.mean(np.concatenate(noise)))  # two curves' independent errors
+    agrees = quality <= 2 * expected
+    return Finding(f"{quality:.4f} (statistical level {expected:.4f})",
                    f"mean squared log deviation between the delta^(2/3) <rho^2>(t delta) curves of delta = "
-                   f"0.001, 0.002, 0.004 on t delta >= 0.1; {_size(ds.attrs)}",
+                   f"0.001, 0.002, 0.004 on t delta >= 0.1, against twice the mean squared relative standard "
+                   f"error of <rho^2>; {_size(ds.attrs)}",
                    REPRODUCED if agrees else NOT_REPRODUCED,
-                   f"collapsed deviation {'<' if agrees else '>='} 1/10 of the unscaled one")
+                   f"deviation {'<=' if agrees else '>'} 2 x the statistical level")
 
 
 def _t1_delta(data: Path) -> Finding:
