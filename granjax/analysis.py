@@ -144,16 +144,21 @@ def jackknife(estimate: Callable[..., float], *samples) -> tuple[float, float]:
 def scaled_tail_theta(k, structure_factor, lengths, window: tuple[float, float]) -> float:
     """theta of S(k, t) / L(t) ~ (k L)^-theta with the output times pooled:
     ``structure_factor`` (T, K) at wavenumbers ``k`` (K,), coarsening lengths
-    ``lengths`` (T,); the points (k L, S / L) with S > 0 are log-binned in k L
-    (10 bins per decade) and fitted on window[0] <= k L <= window[1]."""
+    ``lengths`` (T,). Each time's S is averaged over logarithmic bins of k first
+    (10 per decade; the noise averages out before any sign is looked at), the
+    positive bins are scaled to (k L, S / L), and the pooled points are fitted on
+    window[0] <= k L <= window[1]."""
     k, lengths = np.asarray(k, float), np.asarray(lengths, float)
-    z = (k[None, :] * lengths[:, None]).ravel()
-    y = (np.asarray(structure_factor, float) / lengths[:, None]).ravel()
-    keep = (z > 0) & (y > 0) & np.isfinite(y)
-    if keep.sum() < 3:
+    z, y = [], []
+    for row, length in zip(np.asarray(structure_factor, float), lengths):
+        binned = log_bin(k, row)
+        positive = binned.y > 0
+        z.append(binned.x[positive] * length)
+        y.append(binned.y[positive] / length)
+    z, y = np.concatenate(z), np.concatenate(y)
+    if z.size < 3:
         return math.nan
-    binned = log_bin(z[keep], y[keep])
-    return -fit_power_law(binned.x, binned.y, *window)[0]
+    return -fit_power_law(z, y, *window)[0]
 
 
 def structure_factor(correlation, background: float = 0.0, replace_origin: bool = True) -> np.ndarray:
