@@ -1,6 +1,6 @@
-"""The exact event-driven granular gas (granjax.granular, on the JAX engine)
-against hand-computed collisions, the numpy reference engine, conservation laws
-and early-time physics."""
+"""The exact event-driven granular gas on every engine (JAX, native) against
+hand-computed collisions, the numpy reference engine, conservation laws, the
+collapse guard's rule on constructed windows, and early-time physics."""
 
 import math
 import re
@@ -10,25 +10,34 @@ import jax
 import numpy as np
 import pytest
 
-from granjax import (CollapseGuard, GranularGas, InelasticCollapseError, InputError, JaxEngine, ResourceError,
-                     Status, initial_state, state_from_arrays, sticky)
+from granjax import (CollapseGuard, GranularGas, InelasticCollapseError, InputError, JaxEngine, NativeEngine,
+                     ResourceError, Status, initial_state, state_from_arrays, sticky)
 from granjax import granular
+from granjax.granular import native
 from granjax.reference import granular as reference
 from granjax.restitution import (constant, elastic, elementary_exp, elementary_log, portable_coefficient,
                                  velocity_dependent)
 from granjax.state import State, kinetic_energy, momentum, ring_order_preserved
 
-# two events a turn compile faster; the default unrolling is checked against the reference
-JAX = JaxEngine(events_per_turn=2)
+needs_native = pytest.mark.skipif(not native.available(),
+                                  reason=f"native engine unavailable: {native.unavailable_reason()}")
+ENGINES = ["jax", pytest.param("native", marks=needs_native)]
 DEFAULTS = {
     "sigma 3": velocity_dependent(r0=0.5, delta=0.001, sigma=3.0),
     "sigma inf": velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf),
 }
+EPS = np.finfo(np.float64).eps
 
 
-def gas(restitution, events_per_turn=2, elastic_tolerance=None, **guard):
-    """The granular gas on the JAX engine, with guard fields overridden by ``guard``."""
-    return GranularGas(restitution, elastic_tolerance, JaxEngine(events_per_turn), CollapseGuard(**guard))
+def engine_named(name, events_per_turn=2):
+    """The engine called ``name``; two JAX events a turn compile faster (the
+    default unrolling is checked against the reference too)."""
+    return NativeEngine() if name == "native" else JaxEngine(events_per_turn)
+
+
+def gas(restitution, engine="jax", events_per_turn=2, elastic_tolerance=None, **guard):
+    """The granular gas on engine ``engine``, with guard fields overridden by ``guard``."""
+    return GranularGas(restitution, elastic_tolerance, engine_named(engine, events_per_turn), CollapseGuard(**guard))
 
 
 def advance(state, t, restitution, **options):
@@ -45,69 +54,156 @@ def numpy_state(state):
     return np.asarray(state.position), np.asarray(state.velocity)
 
 
+def order_correction_bound(start, result):
+    """The most the final order clamp may move a particle in a correct run, per
+    realization: each particle is streamed to the end on its own, so neighbours
+    in contact can come out of order by the rounding of their positions, of the
+    streamed distance and of the wrap (x_0 + L), a few ulp of each."""
+    x = np.abs(np.asarray(result.state.position)).max(axis=1)
+    elapsed = np.asarray(result.time_reached) - np.asarray(start.time)
+    streamed = np.abs(np.asarray(result.state.velocity)).max(axis=1) * elapsed
+    return 16 * EPS * (x + result.state.length + 2 * streamed + 2)
+
+
+def assert_ordered_by_the_engine(start, result):
+    """The output keeps the State's order (the clamp's job) and the clamp only
+    fixed rounding: no particle moved by more than its bound."""
+    assert np.all(np.asarray(ring_order_preserved(result.state)))
+    correction = np.asarray(result.order_correction)
+    assert np.all(correction >= 0)
+    assert np.all(correction <= order_correction_bound(start, result)), correction
+
+
 # ------------------------------------------------------------ hand-computed
 
 
-def test_two_particles_collide_then_meet_again_across_the_wrap():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_two_particles_collide_then_meet_again_across_the_wrap(engine):
     state = state_from_arrays([1.0, 3.0], [1.0, -1.0], length=10.0)
     # t = 1: meet at x = 2; r = 0.5 gives u = (-0.5, 0.5). Apart by 10 around the
     # ring at closing speed 1: the wrap pair meets at t = 11 (x = -3 and 7).
-    mid, collisions = advance(state, 5.0, constant(0.5))
+    mid, collisions = advance(state, 5.0, constant(0.5), engine=engine)
     np.testing.assert_allclose(mid.position, [[0.0, 4.0]], atol=1e-14)
     np.testing.assert_allclose(mid.velocity, [[-0.5, 0.5]], atol=1e-15)
     assert int(collisions[0]) == 1 and float(mid.time[0]) == 5.0
-    end, collisions = advance(mid, 12.0, constant(0.5))
+    end, collisions = advance(mid, 12.0, constant(0.5), engine=engine)
     np.testing.assert_allclose(end.position, [[-2.75, 6.75]], atol=1e-13)
     np.testing.assert_allclose(end.velocity, [[0.25, -0.25]], atol=1e-15)
     assert int(collisions[0]) == 1
 
 
-def test_three_particles_inelastic_chain():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_elastic_pair_meets_every_half_ring(engine):
+    """Elastic pair on a ring of 10: meetings at t = 0.5, then every 5 (across the
+    wrap); after an even number of exchanges both are back where they started."""
+    state = state_from_arrays([0.0, 1.0], [1.0, -1.0], 10.0)
+    for t, expected in ((0.49, 0), (0.5, 1), (5.49, 1), (5.5, 2), (20.0, 4)):
+        end, collisions = advance(state, t, elastic(), engine=engine)
+        assert int(collisions[0]) == expected, t
+    np.testing.assert_array_equal(end.velocity[0], [1.0, -1.0])
+    np.testing.assert_allclose(end.position[0] % 10.0, [0.0, 1.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_three_particles_inelastic_chain(engine):
     # r = 0.5: 0 hits 1 at t = 1 (u = 1/4, 3/4); 1 hits 2 at t = 11/3 (3/16, 9/16);
     # next meetings at t = 18.6 (wrap) and 25, after t = 5.
     state = state_from_arrays([1.0, 2.0, 4.0], [1.0, 0.0, 0.0], length=6.0)
-    end, collisions = advance(state, 5.0, constant(0.5))
+    end, collisions = advance(state, 5.0, constant(0.5), engine=engine)
     np.testing.assert_allclose(end.position, [[3.0, 4.25, 4.75]], atol=1e-13)
     np.testing.assert_allclose(end.velocity, [[0.25, 0.1875, 0.5625]], atol=1e-15)
     assert int(collisions[0]) == 2
 
 
-def test_three_particles_elastic_exchanges():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_three_particles_elastic_exchanges(engine):
     # r = 1 swaps velocities: collisions at t = 1 (x = 2), 1.5 (x = 2.5), 2 (x = 2).
     state = state_from_arrays([1.0, 2.0, 4.0], [1.0, 0.0, -1.0], length=6.0)
-    end, collisions = advance(state, 2.5, elastic())
+    end, collisions = advance(state, 2.5, elastic(), engine=engine)
     np.testing.assert_allclose(end.position, [[1.5, 2.0, 3.5]], atol=1e-14)
     np.testing.assert_array_equal(end.velocity, [[-1.0, 0.0, 1.0]])
     assert int(collisions[0]) == 3
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("x, v", [([0.5, 3.0], [0.0, 0.0]), ([0.5, 3.0, 7.0], [0.25, 0.25, 0.25]),
+                                  ([1.0, 2.0, 3.0], [-1.0, 0.0, 1.0])])
+def test_no_pair_closing_streams_freely(engine, x, v):
+    # no pair ever meets (at rest, comoving, receding): nothing to schedule
+    state = state_from_arrays(x, v, length=10.0)
+    result = run(state, 2.0, constant(0.5), engine=engine)
+    np.testing.assert_array_equal(result.collisions, 0)
+    np.testing.assert_array_equal(result.state.position, [np.asarray(x) + 2.0 * np.asarray(v)])
+    np.testing.assert_array_equal(result.state.velocity, [v])
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_wrap_pair_collision_and_unwrapped_order(engine):
+    # particle 1 near L moves right, particle 0 near 0 moves left: they meet across the wrap
+    state = state_from_arrays([0.5, 9.0], [-1.0, 1.0], length=10.0)
+    end, collisions = advance(state, 2.0, constant(0.0), engine=engine)
+    # meet at t = 0.75 at x = 9.75 (0 at -0.25), stick together with u = 0
+    np.testing.assert_allclose(end.position, [[-0.25, 9.75]], atol=1e-14)
+    np.testing.assert_array_equal(end.velocity, [[0.0, 0.0]])
+    assert int(collisions[0]) == 1
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_wrap_pair_is_predicted_again_after_pair_zero_collides(engine):
+    # 0 and 1 meet at x = 2 at t = 1 (r = 1: 0 turns back at speed 1); 0 and 3,
+    # comoving until then, now meet across the wrap at t = 2.5 (x = 0.5 and
+    # 10.5). Without that new prediction 0 would pass through 3.
+    state = state_from_arrays([1.0, 3.0, 6.0, 8.0], [1.0, -1.0, 0.0, 1.0], length=10.0)
+    result = run(state, 3.0, elastic(), engine=engine)
+    assert int(result.collisions[0]) == 2
+    np.testing.assert_allclose(result.state.position, [[1.0, 4.0, 6.0, 10.0]], atol=1e-14)
+    np.testing.assert_array_equal(result.state.velocity, [[1.0, 1.0, 0.0, -1.0]])
+    assert_ordered_by_the_engine(state, result)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("half_speed, elastic_collision", [
     (np.nextafter(0.25, 0.0), True),   # v_rel just below delta = 0.5: r = 1
     (0.25, False),                     # v_rel = delta: r = r0 = 0.2
 ])
-def test_step_restitution_at_delta(half_speed, elastic_collision):
+def test_step_restitution_at_delta(engine, half_speed, elastic_collision):
     model = velocity_dependent(r0=0.2, delta=0.5, sigma=math.inf)
     state = state_from_arrays([1.0, 2.0], [half_speed, -half_speed], length=100.0)
-    end, collisions = advance(state, 10.0, model)
+    end, collisions = advance(state, 10.0, model, engine=engine)
     r = 1.0 if elastic_collision else 0.2
     assert int(collisions[0]) == 1
     np.testing.assert_allclose(end.velocity, [[-r * half_speed, r * half_speed]], rtol=1e-15)
 
 
-def test_wrap_pair_collision_and_unwrapped_order():
-    # particle 1 near L moves right, particle 0 near 0 moves left: they meet across the wrap
-    state = state_from_arrays([0.5, 9.0], [-1.0, 1.0], length=10.0)
-    end, collisions = advance(state, 2.0, constant(0.0))
-    # meet at t = 0.75 at x = 9.75 (0 at -0.25), stick together with u = 0
-    np.testing.assert_allclose(end.position, [[-0.25, 9.75]], atol=1e-14)
-    np.testing.assert_array_equal(end.velocity, [[0.0, 0.0]])
-    assert int(collisions[0]) == 1
-    assert bool(ring_order_preserved(end)[0])
+RELATIVE_SPEEDS = [0.1, 0.5, np.nextafter(1.0, 0.0), 1.0, np.nextafter(1.0, 2.0), 1.5, 2.0, 3.0, 10.0, 1e3,
+                   1e7, 1e12]
+"""|v_rel| / delta at which r is read off one collision: around delta (the
+step), where the formula is between 1 and r0, and far out (saturation)."""
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("sigma", [0.2, 0.5, 1.0, 3.0, 50.0, math.inf])
+@pytest.mark.parametrize("r0", [0.0, 0.5, 1.0])
+def test_one_collision_applies_the_restitution_model(engine, sigma, r0):
+    """Rows of two particles closing at v_rel = u delta: after the collision
+    each moves away at r(u) u / 2, r from the reference's plain-float formula."""
+    delta = 1e-3
+    speeds = delta * np.asarray(RELATIVE_SPEEDS)
+    # each row starts 0.5 / u before its meeting time, so every row meets at t = 1
+    x = np.tile([1.0, 1.5], (len(speeds), 1))
+    start = 1.0 - 0.5 / speeds
+    state = state_from_arrays(x, np.stack([speeds / 2, -speeds / 2], 1), length=1e20, time=start - start.min())
+    end, collisions = advance(state, 1.0 - start.min() + 1e-9, velocity_dependent(r0, delta, sigma), engine=engine)
+    np.testing.assert_array_equal(collisions, 1)
+    r_of = reference.coefficient(r0, delta, sigma)
+    expected = np.array([r_of(u) for u in speeds])
+    np.testing.assert_allclose(np.asarray(end.velocity)[:, 1] / (speeds / 2), expected, rtol=0, atol=4 * EPS)
 
 
 # ------------------------------------------------------------ against the reference
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("n, t, model, unroll", [
     (50, 3.0, velocity_dependent(r0=0.5, delta=0.001, sigma=3.0), 2),
     (120, 3.0, velocity_dependent(r0=0.5, delta=0.3, sigma=math.inf), 2),
@@ -117,80 +213,72 @@ def test_wrap_pair_collision_and_unwrapped_order():
     (97, 4.0, constant(0.7), 2),  # N = 1 mod 32: the wrap pair alone in its block
     (2100, 1.5, velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), 2),  # two tree levels
 ])
-def test_matches_the_reference_engine(n, t, model, unroll):
+def test_matches_the_reference_engine(engine, n, t, model, unroll):
     state = initial_state(seed=n, n=n, length=float(n), realizations=2)
-    end, collisions = advance(state, t, model, events_per_turn=unroll)
-    x, v = numpy_state(end)
+    result = run(state, t, model, engine=engine, events_per_turn=unroll)
+    x, v = numpy_state(result.state)
+    np.testing.assert_array_equal(result.status, Status.OK)
     for r in range(2):
         x_ref, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), n, t, model)
-        assert int(collisions[r]) == count and count >= n / 2
+        assert int(result.collisions[r]) == count and count >= n / 2
         np.testing.assert_allclose(x[r], x_ref, rtol=0, atol=1e-9)
         np.testing.assert_allclose(v[r], v_ref, rtol=0, atol=1e-9)
+    assert_ordered_by_the_engine(state, result)
 
 
 def test_reference_agrees_with_hand_computed_chain():
     x, v, count = reference.evolve([1.0, 2.0, 4.0], [1.0, 0.0, 0.0], 6.0, 5.0, constant(0.5))
     np.testing.assert_allclose(x, [3.0, 4.25, 4.75], atol=1e-13)
+    np.testing.assert_allclose(v, [0.25, 0.1875, 0.5625], atol=1e-15)
     assert count == 2
 
 
 # ------------------------------------------------------------ invariants
 
 
-def test_elastic_gas_is_free_streaming_of_the_set_of_particles():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_elastic_gas_is_free_streaming_of_the_set_of_particles(engine):
     n, length, t = 200, 200.0, 7.0
     state = initial_state(seed=3, n=n, length=length, realizations=2)
-    end, collisions = advance(state, t, elastic())
+    end, collisions = advance(state, t, elastic(), engine=engine)
     assert np.all(np.asarray(collisions) > 3 * n)
-    np.testing.assert_allclose(kinetic_energy(end), kinetic_energy(state), rtol=1e-13)
     x0, v0 = numpy_state(state)
     x, v = numpy_state(end)
     for r in range(2):
         free = np.mod(x0[r] + v0[r] * t, length)
         by_v0, by_v = np.argsort(v0[r]), np.argsort(v[r])
-        np.testing.assert_array_equal(v0[r][by_v0], v[r][by_v])
+        np.testing.assert_array_equal(v0[r][by_v0], v[r][by_v])  # r = 1 swaps: energy kept exactly
         offset = np.mod(x[r][by_v] - free[by_v0] + length / 2, length) - length / 2
         np.testing.assert_allclose(offset, 0.0, atol=1e-9)
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("name", list(DEFAULTS))
-def test_conservation_energy_and_order(name):
-    state = initial_state(seed=5, n=300, length=300.0, realizations=3)
-    energy, current = np.asarray(kinetic_energy(state)), state
-    for t in (2.0, 5.0, 12.0):
-        current, collisions = advance(current, t, DEFAULTS[name])
-        assert np.all(np.asarray(collisions) > 0)
-        np.testing.assert_allclose(momentum(current), 0.0, atol=1e-11)
-        assert np.all(np.asarray(kinetic_energy(current)) <= energy)
-        assert np.all(np.asarray(ring_order_preserved(current)))
-        np.testing.assert_array_equal(current.time, t)
-        energy = np.asarray(kinetic_energy(current))
+def test_conservation_energy_and_order_through_clustering(engine, name):
+    start = initial_state(seed=5, n=300, length=300.0, realizations=3)
+    p0 = np.asarray(momentum(start))
+    energy, current = np.asarray(kinetic_energy(start)), start
+    for t in (2.0, 5.0, 12.0, 60.0):
+        result = run(current, t, DEFAULTS[name], engine=engine)
+        np.testing.assert_array_equal(result.status, Status.OK)
+        assert np.all(np.asarray(result.collisions) > 0)
+        np.testing.assert_array_equal(result.state.time, t)
+        np.testing.assert_allclose(momentum(result.state), p0, atol=1e-11)
+        assert np.all(np.asarray(kinetic_energy(result.state)) <= energy * (1 + 1e-12))
+        assert_ordered_by_the_engine(current, result)
+        current, energy = result.state, np.asarray(kinetic_energy(result.state))
+    assert np.all(energy < 0.3 * np.asarray(kinetic_energy(start)))
 
 
-def test_batched_equals_looped_and_same_seed_same_bits():
-    model = DEFAULTS["sigma 3"]
-    state = initial_state(seed=11, n=150, length=150.0, realizations=4)
-    end, collisions = advance(state, 6.0, model)
-    again, collisions_again = advance(state, 6.0, model)
-    np.testing.assert_array_equal(end.position, again.position)
-    np.testing.assert_array_equal(end.velocity, again.velocity)
-    np.testing.assert_array_equal(collisions, collisions_again)
-    for r in range(4):
-        one = jax.tree.map(lambda a: a[r:r + 1], state)
-        alone, count = advance(one, 6.0, model)
-        assert int(count[0]) == int(collisions[r])
-        np.testing.assert_allclose(alone.position[0], end.position[r], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(alone.velocity[0], end.velocity[r], rtol=0, atol=1e-12)
-
-
-def test_batched_equals_looped_bit_for_bit_through_chaos():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_batched_equals_looped_bit_for_bit_through_chaos(engine):
     # long enough for chaos to turn any last-bit difference into different counts
     model = DEFAULTS["sigma 3"]
     state = initial_state(seed=12, n=400, length=400.0, realizations=5)
-    end, collisions = advance(state, 30.0, model)
+    end, collisions = advance(state, 30.0, model, engine=engine)
     assert np.all(np.asarray(collisions) > 100 * 400)
     for r in (0, 3):
-        alone, count = advance(jax.tree.map(lambda a: a[r:r + 1], state), 30.0, model)
+        alone, count = advance(jax.tree.map(lambda a: a[r:r + 1], state), 30.0, model, engine=engine)
         assert int(count[0]) == int(collisions[r])
         np.testing.assert_array_equal(alone.position[0], end.position[r])
         np.testing.assert_array_equal(alone.velocity[0], end.velocity[r])
@@ -209,75 +297,178 @@ def test_portable_coefficient_matches_the_restitution_model():
     np.testing.assert_allclose(np.asarray(jax.jit(elementary_log)(y)), np.log(y), rtol=3e-16, atol=3e-16)
 
 
-def test_stop_and_continue_is_bit_identical_through_a_checkpoint():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_stop_and_continue_is_bit_identical_through_a_checkpoint(engine):
     model = DEFAULTS["sigma inf"]
     state = initial_state(seed=2, n=200, length=200.0, realizations=2)
     stops = (1.0, 2.5, 4.0)
     direct = state
     for t in stops:
-        direct, _ = advance(direct, t, model)
-    resumed, _ = advance(state, stops[0], model)
+        direct, _ = advance(direct, t, model, engine=engine)
+    resumed, _ = advance(state, stops[0], model, engine=engine)
     for t in stops[1:]:
         x, v, time = (np.array(a) for a in (resumed.position, resumed.velocity, resumed.time))
         resumed, _ = advance(State(jax.numpy.asarray(x), jax.numpy.asarray(v),
-                                   jax.numpy.asarray(time), resumed.length), t, model)
+                                   jax.numpy.asarray(time), resumed.length), t, model, engine=engine)
     np.testing.assert_array_equal(direct.position, resumed.position)
     np.testing.assert_array_equal(direct.velocity, resumed.velocity)
     # stopping changes only rounding: within a non-chaotic horizon, one go agrees
-    once, _ = advance(state, stops[-1], model)
+    once, _ = advance(state, stops[-1], model, engine=engine)
     np.testing.assert_allclose(once.position, direct.position, rtol=0, atol=1e-9)
+    # a second call to the same time has nothing left to do
+    again, collisions = advance(direct, stops[-1], model, engine=engine)
+    np.testing.assert_array_equal(collisions, 0)
+    np.testing.assert_array_equal(again.velocity, direct.velocity)
 
 
-def test_realizations_may_start_at_different_times():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_realizations_may_start_at_different_times(engine):
     model = DEFAULTS["sigma 3"]
     state = initial_state(seed=4, n=100, length=100.0, realizations=2)
-    first, _ = advance(jax.tree.map(lambda a: a[:1], state), 1.0, model)
+    first, _ = advance(jax.tree.map(lambda a: a[:1], state), 1.0, model, engine=engine)
     mixed = State(jax.numpy.concatenate([first.position, state.position[1:]]),
                   jax.numpy.concatenate([first.velocity, state.velocity[1:]]),
                   jax.numpy.asarray([1.0, 0.0]), state.length)
-    end, _ = advance(mixed, 3.0, model)
+    end, _ = advance(mixed, 3.0, model, engine=engine)
     np.testing.assert_array_equal(end.time, [3.0, 3.0])
-    alone, _ = advance(first, 3.0, model)
+    alone, _ = advance(first, 3.0, model, engine=engine)
     np.testing.assert_allclose(end.position[0], alone.position[0], rtol=0, atol=1e-12)
 
 
-def test_run_reports_counts_and_status():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_run_reports_counts_status_and_order_correction(engine):
     state = initial_state(seed=1, n=100, length=100.0, realizations=2)
-    result = run(state, 3.0, DEFAULTS["sigma 3"])
-    assert result.ok
+    result = run(state, 3.0, DEFAULTS["sigma 3"], engine=engine)
+    assert result.ok and result.engine == engine
     np.testing.assert_array_equal(result.status, Status.OK)
     np.testing.assert_array_equal(result.time_reached, 3.0)
-    assert result.collisions.dtype == np.int64 and np.all(np.asarray(result.contact_predictions) >= 0)
+    assert result.collisions.dtype == np.int64 and result.contact_predictions.dtype == np.int64
+    assert np.asarray(result.order_correction).shape == (2,)
+    assert_ordered_by_the_engine(state, result)
 
 
-# ------------------------------------------------------------ collapse guard
+# ------------------------------------------------------------ collapse guard: the rule
 
 
-def test_collapse_guard_fires_on_strongly_inelastic_gas():
+def cradle(resting=16, length=64.0):
+    """Newton's cradle on a ring: one particle at x = 1 moving at 1 hits a block
+    of ``resting`` particles at rest in contact at x = 5. Elastic collisions swap
+    velocities exactly, so every ``length`` time units (first at t = 4) one burst
+    of ``resting`` collisions happens at one instant, each with a contact
+    prediction on either side but the first and the last: 2 resting - 2 per burst."""
+    return state_from_arrays([1.0] + [5.0] * resting, [1.0] + [0.0] * resting, length)
+
+
+def spec_verdict(windows, guard):
+    """The guard's rule as documented (docs/physics.md), on window counters
+    (collisions, contact predictions, particles x clock advance): the index of
+    the window it stops at and the status, or (None, OK)."""
+    strikes = 0
+    for k, (collisions, contacts, elapsed) in enumerate(windows):
+        fast = collisions > guard.max_collision_rate * elapsed
+        contact = contacts > guard.max_contact_share * collisions and collisions > guard.contact_rate_floor * elapsed
+        strikes = strikes + 1 if fast or contact else 0
+        if fast and elapsed == 0:
+            return k, Status.RATE_COLLAPSE
+        if (fast or contact) and strikes >= guard.patience:
+            return k, Status.CONTACT_COLLAPSE if contact else Status.RATE_COLLAPSE
+    return None, Status.OK
+
+
+def cradle_windows(window, resting=16, length=64.0, bursts=5):
+    """The cradle's full windows of ``window`` collisions as counters
+    (collisions, contact predictions, particles x clock advance), the clock
+    starting at 0."""
+    events = [(4.0 + length * burst, 1 if k in (0, resting - 1) else 2)
+              for burst in range(bursts) for k in range(resting)]
+    windows, clock = [], 0.0
+    for start in range(0, len(events) - window + 1, window):
+        chunk = events[start:start + window]
+        windows.append((window, sum(contacts for _, contacts in chunk), (resting + 1) * (chunk[-1][0] - clock)))
+        clock = chunk[-1][0]
+    return windows
+
+
+GUARDS = [
+    dict(),                                                          # healthy: nothing flagged
+    dict(window=8),                                                  # second window of a burst: no clock advance
+    dict(window=8, max_collision_rate=math.inf),                     # stall rule off with the rate signal
+    dict(window=16, contact_rate_floor=0.0, patience=3),             # contact signal, third window
+    dict(window=16, contact_rate_floor=0.0, max_contact_share=30 / 16, patience=1),  # at the threshold: not above
+    dict(window=16, contact_rate_floor=0.0, max_contact_share=1.87, patience=2),  # just below: flagged
+    dict(window=16, contact_rate_floor=0.1, patience=2),             # only the first window is fast enough: reset
+    dict(window=16, contact_rate_floor=0.01, patience=2),            # every window: stop at the second
+    dict(window=16, max_collision_rate=0.2, patience=1),             # rate: 16 / (17 x 4) = 0.235 in the first
+    dict(window=16, max_collision_rate=0.2, patience=2),             # later windows 0.0147: reset
+    dict(window=16, max_collision_rate=0.01, patience=4),            # every window fast: the fourth stops
+]
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("guard", GUARDS, ids=lambda guard: ",".join(f"{k}={v:g}" for k, v in guard.items()) or "default")
+def test_guard_decides_by_its_rule_on_constructed_windows(engine, guard):
+    guard = CollapseGuard(**guard)
+    start = cradle()
+    t = 4.0 + 64.0 * 4 + 1.0  # five bursts
+    window, status = spec_verdict(cradle_windows(guard.window), guard)
+    result = granular.advance(GranularGas(elastic(), engine=engine_named(engine), guard=guard), start, t)
+    assert int(result.status[0]) == status
+    if window is None:
+        assert int(result.collisions[0]) == 5 * 16 and float(result.time_reached[0]) == t
+    else:
+        collisions = (window + 1) * guard.window
+        assert int(result.collisions[0]) == collisions
+        assert float(result.time_reached[0]) == 4.0 + 64.0 * ((collisions - 1) // 16)
+    assert int(result.contact_predictions[0]) == 15 + 30 * int(result.collisions[0]) // 16
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_three_particle_collapse_below_the_derived_threshold_is_stopped(engine):
+    """The middle of three particles bouncing between the outer two collapses
+    (infinitely many collisions before a finite time) exactly when r < 7 - 4
+    sqrt(3) = 0.0718 (the pair-collision map's eigenvalues; Bernu & Mazighi
+    1990, McNamara & Young 1994). In floating point the collision times stop
+    advancing, and the guard stops that window at once; above the threshold the
+    sequence is finite and reaches t."""
+    x, v = [0.0, 1.0, 3.0], [1.0, 0.0, -1.0]
+    start = state_from_arrays(x, v, 100.0)
+    threshold = 7 - 4 * math.sqrt(3)
+    for r in (0.02, 0.05, 0.07):
+        assert r < threshold
+        result = run(start, 5.0, constant(r), engine=engine, window=8)
+        np.testing.assert_array_equal(result.status, Status.RATE_COLLAPSE)
+        assert 1.0 < float(result.time_reached[0]) < 2.0 and int(result.collisions[0]) % 8 == 0
+    for r, collisions in ((0.075, 16), (0.1, 6), (0.2, 4)):
+        assert r > threshold
+        result = run(start, 5.0, constant(r), engine=engine, window=8)
+        np.testing.assert_array_equal(result.status, Status.OK)
+        assert int(result.collisions[0]) == collisions == reference.evolve(x, v, 100.0, 5.0, constant(r))[2]
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_collapse_guard_fires_on_strongly_inelastic_gas(engine):
     state = initial_state(seed=1, n=50, length=50.0, realizations=2)
     with pytest.raises(InelasticCollapseError) as caught:
-        advance(state, 10.0, constant(0.05))
+        advance(state, 10.0, constant(0.05), engine=engine)
     error = caught.value
     assert error.realization in (0, 1) and 0 < error.time < 10.0 and error.collisions > 0
     assert f"realization {error.realization}" in str(error)
-    result = run(state, 10.0, constant(0.05))
+    result = run(state, 10.0, constant(0.05), engine=engine)
     assert np.all(np.asarray(result.status) != Status.OK)
     assert np.all(np.asarray(result.time_reached) < 10.0)
-    assert np.all(np.asarray(ring_order_preserved(result.state)))
     assert np.all(np.isfinite(np.asarray(result.state.position)))
+    assert_ordered_by_the_engine(state, result)
 
 
-def test_rate_cap_alone_also_stops_collapse():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_each_signal_alone_stops_collapse(engine):
     state = initial_state(seed=1, n=50, length=50.0, realizations=1)
-    result = run(state, 10.0, constant(0.05), max_contact_share=math.inf)
-    np.testing.assert_array_equal(result.status, Status.RATE_COLLAPSE)
-
-
-def test_contact_signal_alone_stops_collapse_after_its_patience():
-    state = initial_state(seed=1, n=50, length=50.0, realizations=1)
-    result = run(state, 10.0, constant(0.05), max_collision_rate=math.inf, window=10_000, patience=20)
-    np.testing.assert_array_equal(result.status, Status.CONTACT_COLLAPSE)
-    assert int(result.collisions[0]) >= 20 * 10_000
+    rate = run(state, 10.0, constant(0.05), engine=engine, max_contact_share=math.inf)
+    np.testing.assert_array_equal(rate.status, Status.RATE_COLLAPSE)
+    contact = run(state, 10.0, constant(0.05), engine=engine, max_collision_rate=math.inf, window=10_000,
+                  patience=20)
+    np.testing.assert_array_equal(contact.status, Status.CONTACT_COLLAPSE)
+    assert int(contact.collisions[0]) >= 20 * 10_000
 
 
 @pytest.mark.parametrize("name", list(DEFAULTS))
@@ -291,19 +482,6 @@ def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name)
     assert np.all(np.asarray(result.collisions) > 20 * window)
     share = np.asarray(result.contact_predictions) / np.asarray(result.collisions)
     assert np.all(share < 0.5 * CollapseGuard().max_contact_share)
-
-
-def test_contact_signal_ignores_a_slow_burst_of_contacts():
-    # a healthy burst with 1-2 contact predictions per collision in one window of
-    # 1e5 collisions (r0 0.5, sigma 3, delta 0.001, N = 5000, t = 35.46)
-    start = jax.tree.map(lambda a: a[1:2], initial_state(seed=0, n=5000, length=5000.0,
-                                                           realizations=2))
-    result = run(start, 36.0, DEFAULTS["sigma 3"])
-    np.testing.assert_array_equal(result.status, Status.OK)
-    # either the rate floor or the patience alone lets it through
-    np.testing.assert_array_equal(run(start, 36.0, DEFAULTS["sigma 3"], contact_rate_floor=0.0).status, Status.OK)
-    np.testing.assert_array_equal(run(start, 36.0, DEFAULTS["sigma 3"], contact_rate_floor=0.0, patience=1).status,
-                                  Status.CONTACT_COLLAPSE)
 
 
 # ------------------------------------------------------------ validation
@@ -328,12 +506,12 @@ def test_bad_options_raise_input_error(make):
 
 
 def test_describe_is_plain_scalars_and_provenance_names_the_engine():
-    described = GranularGas(DEFAULTS["sigma 3"], elastic_tolerance=1e-3, engine=JAX).describe()
+    described = GranularGas(DEFAULTS["sigma 3"], elastic_tolerance=1e-3, engine=JaxEngine(2)).describe()
     assert described["elastic_tolerance"] == 1e-3 and described["engine"] == "jax"
     assert described["events_per_turn"] == 2 and described["guard_patience"] == 100
     assert GranularGas(DEFAULTS["sigma 3"]).describe()["elastic_tolerance"] == -1.0
     assert all(isinstance(value, (int, float, str)) for value in described.values())
-    assert GranularGas(DEFAULTS["sigma 3"], engine=JAX).provenance() == dict(
+    assert GranularGas(DEFAULTS["sigma 3"], engine=JaxEngine(2)).provenance() == dict(
         engine_used="jax", events_per_turn=2, portable_math=1)
 
 
@@ -342,21 +520,23 @@ def test_every_status_has_a_label_and_a_message():
         assert status.message.startswith(status.label) and status.label == status.name.lower().replace("_", " ")
 
 
-def test_bad_arguments_raise_input_error_and_change_nothing():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_bad_arguments_raise_input_error_and_change_nothing(engine):
     state = initial_state(seed=1, n=20, length=20.0)
     before = np.array(state.position)
     for t in (-1.0, math.nan, math.inf, "soon"):
         with pytest.raises(InputError):
-            advance(state, t, DEFAULTS["sigma 3"])
+            advance(state, t, DEFAULTS["sigma 3"], engine=engine)
     np.testing.assert_array_equal(state.position, before)
 
 
-def test_elastic_tolerance_turns_nearly_elastic_collisions_elastic():
+@pytest.mark.parametrize("engine", ENGINES)
+def test_elastic_tolerance_turns_nearly_elastic_collisions_elastic(engine):
     model = velocity_dependent(r0=0.5, delta=1.0, sigma=3.0)
     state = state_from_arrays([1.0, 2.0], [0.05, -0.05], length=100.0)
-    exact, _ = advance(state, 10.0, model)
+    exact, _ = advance(state, 10.0, model, engine=engine)
     assert float(exact.velocity[0, 0]) > -0.1 * (1 - 0.0011)
-    approximate, _ = advance(state, 10.0, model, elastic_tolerance=1e-2)
+    approximate, _ = advance(state, 10.0, model, engine=engine, elastic_tolerance=1e-2)
     np.testing.assert_array_equal(approximate.velocity, [[-0.05, 0.05]])
 
 
@@ -369,8 +549,8 @@ def test_status_codes_agree_with_the_c_header():
 def test_no_memory_status_raises_a_resource_error():
     state = initial_state(0, 20, 20.0, 1)
     result = granular.EngineResult(state, np.zeros(1, np.int64), np.zeros(1, np.int64),
-                                   np.array([Status.NO_MEMORY], np.int32), np.zeros(1), "native")
-    with pytest.raises(ResourceError, match="out of memory"):
+                                   np.array([Status.NO_MEMORY], np.int32), np.zeros(1), "native", np.zeros(1))
+    with pytest.raises(ResourceError, match="out of memory in realization 0.*--realization-chunk"):
         result.raise_for_status()
 
 # ------------------------------------------------------------ early-time physics
@@ -399,8 +579,8 @@ def density_second_moment(state):
 def test_density_fluctuations_follow_the_sticky_gas_at_intermediate_times():
     n, t = 1000, 40.0
     state = initial_state(seed=21, n=n, length=float(n), realizations=4)
-    granular, _ = advance(state, t, velocity_dependent(r0=0.5, delta=0.001, sigma=math.inf))
+    granular_end, _ = advance(state, t, velocity_dependent(r0=0.5, delta=0.001, sigma=math.inf))
     sticky_end, _ = sticky.aggregate(state, t)
-    g, s = density_second_moment(granular), density_second_moment(sticky_end)
+    g, s = density_second_moment(granular_end), density_second_moment(sticky_end)
     assert density_second_moment(state) < 0.5 * s
     assert abs(g / s - 1) < 0.25

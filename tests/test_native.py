@@ -1,5 +1,7 @@
-"""The native (XLA FFI) granular engine against the numpy reference and the jax
-engine, its invariants, and the C baseline's heap-independence."""
+"""What only the native (XLA FFI) granular engine has: agreement with the jax
+engine, thread counts, jit, the build, running out of memory, the guard's
+window counting, and the C baseline's heap-independence. The hand-computed,
+boundary, reference and invariant tests run on it in tests/test_granular.py."""
 
 import json
 import math
@@ -16,8 +18,7 @@ import pytest
 import granjax
 from granjax import CollapseGuard, GranularGas, JaxEngine, NativeEngine, Status, granular
 from granjax.granular import native
-from granjax.reference import granular as reference
-from granjax.state import kinetic_energy, momentum, ring_order_preserved
+from granjax.state import kinetic_energy
 
 pytestmark = pytest.mark.skipif(not native.available(),
                                 reason=f"native engine unavailable: {native.unavailable_reason()}")
@@ -48,21 +49,6 @@ def run_jax(state, t, restitution, **options):
     return granular.advance(gas(restitution, JaxEngine(), **options), state, t)
 
 
-@pytest.mark.parametrize("n", [50, 200, 500])
-@pytest.mark.parametrize("sigma", [3.0, INF])
-def test_matches_reference(n, sigma):
-    state = granjax.initial_state(n, n, float(n), 2)
-    restitution = paper(sigma)
-    result = run(state, 5.0, restitution)
-    assert np.all(np.asarray(result.status) == Status.OK)
-    for r in range(2):
-        x, v, collisions = reference.evolve(np.asarray(state.position[r]), np.asarray(state.velocity[r]),
-                                            float(n), 5.0, restitution)
-        assert int(result.collisions[r]) == collisions > 0
-        np.testing.assert_allclose(result.state.position[r], x, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(result.state.velocity[r], v, rtol=0, atol=1e-9)
-
-
 @pytest.mark.parametrize("sigma", [3.0, INF])
 def test_matches_jax_engine(sigma):
     state = granjax.initial_state(7, 300, 300.0, 3)
@@ -74,6 +60,7 @@ def test_matches_jax_engine(sigma):
     np.testing.assert_array_equal(ours.time_reached, theirs.time_reached)
     np.testing.assert_allclose(ours.state.position, theirs.state.position, rtol=0, atol=1e-9)
     np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ours.order_correction, theirs.order_correction, rtol=0, atol=1e-12)
 
 
 def test_auto_engine_resolves_to_native_on_cpu():
@@ -85,50 +72,14 @@ def test_auto_engine_resolves_to_native_on_cpu():
     np.testing.assert_array_equal(auto.state.position, direct.state.position)
 
 
-def test_invariants_over_a_clustering_run():
-    state = granjax.initial_state(3, 400, 400.0, 4)
-    restitution = paper(3.0)
-    p0 = np.asarray(momentum(state))
-    energy = np.asarray(kinetic_energy(state))
-    for t in (5.0, 20.0, 60.0, 120.0):
-        state, collisions = evolve(state, t, restitution)
-        assert np.all(np.asarray(state.time) == t)
-        assert np.all(np.asarray(ring_order_preserved(state)))
-        np.testing.assert_allclose(momentum(state), p0, rtol=0, atol=1e-10)
-        now = np.asarray(kinetic_energy(state))
-        assert np.all(now <= energy * (1 + 1e-12)) and np.all(collisions > 0)
-        energy = now
-    assert np.all(energy < 0.2 * np.asarray(kinetic_energy(granjax.initial_state(3, 400, 400.0, 4))))
-
-
 def test_thread_count_does_not_change_bits():
     state = granjax.initial_state(5, 300, 300.0, 5)
     one = run(state, 30.0, paper(3.0), threads=1)
     three = run(state, 30.0, paper(3.0), threads=3)
-    for name in ("collisions", "contact_predictions", "status", "time_reached"):
+    for name in ("collisions", "contact_predictions", "status", "time_reached", "order_correction"):
         np.testing.assert_array_equal(getattr(one, name), getattr(three, name))
     np.testing.assert_array_equal(one.state.position, three.state.position)
     np.testing.assert_array_equal(one.state.velocity, three.state.velocity)
-
-
-def test_two_particles_across_the_wrap():
-    """Elastic pair on a ring of 10: meetings at t = 0.5, then every 5 (across the
-    wrap); after an even number of exchanges both are back where they started."""
-    state = granjax.state_from_arrays([0.0, 1.0], [1.0, -1.0], 10.0)
-    for t, expected in ((0.49, 0), (0.5, 1), (5.49, 1), (5.5, 2), (20.0, 4)):
-        end, collisions = evolve(state, t, granjax.elastic())
-        assert int(collisions[0]) == expected, t
-    np.testing.assert_allclose(end.velocity[0], [1.0, -1.0])
-    np.testing.assert_allclose(end.position[0] % 10.0, [0.0, 1.0], atol=1e-12)
-
-
-def test_stops_exactly_at_t_and_resumes():
-    state = granjax.initial_state(2, 200, 200.0, 2)
-    half, first = evolve(state, 4.0, paper(INF))
-    assert np.all(np.asarray(half.time) == 4.0)
-    whole, second = evolve(half, 4.0, paper(INF))
-    np.testing.assert_array_equal(second, 0)
-    np.testing.assert_array_equal(whole.velocity, half.velocity)
 
 
 def test_under_jit():
@@ -138,23 +89,13 @@ def test_under_jit():
     f = jax.jit(lambda x, v, t0, t1, model, guard: native.ffi_evolve(
         x, v, t0, t1, model, guard, length=100.0, step=False, threads=2))
     model = np.array([0.5, 0.001, 3.0, 0.0])
-    x, v, time, collisions, _, status = f(state.position, state.velocity, state.time, np.full(2, 6.0), model,
-                                          native.guard_buffer(CollapseGuard()))
+    x, v, time, collisions, _, status, correction = f(state.position, state.velocity, state.time, np.full(2, 6.0),
+                                                      model, native.guard_buffer(CollapseGuard()))
     np.testing.assert_array_equal(x, expected.state.position)
     np.testing.assert_array_equal(collisions, expected.collisions)
+    np.testing.assert_array_equal(status, Status.OK)
+    np.testing.assert_array_equal(correction, expected.order_correction)
     np.testing.assert_array_equal(time, 6.0)
-
-
-def test_collapse_is_reported_not_hung():
-    state = granjax.initial_state(0, 50, 50.0, 2)
-    with pytest.raises(granjax.InelasticCollapseError) as caught:
-        evolve(state, 10.0, granjax.constant(0.05))
-    assert caught.value.time < 10.0 and caught.value.collisions > 0
-    result = run(state, 10.0, granjax.constant(0.05))
-    assert np.all(np.asarray(result.status) != Status.OK)
-    assert np.all(np.asarray(result.time_reached) < 10.0)
-    assert np.all(np.asarray(ring_order_preserved(result.state)))
-    assert np.all(np.isfinite(np.asarray(result.state.position)))
 
 
 def test_guard_patience_counts_windows_as_the_jax_engine():
@@ -180,14 +121,54 @@ def test_elastic_tolerance():
     np.testing.assert_allclose(ours.state.velocity, theirs.state.velocity, rtol=0, atol=1e-9)
 
 
-def test_bad_input():
-    state = granjax.initial_state(0, 20, 20.0, 1)
-    with pytest.raises(granjax.InputError):
-        evolve(state, -1.0, paper(3.0))
-    with pytest.raises(granjax.InputError):
-        evolve(state, math.nan, paper(3.0))
-    with pytest.raises(granjax.InputError):
-        NativeEngine(threads=0)
+C_NO_MEMORY = r"""
+#include <stdio.h>
+#include "granular_core.h"
+int main(void) {
+    double x[2] = {0.0, 1.0}, v[2] = {1.0, -1.0};
+    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0};
+    gj_guard guard = {100000, 100, INFINITY, INFINITY, 0.0};
+    /* work space of 2^46 particles (2^52 bytes) exceeds any address space; 2^62 overflows size_t */
+    gj_result huge = gj_evolve(4, (int64_t)1 << 46, 10.0, x, v, 1.0, &rest, &guard);
+    gj_result overflow = gj_evolve(4, (int64_t)1 << 62, 10.0, x, v, 1.0, &rest, &guard);
+    gj_result fine = gj_evolve(4, 2, 10.0, x, v, 1.0, &rest, &guard);
+    printf("%d %d %d %lld %.17g %zu %zu %zu\n", huge.status, overflow.status, fine.status,
+           (long long)fine.collisions, x[0], gj_work_bytes(1000), gj_work_bytes((int64_t)1 << 62),
+           gj_work_bytes(-1));
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_work_space_that_cannot_be_allocated_is_no_memory_not_a_crash(tmp_path):
+    source = tmp_path / "no_memory.c"
+    source.write_text(C_NO_MEMORY)
+    binary = tmp_path / "no_memory"
+    subprocess.run(["cc", "-O2", "-I", str(Path(native.__file__).parent), "-o", str(binary), str(source), "-lm"],
+                   check=True)
+    done = subprocess.run([str(binary)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    huge, overflow, fine, collisions, x0, per_1000, too_many, negative = done.stdout.split()
+    assert int(huge) == int(overflow) == Status.NO_MEMORY and int(fine) == Status.OK
+    assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone
+    from granjax.resources import NATIVE_BYTES_PER_PARTICLE
+    assert int(per_1000) == 1000 * NATIVE_BYTES_PER_PARTICLE + 128 and int(too_many) == int(negative) == 0
+
+
+def test_no_memory_from_the_kernel_ends_a_run_with_a_resource_error(monkeypatch):
+    """A realization the kernel reports as NO_MEMORY is a ResourceError of
+    evolve, naming the engine and what to change."""
+    state = granjax.initial_state(0, 20, 20.0, 2)
+    real = native.ffi_evolve
+
+    def out_of_memory(*args, **kwargs):
+        x, v, time, collisions, contacts, status, correction = real(*args, **kwargs)
+        return x, v, time, collisions, contacts, status.at[1].set(Status.NO_MEMORY), correction
+
+    monkeypatch.setattr(native, "ffi_evolve", out_of_memory)
+    with pytest.raises(granjax.ResourceError, match="native engine ran out of memory in realization 1"):
+        evolve(state, 1.0, paper(3.0))
 
 
 def _python(code, **env):

@@ -32,8 +32,9 @@ def reference_bonds(cluster):
     return bonds
 
 
-def assert_matches_reference(state, t):
-    """Every realization of ``sticky.aggregate(state, t)`` equals the reference."""
+def assert_matches_reference(state, t, atol=1e-9):
+    """Every realization of ``sticky.aggregate(state, t)`` equals the reference
+    (positions to ``atol``)."""
     new, merges = sticky.aggregate(state, t)
     bonds = np.asarray(sticky.same_cluster_as_next(new))
     for row in range(state.realizations):
@@ -43,8 +44,9 @@ def assert_matches_reference(state, t):
             state.length,
             t - float(state.time[row]),
         )
-        np.testing.assert_array_less(ring_distance(new.position[row], x, state.length), 1e-9)
-        np.testing.assert_allclose(new.velocity[row], v, rtol=0, atol=1e-12)
+        np.testing.assert_array_less(ring_distance(new.position[row], x, state.length), atol)
+        np.testing.assert_allclose(new.velocity[row], v, rtol=0,
+                                   atol=1e-12 * max(1.0, float(np.abs(np.asarray(state.velocity[row])).max())))
         np.testing.assert_array_equal(bonds[row], reference_bonds(cluster))
         assert int(merges[row]) == expected_merges
     assert np.all(np.asarray(ring_order_preserved(new)))
@@ -101,6 +103,51 @@ def test_two_particles_meet_inside_and_across_the_wrap():
     np.testing.assert_array_equal(new.position, [[7.0, 7.0]])
     np.testing.assert_array_equal(new.velocity, [[0.0, 0.0]])
     assert int(merges[0]) == 1
+
+
+@pytest.mark.parametrize("x, v, meeting", [
+    ([1.0, 3.0], [1.0, -1.0], 2.0),         # inside the ring
+    ([1.0, 9.0], [-1.0, 1.0], 0.0),         # across the wrap: 9 + 1 = 10 = 0
+])
+def test_particles_meeting_exactly_at_the_output_time_have_merged(x, v, meeting):
+    # every number is exact in binary: the gap closes exactly at t = 1
+    state = state_from_arrays(x, v, 10.0)
+    before, merges = sticky.aggregate(state, 1.0 - 2**-20)
+    assert int(merges[0]) == 0 and int(sticky.cluster_count(before)[0]) == 2
+    new, merges = assert_matches_reference(state, 1.0)
+    assert int(merges[0]) == 1 and int(sticky.cluster_count(new)[0]) == 1
+    np.testing.assert_array_equal(np.mod(new.position, 10.0), [[meeting, meeting]])
+    np.testing.assert_array_equal(new.velocity, [[0.0, 0.0]])
+
+
+@pytest.mark.parametrize("x, v, length, meeting", [
+    ([0.0, 1.0, 2.0], [1.0, 0.0, -1.0], 10.0, 1.0),             # three at one point at t = 1
+    ([0.0, 0.0, 1.0, 3.0], [1.0, 1.0, 0.0, -2.0], 10.0, 1.0),   # a pair, a single and a fast one
+    ([0.5, 8.5, 9.0], [-1.5, 0.5, 0.0], 10.0, 9.0),             # across the wrap: 0.5 - 1.5 = -1 = 9
+])
+def test_three_bodies_meeting_at_one_instant_form_one_cluster(x, v, length, meeting):
+    state = state_from_arrays(x, v, length)
+    _, merges = sticky.aggregate(state, 1.0 - 2**-20)
+    assert int(merges[0]) == 0
+    for t in (1.0, 2.0):
+        new, merges = assert_matches_reference(state, t)
+        np.testing.assert_array_equal(sticky.cluster_count(new), [1])
+        assert int(merges[0]) == int(sticky.cluster_count(state)[0]) - 1
+        u = np.sum(v) / len(v)
+        np.testing.assert_allclose(new.velocity, np.full((1, len(x)), u), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(np.mod(new.position - u * (t - 1.0), length), meeting, rtol=0, atol=1e-14)
+
+
+def test_ties_in_one_row_do_not_touch_the_others():
+    tie = ([1.0, 3.0, 6.0], [1.0, -1.0, 0.0])
+    miss = ([1.0, 3.0 + 2**-40, 6.0], [1.0, -1.0, 0.0])
+    state = state_from_arrays([tie[0], miss[0]], [tie[1], miss[1]], 10.0)
+    new, merges = sticky.aggregate(state, 1.0)
+    np.testing.assert_array_equal(merges, [1, 0])
+    for row, (x, v) in enumerate((tie, miss)):
+        alone, alone_merges = sticky.aggregate(state_from_arrays(x, v, 10.0), 1.0)
+        np.testing.assert_array_equal(alone.position[0], new.position[row])
+        assert int(alone_merges[0]) == int(merges[row])
 
 
 def test_three_particles_merge_in_sequence():
@@ -167,12 +214,9 @@ def test_result_does_not_depend_on_how_time_is_split():
     np.testing.assert_array_equal(total, direct_merges)
 
 
-def test_batched_equals_looped_and_is_reproducible():
+def test_batched_equals_looped():
     state = initial_state(seed=2, n=500, length=500.0, realizations=5)
     batched, merges = sticky.aggregate(state, 50.0)
-    again, _ = sticky.aggregate(state, 50.0)
-    np.testing.assert_array_equal(batched.position, again.position)
-    np.testing.assert_array_equal(batched.velocity, again.velocity)
     for row in range(5):
         one = state_from_arrays(state.position[row], state.velocity[row], 500.0)
         looped, looped_merges = sticky.aggregate(one, 50.0)

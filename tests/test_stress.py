@@ -2,14 +2,16 @@
 
 Small, fast versions of benchmarks/bench_stress.py (docs/stress.md has the
 measured table at large N and the discussion). Every case must end in one of two
-ways: a healthy run (finite state, ring order, momentum to rounding, energy not
-above its start, status OK), or an early stop by the collapse guard that names
-the realization, time and collision count. Never NaN, never a hang: each case
-is bounded by the guard (a window after the clock stalls; its patience, 1e7
-collisions, for a run whose clock creeps).
+ways: a healthy run (finite state, the final order clamp moving no particle by
+more than rounding, momentum to rounding, energy not above its start, status
+OK), or an early stop by the collapse guard that names the realization, time and
+collision count. Never NaN, never a hang: each case is bounded by the guard (a
+window after the clock stalls; its patience, 1e7 collisions, for a run whose
+clock creeps). Random initial states only check these endings; what the guard
+decides is checked on hand-built states whose collisions are known.
 
 The paper could not run sigma = 1/5 or 1/4 ("particle overlap and inelastic
-collapse"); with the engines' local origins both run through bursts of ~1e6
+collapse"); with the engines' local origins both run through cascades of ~1e5
 collisions at rounding-level gaps, and the guard stops a realization where the
 clock stands still for a whole window.
 """
@@ -26,7 +28,8 @@ from granjax import CollapseGuard, GranularGas, JaxEngine, NativeEngine, Status,
 from granjax.errors import InelasticCollapseError
 from granjax.granular import native
 from granjax.restitution import constant, velocity_dependent
-from granjax.state import initial_state, kinetic_energy, momentum, ring_order_preserved, state_from_arrays
+from granjax.state import initial_state, kinetic_energy, momentum, state_from_arrays
+from test_granular import assert_ordered_by_the_engine
 
 needs_native = pytest.mark.skipif(not native.available(),
                                   reason=f"native engine unavailable: {native.unavailable_reason()}")
@@ -51,19 +54,17 @@ def evolve(start, t, model, opts):
 
 
 def check_invariants(start, result):
-    """Finite, ordered, momentum kept, energy not increased; per realization."""
+    """Finite, in order up to rounding, momentum kept, energy not increased; per realization."""
     x = np.asarray(result.state.position)
     v = np.asarray(result.state.velocity)
     assert np.all(np.isfinite(x)) and np.all(np.isfinite(v))
-    assert np.all(np.asarray(ring_order_preserved(result.state)))
+    assert_ordered_by_the_engine(start, result)
     scale = np.sum(np.abs(np.asarray(start.velocity)), axis=1)
     drift = np.abs(np.asarray(momentum(result.state)) - np.asarray(momentum(start)))
     assert np.all(drift <= 1e-12 * np.maximum(scale, 1.0)), drift
     assert np.all(np.asarray(kinetic_energy(result.state)) <= np.asarray(kinetic_energy(start)) * (1 + 1e-12))
     reached = np.asarray(result.time_reached)
     assert np.all(np.isfinite(reached)) and np.all(reached >= np.asarray(start.time))
-    assert np.all(np.asarray(result.collisions) >= 0)
-    assert np.all(np.asarray(result.contact_predictions) >= 0)
 
 
 def ends_healthy_or_named(start, t, model, opts):
@@ -98,56 +99,50 @@ def ends_healthy_or_named(start, t, model, opts):
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("sigma", [0.2, 0.25])
-def test_small_sigma_bursts_pass_and_patience_one_stops_them_by_name(engine, sigma):
-    # measured (N = 200, seed 0): near t = 17 realization 0 has a burst that holds
-    # the contact signal for 6-8 consecutive windows of 1e5 collisions, then ends
+def test_small_sigma_ends_healthy_or_named(engine, sigma):
+    # random states through their contact cascades: either ending, by name,
+    # with the default guard and with one that stops at the first flagged window
     start = initial_state(seed=0, n=200, length=200.0, realizations=2)
     model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
-    healthy, error = ends_healthy_or_named(start, 30.0, model, options(engine))
-    assert error is None and np.all(np.asarray(healthy.collisions) > 100_000)
-    impatient = options(engine, patience=1)
-    late, error = ends_healthy_or_named(start, 30.0, model, impatient)
-    assert error is not None and 10.0 < error.time < 30.0
-    assert error.collisions >= impatient["guard"].window  # stopped at the end of a window
+    healthy, _ = ends_healthy_or_named(start, 30.0, model, options(engine))
+    assert np.all(np.asarray(healthy.collisions) > 10_000)
+    ends_healthy_or_named(start, 30.0, model, options(engine, patience=1))
 
 
-@needs_native
-@pytest.mark.parametrize("sigma", [0.2, 0.25])
-def test_small_sigma_clock_stall_is_stopped_at_once(sigma):
-    # N = 200, seed 0, realization 2: the clock stands still for a whole window of
-    # 1e5 collisions (sigma 1/5 at t = 39.13, 1/4 at t = 58.86; rounding, not
-    # dynamics, decides there), and the guard stops it at that window
-    start = initial_state(seed=0, n=200, length=200.0, realizations=4)
+def impact(resting=27, speed=0.5, length=200.0):
+    """One particle at x = 90 moving at ``speed`` hits ``resting`` particles at
+    rest, all at x = 100 (gaps exactly 0), at t = 20."""
+    x = np.concatenate([[90.0], np.full(resting, 100.0)])
+    v = np.concatenate([[speed], np.zeros(resting)])
+    return state_from_arrays(x, v, length)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("sigma, cascade", [(0.2, 152_854), (0.25, 105_456)])
+def test_impact_on_a_cluster_in_contact_is_a_finite_cascade_at_one_instant(engine, sigma, cascade):
+    # v_rel = 0.5 >> delta on a cluster at gap 0: every collision is a contact
+    # collision at t = 20 (two contact predictions each), and r -> 1 as
+    # v_rel -> 0 ends it; the same count on both engines and for impact speeds
+    # 1e-12 apart, so no chaos decides it
     model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
-    result, error = ends_healthy_or_named(start, 60.0, model, NATIVE)
-    assert error is not None and error.realization == 2 and 30.0 < error.time < 60.0
-    assert "rate collapse" in str(error)
-    np.testing.assert_array_equal(result.status, [Status.OK, Status.OK, Status.RATE_COLLAPSE, Status.OK])
-
-
-@needs_native
-@pytest.mark.parametrize("sigma", [0.2, 0.25])
-def test_small_sigma_burst_is_a_finite_contact_cascade(sigma):
-    # Realization 0 (seed 0, N = 200) near t ~ 17.1: an impact at
-    # v_rel ~ 0.5 >> delta on a ~27-particle cluster sets off ~1e6 collisions at
-    # gap <= 0, nearly all at one instant (the rate backstop alone flags those
-    # windows). It is finite: r -> 1 as v_rel -> 0 ends it, within the default
-    # patience, and with both signals off the run reaches t (measured 1.4e6 /
-    # 9.8e5 collisions).
-    start = initial_state(seed=0, n=200, length=200.0, realizations=2)
-    model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
-    rate_only = options("native", **NO_CONTACT_GUARD)
-    result, error = ends_healthy_or_named(start, 30.0, model, options("native", **NO_CONTACT_GUARD, patience=1))
-    assert error is not None and "rate collapse" in str(error)
-    assert int(result.status[1]) == Status.OK
-    result, error = ends_healthy_or_named(start, 30.0, model, rate_only)
-    assert error is None
-    off = options("native", max_contact_share=math.inf, max_collision_rate=math.inf)
+    start = impact()
+    off = options(engine, max_contact_share=math.inf, max_collision_rate=math.inf)
     result, error = ends_healthy_or_named(start, 30.0, model, off)
-    assert error is None
-    share = np.asarray(result.contact_predictions) / np.asarray(result.collisions)
-    assert np.all(share > 1.0)  # rounding-dominated, as the guard said
-    assert np.all(np.asarray(result.collisions) < 3_000_000)
+    assert error is None and int(result.collisions[0]) == cascade
+    assert 1.9 < int(result.contact_predictions[0]) / cascade < 2.0
+    nudged = run(impact(speed=0.5 * (1 + 1e-12)), 30.0, model, off)
+    np.testing.assert_array_equal(nudged.collisions, result.collisions)
+    # fewer than two default windows: the default guard lets it through
+    np.testing.assert_array_equal(run(start, 30.0, model, options(engine)).status, Status.OK)
+    # a second full window at t = 20 has no clock advance: stopped at once
+    stalled, error = ends_healthy_or_named(start, 30.0, model, options(engine, window=10_000))
+    np.testing.assert_array_equal(stalled.status, Status.RATE_COLLAPSE)
+    assert int(stalled.collisions[0]) == 20_000 and float(stalled.time_reached[0]) == 20.0
+    # the contact signal alone (no rate floor, patience 1) flags the first window
+    contact = run(start, 30.0, model, options(engine, window=10_000, max_collision_rate=math.inf,
+                                              contact_rate_floor=0.0, patience=1))
+    np.testing.assert_array_equal(contact.status, Status.CONTACT_COLLAPSE)
+    assert int(contact.collisions[0]) == 10_000
 
 
 @needs_native
@@ -172,9 +167,10 @@ def test_nearly_constant_r_collapses_and_is_stopped_early(engine, delta, sigma, 
     result, error = ends_healthy_or_named(start, 30.0, model, options(engine))
     assert error is not None and error.time < before
     # the clock stops: the guard ends it at the first window without clock advance
+    # (the same for initial velocities 1e-12 apart: t = 7.1-8.0 and 13.0-13.5)
     np.testing.assert_array_equal(result.status, Status.RATE_COLLAPSE)
     assert np.all(np.asarray(result.contact_predictions) > np.asarray(result.collisions))
-    assert np.all(np.asarray(result.collisions) <= 10 * CollapseGuard().window)  # measured: 2-5
+    assert np.all(np.asarray(result.collisions) <= 10 * CollapseGuard().window)  # measured: 2-7
 
 
 # ------------------------------------------------------------- delta = 1e-4
@@ -285,11 +281,10 @@ def test_fast_particles_against_a_tiny_delta(engine):
 
 @needs_native
 def test_native_collapse_guard_is_silent_on_the_papers_parameters_at_n_5000():
-    # r0 0.5, sigma 3, delta 0.001, seed 0, N = 5000: realization 1 has a healthy,
-    # finite burst near t = 35.6 (one window of 1e5 collisions with 1-2 contact
-    # predictions per collision; with both contact thresholds off it reaches
-    # t = 40, E = 0.019564), which the rate floor lets through. The jax engine's
-    # version is tests/test_granular.py::test_contact_signal_ignores_a_slow_burst_of_contacts.
+    # r0 0.5, sigma 3, delta 0.001, N = 5000 to t = 40: clusters and their
+    # bursts of contact collisions, none stopped (also for initial velocities
+    # 1e-12 apart); the guard's thresholds themselves are checked in
+    # tests/test_granular.py on constructed windows
     start = initial_state(seed=0, n=5000, length=5000.0, realizations=2)
     result = run(start, 40.0, velocity_dependent(0.5, 0.001, 3.0), NATIVE)
     check_invariants(start, result)

@@ -30,7 +30,10 @@ Algorithm: all realizations advance one event per step in flat batch arrays.
   signal (:class:`granjax.granular.CollapseGuard`);
 - ``events_per_turn`` events are unrolled per ``lax.while_loop`` turn; the loop
   carry is updated in place. Events later than the stop time are never
-  processed; at the end every particle is streamed to the stop time.
+  processed; at the end every particle is streamed to the stop time and
+  rounding is kept from breaking the order (running max, then the wrap); the
+  largest distance that clamp moves a particle is reported
+  (``order_correction``).
 
 The result is a deterministic function of (state, t) and the options: the
 same sequence of stop times gives the same bits. With ``portable_math`` (the
@@ -91,12 +94,13 @@ class JaxEngine:
         t = checked_end_time(state, t)
         tolerance = jnp.float64(0.0 if elastic_tolerance is None else elastic_tolerance)
         stop = t - state.time
-        x, v, reached, collisions, contacts, status = sharding.map_realizations(
+        x, v, reached, collisions, contacts, status, correction = sharding.map_realizations(
             _kernel, (state.position, state.velocity, stop), (restitution, guard.values(), tolerance),
             static=dict(length=float(state.length), events_per_turn=int(self.events_per_turn),
                         tolerant=elastic_tolerance is not None, portable=self.portable_math))
         time = jnp.where(status == Status.OK, t, state.time + reached)
-        return EngineResult(State(x, v, time, state.length), collisions, contacts, status, time, self.name)
+        return EngineResult(State(x, v, time, state.length), collisions, contacts, status, time, self.name,
+                            correction)
 
 
 # The kernel.
@@ -185,7 +189,7 @@ def _kernel(x, v, stop, restitution, guard, tolerance, *, length, events_per_tur
     ``tolerant``, r := 1 for 1 - r < ``tolerance``.
 
     Returns positions, velocities, relative time reached, collisions, contact
-    predictions and status, all per realization.
+    predictions, status and the order correction, all per realization.
     """
     rows, n = x.shape
     window, patience = guard.window, guard.patience
@@ -277,6 +281,7 @@ def _kernel(x, v, stop, restitution, guard, tolerance, *, length, events_per_tur
     particles, _, collisions, contacts, clock, status = core
     reached = jnp.where(status == Status.OK, stop, clock)
     f, v, last = (particles[:, k].reshape(rows, n) for k in range(3))
-    x = jax.lax.cummax(origin + (f + v * (reached[:, None] - last)), axis=1)
+    streamed = origin + (f + v * (reached[:, None] - last))
+    x = jax.lax.cummax(streamed, axis=1)
     x = jnp.minimum(x, x[:, :1] + length)
-    return x, v, reached, collisions, contacts, status
+    return x, v, reached, collisions, contacts, status, jnp.max(jnp.abs(x - streamed), axis=1)

@@ -120,6 +120,12 @@ class EngineResult:
     status: :class:`Status` codes (int32).
     time_reached: absolute time each realization was advanced to.
     engine: name of the engine that ran ("jax" or "native").
+    order_correction: the largest distance (length units) the final order clamp
+        moved a particle: each particle is streamed to the end time on its own,
+        rounding can put neighbours in contact out of order by a few ulp, and
+        the clamp (running maximum, then x <= x_0 + L) puts them back onto a tie.
+        A few ulp of the positions in a correct run; a missed collision shows
+        as a particle moved by O(v t).
     """
 
     state: State
@@ -128,6 +134,7 @@ class EngineResult:
     status: jax.Array
     time_reached: jax.Array
     engine: str
+    order_correction: jax.Array
 
     @property
     def ok(self) -> bool:

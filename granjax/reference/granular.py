@@ -16,12 +16,14 @@ import math
 import numpy as np
 
 
-def evolve(x, v, length, t, restitution, max_collisions=10**7):
+def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None):
     """Advance one realization from time 0 to ``t``.
 
     x: (N,) sorted positions in [0, length); v: (N,) velocities;
     restitution: a :class:`granjax.restitution.VelocityDependent`, evaluated
-    here from its parameters with plain floats.
+    here from its parameters with plain floats; events: None, or a list that
+    gets (time, pair, contact) for each collision in order, contact: the pair
+    was predicted at gap <= 0 (in contact to rounding).
     Returns (x, v, collisions) at t, x unwrapped (non-decreasing, as State).
     """
     x = np.array(x, np.float64)
@@ -30,6 +32,7 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7):
     r_of = coefficient(**restitution.describe())
     last = np.zeros(n)
     due = np.full(n, math.inf)
+    touching = np.zeros(n, bool)
     heap = []
 
     def position(k, time):
@@ -40,6 +43,7 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7):
         t0 = max(last[a], last[b])
         gap = position(b, t0) + (length if b == 0 else 0.0) - position(a, t0)
         closing = v[a] - v[b]
+        touching[p] = gap <= 0
         due[p] = math.inf if closing <= 0 else (t0 if gap <= 0 else t0 + gap / closing)
         if due[p] < math.inf:
             heapq.heappush(heap, (due[p], p))
@@ -62,6 +66,8 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7):
         v[i], v[j] = v[i] * (1 - r) / 2 + v[j] * (1 + r) / 2, v[j] * (1 - r) / 2 + v[i] * (1 + r) / 2
         last[i] = last[j] = when
         collisions += 1
+        if events is not None:
+            events.append((when, p, bool(touching[p])))
         due[p] = math.inf
         schedule((p - 1) % n)
         schedule((p + 1) % n)
@@ -72,7 +78,7 @@ def coefficient(r0, delta, sigma):
     """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 with plain floats."""
 
     def r(v_rel):
-        u = abs(v_rel)
+        u = abs(float(v_rel))
         if math.isinf(sigma):
             return 1.0 if u < delta else r0
         if delta == 0 or u == math.inf:

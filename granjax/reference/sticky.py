@@ -5,7 +5,9 @@ Clusters are runs of ring-consecutive particles. A cluster with first particle s
 and mass m holds particles s, ..., s + m - 1 (mod N) and moves as
 ``X(t) = p + u (t - tau)`` in the unwrapped frame of particle s; its members past
 the wrap sit at X - L. Ring neighbours meet when their gap closes; they merge
-conserving mass and momentum. Predictions are invalidated lazily (versions).
+conserving mass and momentum. A merged cluster that ends at the position and
+with the velocity of a neighbour (an exact tie) is one cluster with it, as a
+State stores clusters. Predictions are invalidated lazily (versions).
 """
 
 from __future__ import annotations
@@ -65,21 +67,39 @@ def evolve(x, v, length: float, dt: float):
         if meet <= dt:
             heapq.heappush(heap, (meet, a, version[a], b, version[b]))
 
-    for c in range(k):
-        predict(c, 0.0)
-    while heap:
-        meet, a, va, b, vb = heapq.heappop(heap)
-        if not (alive[a] and alive[b] and version[a] == va and version[b] == vb):
-            continue
-        xa = position(a, meet)
+    def merge(a, now):
+        """The right neighbour of ``a`` joins it at time ``now``."""
+        nonlocal clusters
+        b = right[a]
+        xa = position(a, now)
         u[a] = (mass[a] * u[a] + mass[b] * u[b]) / (mass[a] + mass[b])
-        p[a], tau[a] = xa, meet
+        p[a], tau[a] = xa, now
         mass[a] += mass[b]
         alive[b] = False
         version[a] += 1
         right[a] = right[b]
         left[right[a]] = a
         clusters -= 1
+
+    def touching_and_comoving(a, now):
+        """``a`` and its right neighbour are at one point with one velocity:
+        one cluster, as a State stores it (shared position and velocity)."""
+        b = right[a]
+        wrap = length if start[a] + mass[a] >= n else 0.0
+        return a != b and u[a] == u[b] and position(b, now) + wrap == position(a, now)
+
+    for c in range(k):
+        predict(c, 0.0)
+    while heap:
+        meet, a, va, b, vb = heapq.heappop(heap)
+        if not (alive[a] and alive[b] and version[a] == va and version[b] == vb):
+            continue
+        merge(a, meet)
+        while touching_and_comoving(a, meet):
+            merge(a, meet)
+        while touching_and_comoving(left[a], meet):
+            a = left[a]
+            merge(a, meet)
         predict(left[a], meet)
         predict(a, meet)
 

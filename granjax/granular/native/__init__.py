@@ -86,11 +86,12 @@ class NativeEngine:
         device = jax.devices("cpu")[0]
         put = lambda a: jax.device_put(jnp.asarray(a, jnp.float64), device)
         model = jnp.stack([restitution.r0, restitution.delta, restitution.sigma, jnp.float64(tolerance)])
-        x, v, time, collisions, contacts, status = ffi_evolve(
+        x, v, time, collisions, contacts, status, correction = ffi_evolve(
             put(state.position), put(state.velocity), put(state.time), put(jnp.full(state.time.shape, t)),
             put(model), put(guard_buffer(guard)), length=float(state.length), step=bool(restitution.step),
             threads=int(threads))
-        return EngineResult(State(x, v, time, state.length), collisions, contacts, status, time, self.name)
+        return EngineResult(State(x, v, time, state.length), collisions, contacts, status, time, self.name,
+                            correction)
 
 
 def guard_buffer(guard: CollapseGuard) -> jax.Array:
@@ -107,14 +108,16 @@ def ffi_evolve(x, v, time, t_end, model, guard, *, length, step, threads):
     (unwrapped, as :class:`State`) and velocities, (R,) start and end times,
     model = [r0, delta, sigma, elastic tolerance] (tolerance 0: exact), guard
     (:func:`guard_buffer`), static ring length, step (sigma = inf) and thread
-    count. Returns x, v, time reached, collisions, contact predictions, status."""
+    count. Returns x, v, time reached, collisions, contact predictions, status and
+    the order correction (:class:`granjax.EngineResult`)."""
     reason = unavailable_reason()
     if reason is not None:
         raise InputError(f"the native engine is not available: {reason}")
     rows = x.shape[0]
     shapes = (jax.ShapeDtypeStruct(x.shape, jnp.float64), jax.ShapeDtypeStruct(v.shape, jnp.float64),
               jax.ShapeDtypeStruct((rows,), jnp.float64), jax.ShapeDtypeStruct((rows,), jnp.int64),
-              jax.ShapeDtypeStruct((rows,), jnp.int64), jax.ShapeDtypeStruct((rows,), jnp.int32))
+              jax.ShapeDtypeStruct((rows,), jnp.int64), jax.ShapeDtypeStruct((rows,), jnp.int32),
+              jax.ShapeDtypeStruct((rows,), jnp.float64))
     call = jax.ffi.ffi_call(_build.TARGET, shapes, vmap_method="sequential", input_output_aliases={0: 0, 1: 1})
     return call(x, v, time, t_end, model, guard, length=np.float64(length), step=np.int64(step),
                 threads=np.int64(threads))

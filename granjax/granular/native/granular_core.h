@@ -20,7 +20,10 @@
  * - a collision streams both to the event time and puts both at their midpoint;
  *   the collided pair itself is receding (or comoving for r = 0): time inf;
  * - events later than `stop` are not processed; every particle ends at `stop`,
- *   and rounding is kept from breaking the order (running max, then the wrap).
+ *   and rounding is kept from breaking the order (running max, then the wrap);
+ *   the largest distance this final clamp moves a particle is reported
+ *   (order_correction): rounding-sized in a correct run, O(v t) after a missed
+ *   collision.
  *
  * Plain C99 that also compiles as C++: used by benchmarks/c/granular_heap.c and
  * by the XLA FFI kernel granular_ffi.cc.
@@ -66,9 +69,10 @@ typedef struct {
 
 typedef struct {
     int64_t collisions;
-    int64_t contacts;  /* predictions that found gap <= 0 */
-    int status;        /* GJ_OK or the reason the run stopped early */
-    double reached;    /* stop, or the time of the last collision when stopped */
+    int64_t contacts;         /* predictions that found gap <= 0 */
+    int status;               /* GJ_OK or the reason the run stopped early */
+    double reached;           /* stop, or the time of the last collision when stopped */
+    double order_correction;  /* largest |x_final - x_streamed| of the final order clamp */
 } gj_result;
 
 typedef struct {
@@ -178,18 +182,29 @@ GJ_INLINE double gj_predict(gj_particle a, gj_particle b, double offset, int64_t
     return gap <= 0 ? t0 : t0 + gap / closing;
 }
 
+/* Bytes of work space gj_evolve allocates for n particles (0: more than size_t holds). */
+GJ_INLINE size_t gj_work_bytes(int64_t n) {
+    const size_t per_particle = sizeof(gj_particle) + 3 * sizeof(double) + sizeof(gj_node);
+    if (n < 0 || (uint64_t)n > (SIZE_MAX - 128) / per_particle) return 0;
+    return (size_t)n * per_particle + 128;
+}
+
 /* Evolve one realization, x and v (n values each, all at one time) in place, by
- * the time interval `stop`. arity: heap arity (2 and 4 are the tested ones). */
+ * the time interval `stop`. arity: heap arity (2 and 4 are the tested ones).
+ * Work space that cannot be allocated (or whose size overflows) ends the call
+ * with GJ_NO_MEMORY before x and v are read. */
 GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, double *v, double stop,
                               const gj_restitution *rest, const gj_guard *guard) {
-    gj_result result = {0, 0, GJ_OK, stop};
+    gj_result result = {0, 0, GJ_OK, stop, 0.0};
     const double saturation = gj_saturation(rest);
-    gj_particle *p = (gj_particle *)malloc((size_t)n * sizeof(gj_particle));
-    double *origin = (double *)malloc((size_t)n * sizeof(double));
-    double *offset = (double *)malloc((size_t)n * sizeof(double));
-    int64_t *where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
+    const int fits = gj_work_bytes(n) > 0;
+    gj_particle *p = fits ? (gj_particle *)malloc((size_t)n * sizeof(gj_particle)) : NULL;
+    double *origin = fits ? (double *)malloc((size_t)n * sizeof(double)) : NULL;
+    double *offset = fits ? (double *)malloc((size_t)n * sizeof(double)) : NULL;
+    int64_t *where = fits ? (int64_t *)malloc((size_t)n * sizeof(int64_t)) : NULL;
     /* Node groups of 64 bytes: the children 4i+1..4i+4 of node i share a cache line. */
-    gj_node *block = (gj_node *)aligned_alloc(64, (((size_t)n + 3) * sizeof(gj_node) + 63) / 64 * 64);
+    gj_node *block =
+        fits ? (gj_node *)aligned_alloc(64, (((size_t)n + 3) * sizeof(gj_node) + 63) / 64 * 64) : NULL;
     gj_node *heap = block ? block + 3 : NULL;
     int64_t i, k, size = 0, window_collisions = 0, window_contacts = 0, strikes = 0;
     double window_start = 0.0, clock = 0.0;
@@ -216,7 +231,8 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
             where[k] = size++;
         }
     }
-    for (k = (size - 2) / arity; k >= 0; --k) gj_sift_down(heap, where, size, k, arity);
+    /* size 0 (no pair closing) must not sift: (0 - 2) / arity rounds to 0 */
+    for (k = size > 1 ? (size - 2) / arity : -1; k >= 0; --k) gj_sift_down(heap, where, size, k, arity);
 
     while (size > 0 && heap[0].key <= stop) {
         const double when = heap[0].key;
@@ -269,10 +285,15 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
     for (i = 0; i < n; ++i) {
         double at = origin[i] + (p[i].f + p[i].v * (result.reached - p[i].t));
         x[i] = i > 0 && at < x[i - 1] ? x[i - 1] : at;
+        if (x[i] - at > result.order_correction) result.order_correction = x[i] - at;
         v[i] = p[i].v;
     }
     for (i = 0; i < n; ++i)
-        if (x[i] > x[0] + length) x[i] = x[0] + length;
+        if (x[i] > x[0] + length) {
+            double at = origin[i] + (p[i].f + p[i].v * (result.reached - p[i].t));
+            x[i] = x[0] + length;
+            if (fabs(x[i] - at) > result.order_correction) result.order_correction = fabs(x[i] - at);
+        }
     free(p), free(origin), free(offset), free(where), free(block);
     return result;
 }

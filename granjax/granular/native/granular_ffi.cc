@@ -8,14 +8,18 @@
 //          guard (5,) f64 = [window, patience, max_contact_share, max_collision_rate,
 //          contact_rate_floor] (the fields of gj_guard, see granular_core.h).
 // Outputs: position, velocity, time (as above), collisions (R,) s64,
-//          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*).
+//          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*),
+//          order correction (R,) f64 (largest move of the final order clamp).
 // Attributes: length f64, step s64 (sigma = inf), threads s64.
 // A realization stopped by the guard comes back at the time of its last
-// collision, with its status set.
+// collision, with its status set; one whose work space cannot be allocated
+// comes back unchanged with GJ_NO_MEMORY. When fewer threads can be started
+// than asked for, the call runs on those (no exception crosses the FFI).
 
 #include <algorithm>
 #include <atomic>
 #include <cstring>
+#include <exception>
 #include <thread>
 #include <vector>
 
@@ -29,8 +33,8 @@ static ffi::Error GranularEvolveImpl(
     ffi::Buffer<ffi::F64> t_end, ffi::Buffer<ffi::F64> model, ffi::Buffer<ffi::F64> guard_values,
     ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
     ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::S64> collisions,
-    ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status, double length,
-    int64_t step, int64_t threads) {
+    ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status,
+    ffi::ResultBuffer<ffi::F64> order_correction, double length, int64_t step, int64_t threads) {
   auto dims = position.dimensions();
   if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
       time.element_count() != static_cast<size_t>(dims[0]) ||
@@ -57,12 +61,18 @@ static ffi::Error GranularEvolveImpl(
       collisions->typed_data()[r] = result.collisions;
       contacts->typed_data()[r] = result.contacts;
       status->typed_data()[r] = result.status;
+      order_correction->typed_data()[r] = result.order_correction;
     }
   };
   const int64_t helpers = std::max<int64_t>(0, std::min(threads, realizations) - 1);
   std::vector<std::thread> pool;
-  pool.reserve(helpers);
-  for (int64_t i = 0; i < helpers; ++i) pool.emplace_back(work);
+  try {
+    pool.reserve(helpers);
+    for (int64_t i = 0; i < helpers; ++i) pool.emplace_back(work);
+  } catch (const std::exception&) {
+    // fewer threads: those running share out every realization, and the bits
+    // do not depend on how many there are
+  }
   work();
   for (auto& thread : pool) thread.join();
   return ffi::Error::Success();
@@ -82,6 +92,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GranjaxGranularEvolve, GranularEvolveImpl,
                                   .Ret<ffi::Buffer<ffi::S64>>()
                                   .Ret<ffi::Buffer<ffi::S64>>()
                                   .Ret<ffi::Buffer<ffi::S32>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
                                   .Attr<double>("length")
                                   .Attr<int64_t>("step")
                                   .Attr<int64_t>("threads"));
