@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import errno
 import glob
 import os
+import shutil
 import tempfile
 
 import jax
@@ -20,7 +22,7 @@ import numpy as np
 import xarray as xr
 
 from ._version import __version__
-from .errors import InputError
+from .errors import InputError, ResourceError
 
 REFERENCES = (
     'M. Shinde, D. Das, R. Rajesh, "On the equivalence of the freely cooling '
@@ -102,9 +104,14 @@ def atomic_path(path):
     """Yield a temporary path next to ``path``; on normal exit fsync it and move
     it onto ``path`` with :func:`os.replace`, on an exception delete it. A crash
     at any point leaves either the old file or the complete new one (a process
-    killed outright leaves its hidden temporary, removed by the next write)."""
+    killed outright leaves its hidden temporary, removed by the next write).
+    A write that fails because the disk is full or the file-size limit is
+    reached is a :class:`ResourceError` that says so; ``path`` is unchanged."""
     directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
+    except OSError as error:
+        raise _write_error(path, None, error) from error
     os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode of a new file
     os.close(fd)
     try:
@@ -113,9 +120,12 @@ def atomic_path(path):
             os.fsync(handle.fileno())
         os.replace(tmp, path)
         _remove_stale_temporaries(path)
-    except BaseException:
+    except BaseException as error:
+        failure = _write_error(path, tmp, error) if isinstance(error, (OSError, RuntimeError)) else None
         with contextlib.suppress(FileNotFoundError):
             os.remove(tmp)
+        if failure is not None:
+            raise failure from error
         raise
     with contextlib.suppress(OSError):
         dir_fd = os.open(directory, os.O_RDONLY)
@@ -123,6 +133,41 @@ def atomic_path(path):
             os.fsync(dir_fd)
         finally:
             os.close(dir_fd)
+
+
+_FULL = (errno.ENOSPC, errno.EDQUOT)
+
+
+def _write_error(path, tmp, error: BaseException) -> ResourceError | None:
+    """A :class:`ResourceError` for a write of ``path`` (through ``tmp``) that
+    failed with ``error``: the disk is full, the file-size limit was reached, or
+    another refusal of the operating system (an ``OSError``); None for other
+    errors. Libraries that hide errno (netCDF: "HDF error") are judged by the
+    file-size limit and the free space left."""
+    from .resources import file_size_limit, format_bytes
+
+    directory = os.path.dirname(os.path.abspath(path))
+    code = getattr(error, "errno", None)
+    written = os.path.getsize(tmp) if tmp is not None and os.path.exists(tmp) else 0
+    limit = file_size_limit()
+    try:
+        free = shutil.disk_usage(directory).free
+    except OSError:
+        free = None
+    if code == errno.EFBIG or (code is None and limit is not None):
+        cause = ("the file is larger than this file system allows" if limit is None else
+                 f"this process may write files of at most {format_bytes(limit)} (ulimit -f)")
+        fix = "write it elsewhere" if limit is None else "raise the limit"
+    elif code in _FULL or (code is None and free is not None and free < max(1 << 20, written // 8)):
+        cause = f"the disk holding {directory} is full ({format_bytes(free or 0)} free)"
+        fix = "free space"
+    elif code is not None:
+        cause = "the operating system refused the write"
+        fix = "fix the cause"
+    else:
+        return None
+    return ResourceError(f"{path}: writing failed after {format_bytes(written)}: {cause} ({error}); "
+                         f"{path} is unchanged; {fix} and write it again")
 
 
 def _umask() -> int:

@@ -32,10 +32,10 @@ from . import dataset
 from ._version import __version__
 from . import observables as _observables
 from . import checkpoint as _checkpoint
-from . import validate
+from . import locks, resources, validate
 from ._progress import progress_bar
 from .distributed import parse_cluster, refuse_cluster_checkpoint, run_on_cluster
-from .errors import InelasticCollapseError, InputError
+from .errors import InelasticCollapseError, InputError, ResourceError
 from .model import Model, check_model
 from .state import State
 from .x64 import require_x64
@@ -147,12 +147,14 @@ def simulate(model: Model, state: State, saveat: SaveAt, *, realization_chunk: i
                    first_realization=first_realization, attrs=attrs, output=output)
         return simulate_many([job], cluster, progress=progress)[0]
     run = _prepare(model, state, saveat, realization_chunk, first_realization, attrs, output)
-    resumed = None
-    if run.checkpoint is not None and os.path.exists(run.checkpoint):
-        refuse_cluster_checkpoint(run.checkpoint)
-        resumed = _checkpoint.load(run.checkpoint, run.plan.parameters)
-    results, wall_time = _run(run.plan, resumed, run.checkpoint, progress)
-    return run.finish(results, wall_time, resumed is not None, _checkpoint.remove)
+    resources.check_run(model, state, saveat, run.plan.chunk, output)
+    with locks.hold(*run.paths):
+        resumed = None
+        if run.checkpoint is not None and os.path.exists(run.checkpoint):
+            refuse_cluster_checkpoint(run.checkpoint)
+            resumed = _checkpoint.load(run.checkpoint, run.plan.parameters)
+        results, wall_time = _run(run.plan, resumed, run.checkpoint, progress)
+        return run.finish(results, wall_time, resumed is not None, _checkpoint.remove)
 
 
 SIMULATE_ARGUMENTS = ("model", "state", "saveat", "realization_chunk", "first_realization", "attrs", "output")
@@ -178,7 +180,10 @@ def simulate_many(jobs, cluster, *, progress: bool | None = None) -> list[xr.Dat
         chunk = job.get("realization_chunk")
         runs.append(_prepare(job["model"], job["state"], job["saveat"], spec.default_chunk if chunk is None else chunk,
                              job.get("first_realization", 0), job.get("attrs"), job.get("output")))
-    return run_on_cluster(runs, spec, progress)
+        resources.check_run(job["model"], job["state"], job["saveat"], runs[-1].plan.chunk, job.get("output"),
+                            remote=True)
+    with locks.hold(*(path for run in runs for path in run.paths)):
+        return run_on_cluster(runs, spec, progress)
 
 
 @dataclasses.dataclass
@@ -193,13 +198,24 @@ class _Run:
     def checkpoint(self) -> str | None:
         return None if self.output is None else self.output.checkpoint
 
+    @property
+    def paths(self) -> tuple:
+        """The files this run writes (one writer each: :func:`granjax.locks.hold`)."""
+        return () if self.output is None else (self.output.path, self.output.checkpoint)
+
     def finish(self, results: dict, wall_time: float, resumed: bool, remove_checkpoint) -> xr.Dataset:
         """The dataset of the completed run, written to its output (then
         ``remove_checkpoint`` deletes its checkpoint)."""
         ds = _dataset(self.plan, results, self.attrs, wall_time, resumed)
         output = self.output
         if output is not None and output.path is not None:
-            dataset.write_netcdf(ds, output.path, output.overwrite)
+            try:
+                dataset.write_netcdf(ds, output.path, output.overwrite)
+            except ResourceError as error:
+                kept = ("no checkpoint was kept, so the run must be repeated" if output.checkpoint is None else
+                        f"every completed unit is kept in the checkpoint {output.checkpoint}: the same run with "
+                        "resume=True (--resume) writes it without computing again")
+                raise ResourceError(f"{error}; {kept}") from error
             if output.checkpoint is not None:
                 remove_checkpoint(output.checkpoint)
         return ds
@@ -224,6 +240,7 @@ def _prepare(model, state, saveat, realization_chunk, first_realization, attrs, 
     if checkpoint is not None:
         if os.path.exists(checkpoint):
             if not output.resume:
+                locks.refuse_if_held(checkpoint)
                 raise InputError(
                     f"{checkpoint}: a checkpoint exists; resume it (resume=True, --resume) or delete it"
                 )

@@ -1,7 +1,10 @@
 """The ``granjax`` command: evolve, simulate, merge, bench, run, plot, demo.
 
-Errors that granjax raises on purpose (bad input, collapse) print one line
-``granjax: error: ...`` and exit with status 2; they never show a traceback.
+Errors that granjax raises on purpose (bad input, collapse, memory or disk
+that runs out) print one line ``granjax: error: ...`` and exit with status 2;
+they never show a traceback. An allocation that fails outside granjax's own
+memory check (MemoryError, XLA's RESOURCE_EXHAUSTED) is reported the same way.
+granjax's warnings print as one line ``granjax: warning: ...``.
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 
 
 def _use_every_core() -> None:
@@ -33,12 +37,35 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """granjax's own warnings as one line ``granjax: warning: ...``; others as usual."""
+    if category.__module__.startswith("granjax"):
+        print(f"granjax: warning: {message}", file=sys.stderr if file is None else file)
+    else:
+        _python_show_warning(message, category, filename, lineno, file, line)
+
+
+_python_show_warning = warnings.showwarning
+
+
+def _out_of_memory(error: BaseException) -> str | None:
+    """The one-line report of an allocation that failed outside granjax's own
+    checks (a MemoryError, XLA's RESOURCE_EXHAUSTED), else None."""
+    text = str(error)
+    if isinstance(error, MemoryError) or "RESOURCE_EXHAUSTED" in text:
+        first = text.strip().splitlines()[0] if text.strip() else type(error).__name__
+        return (f"out of memory ({first[:200]}); run fewer realizations at a time (--realization-chunk), fewer "
+                "particles, boxes or observables")
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     _use_every_core()
     from ..errors import GranjaxError
     from ..x64 import enable_x64
 
     enable_x64()
+    warnings.showwarning = _show_warning
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -49,4 +76,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("granjax: interrupted", file=sys.stderr)
         return 130
+    except Exception as error:
+        report = _out_of_memory(error)
+        if report is None:
+            raise
+        print(f"granjax: error: {report}", file=sys.stderr)
+        return 2
 

@@ -6,6 +6,9 @@ import json
 
 from ..bench.granular import benchmark as granular_benchmark
 from ..bench.sticky import benchmark as sticky_benchmark
+from ..granular import ENGINES, AutoEngine, GranularGas
+from ..restitution import velocity_dependent
+from ..sticky import StickyGas
 from . import common
 
 
@@ -30,11 +33,14 @@ def register(commands) -> None:
 
 
 def run_sticky(args) -> int:
+    common.check_memory(args, StickyGas())
     print(json.dumps(sticky_benchmark(args.n, args.realizations, args.t, seed=args.seed)))
     return 0
 
 
 def run_granular(args) -> int:
+    engine = ENGINES.get(args.engine, AutoEngine)()
+    common.check_memory(args, GranularGas(velocity_dependent(args.r0, args.delta, args.sigma), engine=engine))
     result = granular_benchmark(
         args.n, args.realizations, args.t, r0=args.r0, delta=args.delta, sigma=args.sigma,
         seed=args.seed, engine=args.engine, elastic_tolerance=args.elastic_tolerance,

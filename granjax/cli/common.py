@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import os
 import zipfile
+import zlib
 
 import numpy as np
 
+from .. import resources
 from ..errors import InputError
 from ..granular import ENGINES, GranularGas, NativeEngine
 from ..restitution import velocity_dependent
@@ -64,9 +67,10 @@ def add_initial_condition_arguments(parser: argparse.ArgumentParser) -> None:
     ic.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
 
-def state_from_args(args: argparse.Namespace) -> tuple[State, dict]:
+def state_from_args(args: argparse.Namespace, model=None, saveat=None) -> tuple[State, dict]:
     """The initial state, and the arrays to echo into the output (``x0``, ``v0``
-    for a random initial condition)."""
+    for a random initial condition). A random one is drawn only after
+    :func:`check_memory` (with ``model``: the run of ``model`` saving ``saveat``)."""
     if args.input is not None:
         if args.n is not None:
             raise InputError("give either --input or --n/--length, not both")
@@ -74,24 +78,60 @@ def state_from_args(args: argparse.Namespace) -> tuple[State, dict]:
     if args.n is None:
         raise InputError("give an initial condition: --input IC.npz, or --n N --length L")
     length = args.length if args.length is not None else float(args.n)
+    if model is not None:
+        check_memory(args, model, saveat)
     state = initial_state(args.seed, args.n, length, args.realizations)
     return state, dict(x0=np.asarray(state.position), v0=np.asarray(state.velocity))
 
 
+def check_memory(args: argparse.Namespace, model, saveat=None) -> None:
+    """Refuse (:class:`granjax.ResourceError`) a run of ``model`` on the random
+    initial condition of ``args`` that does not fit in memory, before drawing it."""
+    n, realizations = args.n, args.realizations
+    if getattr(args, "input", None) is not None or n is None or n < 2 or realizations < 1:
+        return  # drawing the state says what is wrong
+    chunk = getattr(args, "realization_chunk", None)
+    remote = getattr(args, "cluster", None) is not None
+    resources.check_memory(resources.describe_run(model, n, realizations, saveat, chunk, initial_state=True,
+                                                  remote=remote))
+
+
+INITIAL_CONDITION_KEYS = ("x", "v", "length")
+
+
 def load_initial_condition(path: str) -> State:
-    """Read IC.npz (``x``, ``v`` float arrays (R, N), scalar ``length``) with checks."""
+    """Read IC.npz (``x``, ``v`` real arrays (R, N), scalar ``length``) with
+    checks; every problem is one :class:`InputError` naming the file."""
+    how = "write one with numpy.savez(path, x=x, v=v, length=L), x and v of shape (R, N)"
+    if os.path.isdir(path):
+        raise InputError(f"{path}: is a directory, not an .npz file; {how}")
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such file")
     try:
+        with open(path, "rb") as handle:
+            magic = handle.read(6)
+        if magic.startswith(b"\x93NUMPY"):
+            raise InputError(f"{path}: holds a single array (.npy), not an .npz archive of x, v and length; {how}")
+        if not magic.startswith(b"PK"):
+            raise InputError(f"{path}: not an .npz file (not a zip archive); {how}")
         with np.load(path, allow_pickle=False) as data:
-            missing = [key for key in ("x", "v", "length") if key not in data.files]
+            missing = [key for key in INITIAL_CONDITION_KEYS if key not in data.files]
             if missing:
-                raise InputError(f"{path}: missing key(s) {', '.join(missing)} (needs x, v, length)")
-            x, v, length = data["x"], data["v"], data["length"]
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except (OSError, ValueError, zipfile.BadZipFile) as error:
-        raise InputError(f"{path}: not a readable .npz file ({error})") from None
+                raise InputError(f"{path}: missing key(s) {', '.join(missing)} (it has "
+                                 f"{', '.join(data.files) or 'none'}; needs x, v, length); {how}")
+            x, v, length = (data[key] for key in INITIAL_CONDITION_KEYS)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as error:
+        if isinstance(error, InputError):
+            raise
+        raise InputError(f"{path}: not a readable .npz file ({error}); {how}") from None
+    for name, array in (("x", x), ("v", v), ("length", length)):
+        if not (np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)):
+            raise InputError(f"{path}: {name} must hold real numbers; got dtype {array.dtype}")
     if np.ndim(length) != 0:
         raise InputError(f"{path}: length must be a scalar; got shape {np.shape(length)}")
     if x.ndim != 2 or v.ndim != 2:
         raise InputError(f"{path}: x and v must have shape (R, N); got {x.shape} and {v.shape}")
-    return state_from_arrays(x, v, float(length))
+    try:
+        return state_from_arrays(x, v, float(length))
+    except InputError as error:
+        raise InputError(f"{path}: {error}") from None

@@ -27,7 +27,7 @@ def run(args) -> int:
     if not args.output.endswith(".npz"):
         raise InputError(f"--output must end in .npz; got {args.output}")
     model = common.model_from_args(args)
-    state, echo = common.state_from_args(args)
+    state, echo = common.state_from_args(args, model)
     final, collisions = evolve(model, state, args.t)
     with atomic_path(args.output) as tmp, open(tmp, "wb") as handle:
         np.savez(

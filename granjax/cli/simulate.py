@@ -102,6 +102,7 @@ def run(args) -> int:
     saveat = SaveAt(parse_times(args.times), args.observables, args.boxes, args.save_state, args.rho_max)
     check_output_path(args.output, args.overwrite)
     model = common.model_from_args(args)
+    common.check_memory(args, model, saveat)
     state = _initial_state(args)
     provenance = dict(command=command_line(args), times_spec=args.times)
     if args.input is None:
