@@ -23,6 +23,7 @@ import xarray as xr
 
 from ._version import __version__
 from .errors import InputError, ResourceError
+from .resources import file_size_limit, format_bytes
 
 REFERENCES = (
     'M. Shinde, D. Das, R. Rajesh, "On the equivalence of the freely cooling '
@@ -144,8 +145,6 @@ def _write_error(path, tmp, error: BaseException) -> ResourceError | None:
     another refusal of the operating system (an ``OSError``); None for other
     errors. Libraries that hide errno (netCDF: "HDF error") are judged by the
     file-size limit and the free space left."""
-    from .resources import file_size_limit, format_bytes
-
     directory = os.path.dirname(os.path.abspath(path))
     code = getattr(error, "errno", None)
     written = os.path.getsize(tmp) if tmp is not None and os.path.exists(tmp) else 0

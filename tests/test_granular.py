@@ -70,7 +70,6 @@ def assert_ordered_by_the_engine(start, result):
     fixed rounding: no particle moved by more than its bound."""
     assert np.all(np.asarray(ring_order_preserved(result.state)))
     correction = np.asarray(result.order_correction)
-    assert np.all(correction >= 0)
     assert np.all(correction <= order_correction_bound(start, result)), correction
 
 

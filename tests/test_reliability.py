@@ -9,11 +9,10 @@ import errno
 import importlib
 import json
 import os
-import resource
+import shutil
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 import warnings
 from pathlib import Path
@@ -251,6 +250,35 @@ def test_a_file_size_limit_below_the_results_is_refused_before_work(tmp_path):
     done = granjax_command(*simulate_args(tmp_path / "out.nc"), limit=2000)
     one_line_error(done, "at most 1.95 KiB (ulimit -f)", "raise the limit")
     assert not os.listdir(tmp_path)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 64 kB tmpfs (root on Linux only, skipped elsewhere), unmounted afterwards."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not sys.platform.startswith("linux") or os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a small file system needs root on Linux")
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(disk)], capture_output=True,
+                          text=True)
+    if done.returncode:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+    try:
+        yield disk
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_a_really_full_disk_keeps_the_checkpoint_and_resumes_once_there_is_room(small_disk, expected, capsys):
+    out = small_disk / "out.nc"
+    assert main(simulate_args(out)) == 2  # the checkpoint (30 kB) fits, the netCDF file (36 kB) does not
+    err = capsys.readouterr().err.strip()
+    assert f"{out}: writing failed" in err and f"the disk holding {small_disk} is full" in err and "\n" not in err
+    assert checkpoint.load(Path(str(out) + ".checkpoint"), parameters_of(out)).done == UNITS
+    subprocess.run(["mount", "-o", "remount,size=1m", str(small_disk)], check=True)
+    assert main(simulate_args(out, "--resume")) == 0
+    assert_same_bits(expected, gj.open_dataset(out))
+    assert os.listdir(small_disk) == ["out.nc"]
 
 
 def test_a_full_disk_is_a_resource_error_and_leaves_the_old_file(tmp_path, monkeypatch):

@@ -1,0 +1,124 @@
+"""The collapse guard across the parameter space: healthy runs must reach t,
+true collapses (constant r, delta = 0) must stop within their first flagged windows.
+
+    nice -n 10 .venv/bin/python scripts/guard_sweep.py            # reduced: N = 1e3, 5e3 to t = 300 / 100
+    nice -n 10 .venv/bin/python scripts/guard_sweep.py --full     # N = 1e3 .. 2e5 to t = 1e4 (hours)
+
+Every case runs one realization on the native engine (one thread) with the
+default guard. A run that reaches t is healthy; for those, a second run with
+patience 1 says whether any window was flagged at all, and if one was, the
+longest streak of flagged windows is found by bisection over the patience (a
+run stops at patience p exactly when some streak reaches p; the stall rule
+would stop it at any patience, so a healthy run has no stalled window). For a
+run that stops, the same patience-1 run gives its first flagged window, and
+the report says how many windows later the default guard stopped it.
+
+Prints one JSON line per case, then a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+import granjax as gj
+from granjax import granular
+
+REDUCED = dict(r0=(0.1, 0.5, 0.9), delta=(1e-4, 1e-3, 0.05, 0.0), sigma=(0.2, 1.0, 3.0, math.inf),
+               n_t=((1000, 300.0), (5000, 100.0)))
+FULL = dict(r0=(0.1, 0.3, 0.5, 0.7, 0.9), delta=(1e-4, 1e-3, 4e-3, 0.05, 0.0),
+            sigma=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), n_t=((1000, 1e4), (20000, 1e4), (200000, 1e3)))
+
+
+def advance(model, state, t, **guard):
+    gas = gj.GranularGas(model, engine=gj.NativeEngine(threads=1), guard=gj.CollapseGuard(**guard))
+    return granular.advance(gas, state, t)
+
+
+def longest_streak(model, state, t) -> int:
+    """The longest run of consecutive flagged windows (1 .. default patience)."""
+    low, high = 1, gj.CollapseGuard().patience - 1
+    while low < high:
+        middle = (low + high + 1) // 2
+        stopped = int(advance(model, state, t, patience=middle).status[0]) != gj.Status.OK
+        low, high = (middle, high) if stopped else (low, middle - 1)
+    return low
+
+
+def case(r0, delta, sigma, n, t, seed):
+    model = gj.constant(r0) if delta == 0 else gj.velocity_dependent(r0, delta, sigma)
+    state = gj.initial_state(seed, n, float(n), 1)
+    started = time.perf_counter()
+    result = advance(model, state, t)
+    wall = time.perf_counter() - started
+    status = gj.Status(int(result.status[0]))
+    collisions = int(result.collisions[0])
+    record = dict(r0=r0, delta=delta, sigma=sigma if delta else "-", n=n, t=t, seed=seed, status=status.label,
+                  time_reached=float(result.time_reached[0]), collisions=collisions,
+                  contact_share=int(result.contact_predictions[0]) / max(collisions, 1), wall_s=round(wall, 2),
+                  true_collapse=delta == 0)
+    first = advance(model, state, t, patience=1)
+    flagged = int(first.status[0]) != gj.Status.OK
+    record.update(first_flag_time=float(first.time_reached[0]) if flagged else None)
+    if status != gj.Status.OK:
+        window = gj.CollapseGuard().window
+        record.update(windows_after_first_flag=(collisions - int(first.collisions[0])) // window)
+    elif flagged:
+        record.update(longest_flagged_streak=longest_streak(model, state, t))
+    else:
+        record.update(longest_flagged_streak=0)
+    return record
+
+
+def table(records) -> str:
+    rows = ["| r0 | delta | sigma | N | t | status | t reached | collisions | contacts / collision | "
+            "first flagged window at t | flagged streak (healthy) / windows after first flag (stopped) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in records:
+        last = r.get("windows_after_first_flag", r.get("longest_flagged_streak"))
+        first = "-" if r["first_flag_time"] is None else f"{r['first_flag_time']:.4g}"
+        rows.append(f"| {r['r0']} | {r['delta']:g} | {r['sigma']} | {r['n']} | {r['t']:g} | {r['status']} | "
+                    f"{r['time_reached']:.4g} | {r['collisions']:.3g} | {r['contact_share']:.3f} | {first} | {last} |")
+    return "\n".join(rows)
+
+
+def summary(records) -> str:
+    healthy = [r for r in records if not r["true_collapse"]]
+    collapses = [r for r in records if r["true_collapse"]]
+    stopped_healthy = [r for r in healthy if r["status"] != "ok"]
+    missed = [r for r in collapses if r["status"] == "ok"]
+    late = [r for r in collapses if r.get("windows_after_first_flag", 0) > 0]
+    streak = max((r["longest_flagged_streak"] for r in healthy if r["status"] == "ok"), default=0)
+    return (f"{len(healthy)} runs with r -> 1 at small v_rel: {len(stopped_healthy)} stopped; longest streak of "
+            f"flagged windows {streak} (patience {gj.CollapseGuard().patience}). {len(collapses)} constant-r runs "
+            f"(delta = 0): {len(missed)} not stopped, {len(late)} stopped after their first flagged window, "
+            f"the others at it.")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--full", action="store_true", help="the full sweep (hours)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    gj.enable_x64()
+    grid = FULL if args.full else REDUCED
+    records = []
+    for (n, t), r0, delta in itertools.product(grid["n_t"], grid["r0"], grid["delta"]):
+        for sigma in grid["sigma"] if delta else (None,):
+            record = case(r0, delta, sigma, n, t, args.seed)
+            records.append(record)
+            print(json.dumps(record), flush=True)
+    print(table(records))
+    print(summary(records))
+    return 0 if all((r["status"] == "ok") != r["true_collapse"] for r in records) else 1
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    sys.exit(main())

@@ -1,0 +1,191 @@
+"""Plant realistic bugs one at a time in a copy of the project and run the tests
+that claim to catch them: the suite's mutation score (docs/reliability.md).
+
+    .venv/bin/python scripts/plant_bugs.py                 # every bug, one line each, then the score
+    .venv/bin/python scripts/plant_bugs.py --list          # the bugs and the test files they run
+    .venv/bin/python scripts/plant_bugs.py --only native-step sticky-ties
+
+Each bug is one exact text replacement in one file of a fresh copy of the
+working tree (tracked and untracked files git does not ignore). The copy's
+tests run with ``pytest -x`` against the copy's own package (the native
+engine is rebuilt from the planted sources, in a cache beside the copies).
+A bug is caught when a test fails; a bug whose replacement no longer matches
+the source is reported as stale, not run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CORE = "granjax/granular/native/granular_core.h"
+GRANULAR_TESTS = ("tests/test_granular.py", "tests/test_native.py", "tests/test_stress.py")
+
+
+@dataclasses.dataclass(frozen=True)
+class Bug:
+    """Replace ``old`` by ``new`` in ``file`` (each text once; tuples: several
+    replacements that make one bug) and run ``tests``."""
+
+    name: str
+    file: str
+    old: str | tuple
+    new: str | tuple
+    tests: tuple
+    what: str
+
+    def replacements(self):
+        olds = (self.old,) if isinstance(self.old, str) else self.old
+        news = (self.new,) if isinstance(self.new, str) else self.new
+        return zip(olds, news)
+
+
+BUGS = [
+    Bug("native-step", CORE, "r = u < rest->delta ? 1.0 : rest->r0;", "r = u <= rest->delta ? 1.0 : rest->r0;",
+        GRANULAR_TESTS, "native sigma = inf step: v_rel = delta counted as elastic"),
+    Bug("native-saturation", CORE, "pow(y, 1.0 / rest->sigma)", "pow(y, rest->sigma)", GRANULAR_TESTS,
+        "native saturation speed with exponent sigma instead of 1/sigma (r = r0 too early for sigma < 1)"),
+    Bug("native-wrap-prediction", CORE,
+        "        gj_update(heap, where, &size, left, gj_predict(p[left], p[k], offset[left], &result.contacts), arity);",
+        "        if (k > 0) gj_update(heap, where, &size, left, gj_predict(p[left], p[k], offset[left], "
+        "&result.contacts), arity);", GRANULAR_TESTS,
+        "native: the wrap pair (N-1, 0) is not predicted again after pair 0 collides"),
+    Bug("box-clip", "granjax/observables.py", "    box = jnp.clip(box, 0, boxes - 1)\n", "",
+        ("tests/test_observables.py", "tests/test_properties.py"),
+        "box index not clipped: x just below L lands in box M (the next realization's box 0)"),
+    Bug("sticky-ties", "granjax/sticky.py",
+        ("chain=(y >= _next(y, y[:, 0] + length)) | bonds", "chain = valid & (mean >= _next(mean"),
+        ("chain=(y > _next(y, y[:, 0] + length)) | bonds", "chain = valid & (mean > _next(mean"),
+        ("tests/test_sticky.py", "tests/test_properties.py"),
+        "sticky: particles meeting exactly at the output time are not merged"),
+    Bug("s-rhorho-replacement", "granjax/observables.py", "extrapolated = 2 * c[:, 1] - c[:, 2]",
+        "extrapolated = c[:, 1]", ("tests/test_observables.py",), "S_rhorho: C(0) replaced by C(1)"),
+    Bug("jax-step", "granjax/restitution.py", "return jnp.where(u < self.delta, 1.0, self.r0)",
+        "return jnp.where(u <= self.delta, 1.0, self.r0)", ("tests/test_granular.py",),
+        "jax sigma = inf step: v_rel = delta counted as elastic"),
+    Bug("native-patience", CORE, "if ((contact || fast) && strikes >= guard->patience) {",
+        "if ((contact || fast) && strikes > guard->patience) {", GRANULAR_TESTS,
+        "native guard stops one window late"),
+    Bug("jax-patience", "granjax/granular/_jax.py", "(stalled | (flagged & (strikes >= patience)))",
+        "(stalled | (flagged & (strikes > patience)))", ("tests/test_granular.py",),
+        "jax guard stops one window late"),
+    Bug("native-stall-rule", CORE, "if (fast && elapsed == 0.0) {", "if (fast && elapsed < 0.0) {",
+        GRANULAR_TESTS, "native guard: a window without clock advance no longer stops at once"),
+    Bug("native-contact-count", CORE, "if (gap <= 0) ++*contacts;", "if (gap < 0) ++*contacts;", GRANULAR_TESTS,
+        "native: a prediction at gap exactly 0 is not counted as a contact"),
+    Bug("jax-contact-share", "granjax/granular/_jax.py", "(window_contacts > max_share * window_collisions)",
+        "(window_contacts >= max_share * window_collisions)", ("tests/test_granular.py",),
+        "jax guard: a contact share at the threshold is flagged"),
+    Bug("native-empty-heap", CORE, "for (k = size > 1 ? (size - 2) / arity : -1; k >= 0; --k)",
+        "for (k = (size - 2) / arity; k >= 0; --k)", GRANULAR_TESTS,
+        "native: a state where no pair closes sifts an empty heap (out-of-bounds write)"),
+    Bug("native-order-clamp", CORE, "x[i] = i > 0 && at < x[i - 1] ? x[i - 1] : at;",
+        "x[i] = at;", GRANULAR_TESTS + ("tests/test_properties.py",),
+        "native: the final positions are not kept in order"),
+    Bug("checkpoint-checksum", "granjax/checkpoint.py",
+        'if "sha256" in meta and meta["sha256"] != digest(arrays):',
+        'if "sha256" in meta and meta["sha256"] != digest(arrays) and False:', ("tests/test_reliability.py",),
+        "checkpoint files are not checked against their checksums"),
+    Bug("checkpoint-missing-unit", "granjax/checkpoint.py", "start = missing // times * times",
+        "start = missing", ("tests/test_reliability.py", "tests/test_resume.py"),
+        "a missing unit file resumes mid-chunk from the wrong state"),
+    Bug("lock-liveness", "granjax/locks.py", "if locked is False or (", "if (", ("tests/test_reliability.py",),
+        "a lock held by a live run is taken over"),
+    Bug("memory-estimate", "granjax/resources.py", "JAX_ENGINE_BYTES_PER_PARTICLE = 80",
+        "JAX_ENGINE_BYTES_PER_PARTICLE = 8", ("tests/test_reliability.py",),
+        "the JAX engine's work space is underestimated"),
+    Bug("write-error", "granjax/dataset.py", "        if failure is not None:\n            raise failure from error\n",
+        "", ("tests/test_reliability.py", "tests/test_dataset.py"),
+        "a failed write surfaces as the library's raw error"),
+    Bug("input-file-shapes", "granjax/cli/common.py", "    if x.ndim != 2 or v.ndim != 2:",
+        "    if False:", ("tests/test_reliability.py", "tests/test_cli.py"),
+        "an input file with one-dimensional x and v is accepted"),
+]
+"""The bugs of the issue (native-step ... native-patience) first, then others near each engine and feature."""
+
+
+def copy_tree(destination: Path) -> None:
+    """The working tree's files that git tracks or does not ignore."""
+    listed = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+                            capture_output=True, check=True).stdout.decode().split("\0")
+    for name in filter(None, listed):
+        source = ROOT / name
+        if source.is_file():
+            target = destination / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, target)
+
+
+def plant(bug: Bug, tree: Path) -> bool:
+    """Apply ``bug`` to the copy at ``tree``; False when a text is not there exactly once."""
+    path = tree / bug.file
+    text = path.read_text()
+    for old, new in bug.replacements():
+        if text.count(old) != 1:
+            return False
+        text = text.replace(old, new)
+    path.write_text(text)
+    return True
+
+
+def run_tests(bug: Bug, tree: Path, cache: Path, workers: int, timeout: int) -> tuple[str, str]:
+    """('caught' | 'NOT caught' | 'error', the first failing test or the reason)."""
+    env = dict(os.environ, PYTHONPATH=str(tree), GRANJAX_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+    command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-o", "addopts=",
+               *(["-n", str(workers)] if workers > 1 else []), *bug.tests]
+    try:
+        done = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return "error", f"no verdict in {timeout} s"
+    failed = [line.split(" ")[1] for line in done.stdout.splitlines() if line.startswith(("FAILED ", "ERROR "))]
+    if done.returncode == 0:
+        return "NOT caught", ""
+    if done.returncode == 1 or done.returncode < 0 or failed:
+        return "caught", failed[0] if failed else f"the test process died (status {done.returncode})"
+    return "error", (done.stdout + done.stderr).strip().splitlines()[-1][:200]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--list", action="store_true", help="list the bugs and exit")
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="plant only these bugs")
+    parser.add_argument("--workers", type=int, default=2, help="pytest-xdist workers per bug (default 2)")
+    parser.add_argument("--timeout", type=int, default=1800, help="seconds per bug (default 1800)")
+    args = parser.parse_args(argv)
+    bugs = [bug for bug in BUGS if not args.only or bug.name in args.only]
+    unknown = set(args.only or ()) - {bug.name for bug in BUGS}
+    if unknown:
+        parser.error(f"unknown bug(s): {', '.join(sorted(unknown))}")
+    if args.list:
+        for bug in bugs:
+            print(f"{bug.name:24} {bug.file}: {bug.what} [{' '.join(bug.tests)}]")
+        return 0
+    caught = planted = 0
+    with tempfile.TemporaryDirectory(prefix="granjax-bugs-") as scratch:
+        cache = Path(scratch) / "cache"
+        for bug in bugs:
+            tree = Path(scratch) / bug.name
+            copy_tree(tree)
+            if not plant(bug, tree):
+                print(f"{bug.name:24} stale: its text is not in {bug.file} exactly once", flush=True)
+                continue
+            started = time.perf_counter()
+            verdict, detail = run_tests(bug, tree, cache, args.workers, args.timeout)
+            planted += 1
+            caught += verdict == "caught"
+            print(f"{bug.name:24} {verdict:10} {time.perf_counter() - started:6.0f} s  {detail}", flush=True)
+            shutil.rmtree(tree)
+    print(f"mutation score: {caught} / {planted} planted bugs caught")
+    return 0 if caught == planted else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
