@@ -86,7 +86,7 @@ def measure(raw, label: str, config: dict, run_config: dict, output_dir) -> list
     figures = [plot.save(intervals_figure(mean, attrs, config, run_config), output_dir / f"{label}.png"),
                plot.save(theta_figure(mean, attrs, config, run_config, k), output_dir / f"{label}_theta.png")]
     late = times * config["delta"] >= LATE
-    summary = {f"{name}_late_mean": _nanmean(attrs[f"{name}_per_time"][late])
+    summary = {f"{name}_late_mean": analysis.mean_and_spread(attrs[f"{name}_per_time"][late])[0]
                for name in results if not name.endswith("_stderr")}
     cusp_mean, cusp_spread = analysis.mean_and_spread(cusp)
     data = study.write(
@@ -108,12 +108,6 @@ def measure(raw, label: str, config: dict, run_config: dict, output_dir) -> list
                           "theta_occupation_correlation: the small-x power form of C_nn",
     )
     return [data, *figures]
-
-
-def _nanmean(values) -> float:
-    values = np.asarray(values, float)
-    values = values[np.isfinite(values)]
-    return float(values.mean()) if values.size else math.nan
 
 
 def interval_exponent(distribution, length, k, x):

@@ -250,34 +250,32 @@ COMPARISON_COST = (
 )
 
 
+def _comparison_cases(config: dict) -> tuple:
+    """((sticky model, its config), (granular model, its config)) of a :data:`COMPARISON` entry plus "mode"."""
+    sticky_config = {**config["sticky"], "mode": config["mode"]}
+    granular_config = {**config["granular"], "mode": config["mode"]}
+    granular = granular_gas(granular_config["r0"], granular_config["delta"], granular_config["sigma"])
+    return (sticky_gas(), sticky_config), (granular, granular_config)
+
+
 def comparison_runs(config: dict, output_dir: Path, observables="all"):
     """((sticky raw dataset, its config), (granular raw dataset, its config)): the
     per-realization data of :func:`comparison_ensembles` (for jackknife errors)."""
-    mode = config["mode"]
-    sticky_config = {**config["sticky"], "mode": mode}
-    granular_config = {**config["granular"], "mode": mode}
-    granular = granular_gas(granular_config["r0"], granular_config["delta"], granular_config["sigma"])
-    return ((ensemble(sticky_gas(), sticky_config, sticky_config["times"], observables, output_dir=output_dir),
-             sticky_config),
-            (ensemble(granular, granular_config, granular_config["times"], observables, output_dir=output_dir),
-             granular_config))
+    return tuple((ensemble(model, case, case["times"], observables, output_dir=output_dir), case)
+                 for model, case in _comparison_cases(config))
 
 
 def comparison_ensembles(config: dict, output_dir: Path, observables="all"):
     """((sticky mean, its config), (granular mean, its config)) of the shared
     comparison runs ``config`` (one of :data:`COMPARISON`, plus "mode"), cached
     in ``output_dir``."""
-    mode = config["mode"]
-    sticky_config = {**config["sticky"], "mode": mode}
-    granular_config = {**config["granular"], "mode": mode}
-    granular_model = granular_gas(granular_config["r0"], granular_config["delta"], granular_config["sigma"])
-    sticky, granular = gathered([
-        lambda: cached_ensemble(output_dir, f"comparison_{mode}_sticky", sticky_gas(), sticky_config,
-                                sticky_config["times"], observables),
-        lambda: cached_ensemble(output_dir, f"comparison_{mode}_granular", granular_model, granular_config,
-                                granular_config["times"], observables),
+    cases = _comparison_cases(config)
+    means = gathered([
+        lambda model=model, case=case, label=label: cached_ensemble(
+            output_dir, f"comparison_{config['mode']}_{label}", model, case, case["times"], observables)
+        for label, (model, case) in zip(("sticky", "granular"), cases)
     ])
-    return (sticky, sticky_config), (granular, granular_config)
+    return tuple((mean, case) for mean, (_, case) in zip(means, cases))
 
 
 def run_cases(cases: dict, config: dict, times, observables="all", output_dir=None):
