@@ -48,8 +48,9 @@ _STATE = ("position", "velocity", "time", "collisions")
 @dataclasses.dataclass
 class Checkpoint:
     """A run's progress. ``done`` counts completed work units in loop order;
-    ``position``, ``velocity``, ``time`` and ``collisions`` belong to the chunk in
-    progress (empty when ``done`` is at the start of a chunk); ``units`` (filled
+    ``position``, ``velocity``, ``time``, ``collisions`` and, for the TC model,
+    ``last_collision`` belong to the chunk in progress (empty when ``done`` is at
+    the start of a chunk); ``units`` (filled
     by :func:`load`) holds the measurements of units 0 .. done - 1, one
     ``{name: array}`` per unit."""
 
@@ -61,6 +62,7 @@ class Checkpoint:
     collisions: np.ndarray
     wall_time: float
     units: list = dataclasses.field(default_factory=list)
+    last_collision: np.ndarray | None = None
 
     @property
     def fingerprint(self) -> str:
@@ -108,6 +110,8 @@ def save(path, checkpoint: Checkpoint, values: dict) -> None:
     unit = checkpoint.done - 1
     state = dict(position=checkpoint.position, velocity=checkpoint.velocity, time=checkpoint.time,
                  collisions=checkpoint.collisions)
+    if checkpoint.last_collision is not None:
+        state["last_collision"] = checkpoint.last_collision
     try:
         os.makedirs(path, exist_ok=True)
         _write_npz(_unit_file(path, unit), **values, meta=_meta(

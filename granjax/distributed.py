@@ -228,9 +228,17 @@ class _Chunk:
     velocity: np.ndarray
     time: np.ndarray
     collisions: np.ndarray
+    last_collision: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, state: State, collisions) -> "_Chunk":
+        last = None if state.last_collision is None else np.asarray(state.last_collision)
+        return cls(np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time),
+                   np.asarray(collisions), last)
 
     def state(self, length: float) -> State:
-        return State(self.position, self.velocity, self.time, length)
+        last = None if self.last_collision is None else jnp.asarray(self.last_collision)
+        return State(jnp.asarray(self.position), jnp.asarray(self.velocity), jnp.asarray(self.time), length, last)
 
 
 def _unit_task(work: bytes, chunk: _Chunk, length: float, rows: slice, t: float, threads: int | None):
@@ -241,13 +249,12 @@ def _unit_task(work: bytes, chunk: _Chunk, length: float, rows: slice, t: float,
     enable_x64()
     work = pickle.loads(work)
     work = dataclasses.replace(work, model=_on_this_worker(work.model, threads))
-    state = State(jnp.asarray(chunk.position), jnp.asarray(chunk.velocity), jnp.asarray(chunk.time), length)
+    state = chunk.state(length)
     try:
         state, counts, measured = work.unit(state, rows, t, chunk.collisions)
     except GranjaxError as error:
         return _Failure.of(error)
-    after = _Chunk(np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time), counts)
-    return after, measured
+    return _Chunk.of(state, counts), measured
 
 
 # -- the client side ---------------------------------------------------------------------------------------------
@@ -329,7 +336,8 @@ class _ClusterRun:
             for j, measured in enumerate(saved.units):
                 self.plan.store(self.results, c * len(self.times) + j, measured)
             self.done[c] = saved.done
-            self.chunks[c] = _Chunk(saved.position, saved.velocity, saved.time, saved.collisions)
+            self.chunks[c] = _Chunk(saved.position, saved.velocity, saved.time, saved.collisions,
+                                    saved.last_collision)
             self.previous_wall_time = max(self.previous_wall_time, saved.wall_time)
             self.resumed = True
 
@@ -341,9 +349,7 @@ class _ClusterRun:
             return None
         rows = self.plan.rows(c)
         if j == 0:
-            state = self.plan.state
-            self.chunks[c] = _Chunk(np.asarray(state.position[rows]), np.asarray(state.velocity[rows]),
-                                    np.asarray(state.time[rows]), np.zeros(rows.stop - rows.start, np.int64))
+            self.chunks[c] = _Chunk.of(self.plan.state.rows(rows), np.zeros(rows.stop - rows.start, np.int64))
         return j, (self.work, self.chunks[c], self.plan.state.length, rows, self.times[j])
 
     def record(self, c: int, j: int, chunk: _Chunk, measured: dict, wall_time: float) -> None:

@@ -68,7 +68,8 @@ class Run:
     ``initial_state``: the initial state is not allocated yet (the command line
     checks before drawing it); ``resume``: a checkpoint is read back;
     ``remote``: the chunks run in other processes (a cluster's workers), so only
-    the initial state and the results are held here."""
+    the initial state and the results are held here; ``memory``: the state
+    carries each particle's last collision time (the TC model)."""
 
     n: int
     realizations: int
@@ -84,6 +85,12 @@ class Run:
     initial_state: bool = False
     resume: bool = False
     remote: bool = False
+    memory: bool = False
+
+    @property
+    def state_bytes(self) -> int:
+        """Bytes per particle of one state: position and velocity (and the last collision time)."""
+        return 24 if self.memory else 16
 
     @property
     def values_per_time(self) -> int:
@@ -111,7 +118,9 @@ def describe_run(model, n: int, realizations: int, saveat=None, chunk: int | Non
             name, threads, devices = "native", engine.threads or default_threads(), 1
         else:
             name = "jax"
-    common = dict(threads=threads, devices=devices, initial_state=initial_state, resume=resume, remote=remote)
+    memory = getattr(model, "tc_time", None) is not None
+    common = dict(threads=threads, devices=devices, initial_state=initial_state, resume=resume, remote=remote,
+                  memory=memory)
     if saveat is None:  # one evolve: the final state is the output
         return Run(n, realizations, chunk, name, boxes=0, times=0, fixed_values=0, **common)
     boxes = n if saveat.boxes is None else saveat.boxes
@@ -133,7 +142,7 @@ def estimate(run: Run) -> dict[str, int]:
     if run.initial_state:
         parts["initial state"] = 16 * run.realizations * n + 8 * run.realizations
     if not run.remote:
-        parts["chunk state"] = 32 * c * n  # the chunk before and after a step
+        parts["chunk state"] = 2 * run.state_bytes * c * n  # the chunk before and after a step
         if run.engine == "native":
             parts["engine work space"] = min(run.threads, c) * (NATIVE_BYTES_PER_PARTICLE * n + 128)
         elif run.engine == "jax":
@@ -145,13 +154,14 @@ def estimate(run: Run) -> dict[str, int]:
             unit = 8 * run.values_per_time * c  # one unit's measurements, fetched and joined
             parts["observables"] = MEASURE_BYTES_PER_PARTICLE * n + per_box * run.boxes + 2 * unit
     if not run.times:
-        parts["output arrays"] = 24 * run.realizations * n  # wrapped positions and the host copies
+        parts["output arrays"] = (run.state_bytes + 8) * run.realizations * n  # wrapped positions, host copies
     parts["results"] = 8 * run.values_per_time * run.realizations * run.times
     if run.resume:
         parts["checkpoint read back"] = parts["results"]
     if run.save_state:
         copies = 2 if run.resume else 1
-        parts["saved states"] = copies * 16 * n * run.realizations * run.times + (0 if run.remote else 32 * c * n)
+        parts["saved states"] = (copies * run.state_bytes * n * run.realizations * run.times
+                                 + (0 if run.remote else 2 * run.state_bytes * c * n))
     parts["runtime"] = RUNTIME_BYTES
     return parts
 

@@ -51,6 +51,8 @@ _VARIABLE_ATTRS = dict(
     ),
     position=dict(long_name="particle position wrapped into [0, L)", units="l0"),
     velocity=dict(long_name="particle velocity", units="v0"),
+    last_collision=dict(long_name="time of the particle's last collision (-inf: none yet), the TC model's memory",
+                        units="t0"),
 )
 # fingerprint entries that provenance() records itself (versions, model.describe())
 _NOT_RUN_ATTRS = ("granjax_version", "jax_version", "model", "runtime")
@@ -334,9 +336,10 @@ class _Plan:
         """Checkpoint at ``path`` that ``done`` units are complete: the last one's
         measurements, the state and cumulative collisions of its chunk, the wall
         time so far, under ``parameters`` (default: the run's)."""
+        last = None if state.last_collision is None else np.asarray(state.last_collision)
         _checkpoint.save(path, _checkpoint.Checkpoint(
             self.parameters if parameters is None else parameters, done, np.asarray(state.position),
-            np.asarray(state.velocity), np.asarray(state.time), counts, wall_time,
+            np.asarray(state.velocity), np.asarray(state.time), counts, wall_time, last_collision=last,
         ), measured)
 
 
@@ -366,8 +369,9 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
                 current = _rows(plan.state, rows)
                 counts = np.zeros(rows.stop - rows.start, np.int64)
             elif current is None:
+                last = None if resumed.last_collision is None else jnp.asarray(resumed.last_collision)
                 current = State(jnp.asarray(resumed.position), jnp.asarray(resumed.velocity),
-                                jnp.asarray(resumed.time), plan.state.length)
+                                jnp.asarray(resumed.time), plan.state.length, last)
                 counts = resumed.collisions
             current, counts, measured = plan.work.unit(current, rows, times[j], counts)
             plan.store(results, unit, measured)
@@ -395,7 +399,7 @@ def _advance(work: _Work, state: State, rows: slice, t: float):
 def _rows(state: State, rows: slice) -> State:
     if rows == slice(0, state.realizations):
         return state
-    return State(state.position[rows], state.velocity[rows], state.time[rows], state.length)
+    return state.rows(rows)
 
 
 def _measure(work: _Work, state: State) -> dict:
@@ -411,6 +415,8 @@ def _measure(work: _Work, state: State) -> dict:
     values = {name: np.concatenate([row[name] for row in rows]) for name in saveat.observables}
     if saveat.state:
         values.update(jax.device_get(dict(position=state.wrapped_position(), velocity=state.velocity)))
+        if state.last_collision is not None:
+            values["last_collision"] = np.asarray(state.last_collision)
     return values
 
 
@@ -432,8 +438,9 @@ def _dataset(plan: _Plan, results: dict, attrs: dict, wall_time: float, resumed:
     variables["collisions"] = (("realization", "time"), results["collisions"], _VARIABLE_ATTRS["collisions"])
     if saveat.state:
         coords["particle"] = ("particle", np.arange(state.particles, dtype=np.int64), _COORDINATE_ATTRS["particle"])
-        for name in ("position", "velocity"):
-            variables[name] = (("realization", "time", "particle"), results[name], _VARIABLE_ATTRS[name])
+        for name in ("position", "velocity", "last_collision"):
+            if name in results:
+                variables[name] = (("realization", "time", "particle"), results[name], _VARIABLE_ATTRS[name])
     command = attrs.pop("command", None)
     title = attrs.pop("title", None)
     parameters = {key: value for key, value in plan.parameters.items() if key not in _NOT_RUN_ATTRS}

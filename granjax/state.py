@@ -34,12 +34,16 @@ class State:
     velocity: (R, N) float64.
     time: (R,) float64, the time every particle has been streamed to.
     length: ring length L (static: a new L recompiles).
+    last_collision: None, or (R, N) float64, the time of each particle's last
+        collision (-inf before its first): the memory of the TC model
+        (``GranularGas(tc_time=...)``), which needs it across calls.
     """
 
     position: jax.Array
     velocity: jax.Array
     time: jax.Array
     length: float = dataclasses.field(metadata=dict(static=True))
+    last_collision: jax.Array | None = None
 
     @property
     def realizations(self) -> int:
@@ -48,6 +52,11 @@ class State:
     @property
     def particles(self) -> int:
         return self.position.shape[1]
+
+    def rows(self, index) -> "State":
+        """The realizations ``index`` (a slice or an index array) of this state."""
+        last = None if self.last_collision is None else self.last_collision[index]
+        return State(self.position[index], self.velocity[index], self.time[index], self.length, last)
 
     def wrapped_position(self) -> jax.Array:
         """Positions folded into [0, L), labels kept (rows are then rotated, not sorted)."""

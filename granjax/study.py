@@ -39,9 +39,10 @@ PAPER_LENGTH = 20000
 """The paper's ring: L = N = 20000 (density 1, box length 1)."""
 
 
-def granular_gas(r0: float, delta: float, sigma: float):
-    """The paper's granular gas on the fastest exact engine, default collapse guard."""
-    return GranularGas(velocity_dependent(r0, delta, sigma))
+def granular_gas(r0: float, delta: float, sigma: float, elastic_velocity: float | None = None):
+    """The paper's granular gas on the fastest exact engine, default collapse guard
+    (with ``elastic_velocity``: the regularized gas, :class:`granjax.GranularGas`)."""
+    return GranularGas(velocity_dependent(r0, delta, sigma), elastic_velocity=elastic_velocity)
 
 
 def sticky_gas():
@@ -288,7 +289,7 @@ def run_cases(cases: dict, config: dict, times, observables="all", output_dir=No
                     for model in cases.values())
     means = [ensemble_mean(raw).assign(rho2_per_realization=raw["rho2"]) for raw in raws]
     stacked = xr.concat(means, dim=xr.Variable("case", list(cases)), combine_attrs="drop_conflicts")
-    for key in ("r0", "delta", "sigma"):
+    for key in ("r0", "delta", "sigma", "elastic_velocity"):
         values = [float(model.describe().get(key, np.nan)) for model in cases.values()]
         stacked = stacked.assign_coords({key: ("case", np.asarray(values))})
     return stacked.assign_attrs(combined_attrs(means, list(cases)))

@@ -67,7 +67,8 @@ def assert_same_run(single, clustered):
         assert np.array_equal(np.asarray(single.attrs[key]), np.asarray(clustered.attrs[key])), key
 
 
-@pytest.mark.parametrize("model", [GRANULAR, STICKY], ids=["granular", "sticky"])
+@pytest.mark.parametrize("model", [GRANULAR, STICKY, (*GRANULAR, "--tc-time", "0.3", "--save-state")],
+                         ids=["granular", "sticky", "tc model"])
 def test_cluster_run_is_the_single_process_run_bit_for_bit(tmp_path, address, model):
     single = simulate_cli(tmp_path, "single.nc", *model, *SMALL, "--realization-chunk", "3")
     clustered = simulate_cli(tmp_path, "cluster.nc", *model, *SMALL, "--realization-chunk", "3",

@@ -17,12 +17,14 @@ from granjax.errors import GranjaxError, InputError
 
 PAPER_FIGURES = ("xt", "S3deltas", "mntdel0.001", "r0check", "pmass", "epgp", "opgp", "crho", "dcorr", "cvb",
                  "iia", "latetime")
+BEYOND_THE_PAPER = ("smallsigma",)
+EXPERIMENTS = PAPER_FIGURES + BEYOND_THE_PAPER
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def test_discover_finds_every_paper_figure_in_paper_order():
     found = ex.discover()
-    assert tuple(found) == PAPER_FIGURES
+    assert tuple(found) == EXPERIMENTS
     for experiment in found.values():
         assert experiment.summary and experiment.expected_cost
         for mode in ex.MODES:
@@ -38,7 +40,7 @@ def test_full_configs_use_the_papers_ring():
 
 def test_select_by_name_stem_or_all():
     found = ex.discover()
-    assert [e.name for e in ex.select("all", found)] == list(PAPER_FIGURES)
+    assert [e.name for e in ex.select("all", found)] == list(EXPERIMENTS)
     assert [e.name for e in ex.select("s3deltas", found)] == ["S3deltas"]
     assert [e.name for e in ex.select("mntdel", found)] == ["mntdel0.001"]
     with pytest.raises(InputError, match="no experiment 'nope'"):
@@ -87,12 +89,13 @@ EXPECTED_FILES = {
     "r0check": ["r0check.nc", "r0check.png"],
     "opgp": ["opgp_sticky.nc", "opgp_granular.nc", "opgp.png"],
     "latetime": ["latetime.nc", "latetime.png", "latetime_theta.png"],
+    "smallsigma": ["smallsigma.nc", "smallsigma.png", "smallsigma_convergence.nc"],
     **{name: [f"{name}_{gas}.{ext}" for gas in ("sticky", "granular") for ext in ("nc", "png")]
        for name in ("pmass", "epgp", "crho", "dcorr", "cvb", "iia")},
 }
 
 
-@pytest.mark.parametrize("name", PAPER_FIGURES)
+@pytest.mark.parametrize("name", EXPERIMENTS)
 def test_tiny_run_writes_netcdf_and_png(tiny_gallery, name):
     for filename in EXPECTED_FILES[name]:
         path = tiny_gallery / filename
@@ -136,6 +139,7 @@ FITTED = {
                     "theta_density_per_time", "theta_occupation_per_time", "theta_velocity_per_time",
                     "theta_occupation_correlation_per_time"),
     "xt_crossover.nc": ("t1", "t1_stderr", "thresholds"),
+    "smallsigma.nc": ("t1", "t1_stderr", "t1_crossed", "rho2_exponent", "rho2_exponent_stderr", "regularizations"),
 }
 
 

@@ -35,9 +35,11 @@ def engine_named(name, events_per_turn=2):
     return NativeEngine() if name == "native" else JaxEngine(events_per_turn)
 
 
-def gas(restitution, engine="jax", events_per_turn=2, elastic_tolerance=None, **guard):
+def gas(restitution, engine="jax", events_per_turn=2, elastic_tolerance=None, elastic_velocity=None, tc_time=None,
+        **guard):
     """The granular gas on engine ``engine``, with guard fields overridden by ``guard``."""
-    return GranularGas(restitution, elastic_tolerance, engine_named(engine, events_per_turn), CollapseGuard(**guard))
+    return GranularGas(restitution, elastic_tolerance, engine_named(engine, events_per_turn), CollapseGuard(**guard),
+                       elastic_velocity, tc_time)
 
 
 def advance(state, t, restitution, **options):
@@ -495,6 +497,13 @@ def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name)
     lambda: CollapseGuard(patience=2.5),
     lambda: GranularGas(DEFAULTS["sigma 3"], elastic_tolerance=0.0),
     lambda: GranularGas(DEFAULTS["sigma 3"], elastic_tolerance=2.0),
+    lambda: GranularGas(DEFAULTS["sigma 3"], elastic_velocity=0.0),
+    lambda: GranularGas(DEFAULTS["sigma 3"], elastic_velocity=-1e-3),
+    lambda: GranularGas(DEFAULTS["sigma 3"], elastic_velocity=math.inf),
+    lambda: GranularGas(DEFAULTS["sigma 3"], elastic_velocity=math.nan),
+    lambda: GranularGas(DEFAULTS["sigma 3"], tc_time=0.0),
+    lambda: GranularGas(DEFAULTS["sigma 3"], tc_time=-1.0),
+    lambda: GranularGas(DEFAULTS["sigma 3"], tc_time=math.inf),
     lambda: GranularGas(DEFAULTS["sigma 3"], engine="gpu"),
     lambda: GranularGas(DEFAULTS["sigma 3"], guard=dict(window=10)),
     lambda: GranularGas(0.5),
@@ -509,6 +518,10 @@ def test_describe_is_plain_scalars_and_provenance_names_the_engine():
     assert described["elastic_tolerance"] == 1e-3 and described["engine"] == "jax"
     assert described["events_per_turn"] == 2 and described["guard_patience"] == 100
     assert GranularGas(DEFAULTS["sigma 3"]).describe()["elastic_tolerance"] == -1.0
+    assert GranularGas(DEFAULTS["sigma 3"]).describe()["elastic_velocity"] == 0.0
+    assert GranularGas(DEFAULTS["sigma 3"], elastic_velocity=1e-6).describe()["elastic_velocity"] == 1e-6
+    assert GranularGas(DEFAULTS["sigma 3"]).describe()["tc_time"] == 0.0
+    assert GranularGas(DEFAULTS["sigma 3"], tc_time=1e-4).describe()["tc_time"] == 1e-4
     assert all(isinstance(value, (int, float, str)) for value in described.values())
     assert GranularGas(DEFAULTS["sigma 3"], engine=JaxEngine(2)).provenance() == dict(
         engine_used="jax", events_per_turn=2, portable_math=1)
@@ -537,6 +550,109 @@ def test_elastic_tolerance_turns_nearly_elastic_collisions_elastic(engine):
     assert float(exact.velocity[0, 0]) > -0.1 * (1 - 0.0011)
     approximate, _ = advance(state, 10.0, model, engine=engine, elastic_tolerance=1e-2)
     np.testing.assert_array_equal(approximate.velocity, [[-0.05, 0.05]])
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("speed, elastic", [(0.05, True), (0.0500001, False)])
+def test_elastic_velocity_makes_slow_collisions_elastic(engine, speed, elastic):
+    """v_e = 0.1: a head-on pair at |v_rel| = 2 speed just below v_e exchanges
+    velocities; just above it, it collides with r(v_rel)."""
+    model = constant(0.5)
+    state = state_from_arrays([1.0, 2.0], [speed, -speed], length=100.0)
+    after, collisions = advance(state, 20.0, model, engine=engine, elastic_velocity=0.1000001)
+    assert int(collisions[0]) == 1
+    if elastic:
+        np.testing.assert_array_equal(after.velocity, [[-speed, speed]])
+    else:
+        np.testing.assert_allclose(after.velocity, [[-speed / 2, speed / 2]], rtol=1e-15)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("model, floor", [
+    (velocity_dependent(r0=0.5, delta=0.001, sigma=0.2), 0.3),
+    (velocity_dependent(r0=0.1, delta=0.01, sigma=3.0), 0.5),
+    (velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), 0.2),
+])
+def test_elastic_velocity_matches_the_reference_engine(engine, model, floor):
+    """Both engines against the reference with v_e near the typical |v_rel| (so
+    that about half of the collisions are made elastic), and its invariants:
+    momentum, energy never increasing."""
+    n, t = 200, 2.0
+    state = initial_state(seed=7, n=n, length=float(n), realizations=2)
+    result = run(state, t, model, engine=engine, elastic_velocity=floor)
+    exact = run(state, t, model, engine=engine)
+    x, v = numpy_state(result.state)
+    np.testing.assert_array_equal(result.status, Status.OK)
+    for r in range(2):
+        x_ref, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), n, t, model,
+                                               elastic_velocity=floor)
+        assert int(result.collisions[r]) == count and count >= n / 2
+        np.testing.assert_allclose(x[r], x_ref, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(v[r], v_ref, rtol=0, atol=1e-9)
+    assert not np.array_equal(v, numpy_state(exact.state)[1])
+    np.testing.assert_allclose(momentum(result.state), momentum(state), atol=1e-12)
+    assert np.all(kinetic_energy(result.state) <= kinetic_energy(state))
+
+
+def test_reference_elastic_velocity_conserves_energy_below_the_floor():
+    """v_e above every |v_rel|: the reference gas is elastic, r = 1 exchanges velocities."""
+    state = initial_state(seed=3, n=50, length=50.0)
+    x0, v0 = numpy_state(state)
+    _, v, count = reference.evolve(x0[0], v0[0], 50.0, 5.0, constant(0.1), elastic_velocity=1e3)
+    assert count > 25
+    np.testing.assert_array_equal(np.sort(v), np.sort(v0[0]))
+
+
+TC_CHAIN = dict(x=[0.0, 1.0, 3.0, 50.0], v=[1.0, 0.0, 0.0, 0.0], length=100.0)
+"""a hits b at t = 1 (r = 0.5: a moves on at 1/4, b at 3/4); b hits c at t = 1 + 2 / (3/4)
+= 11/3, 8/3 after b's first collision; d never collides."""
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("tc_time, elastic", [(3.0, True), (2.5, False)])
+@pytest.mark.parametrize("stops", [(5.0,), (2.0, 5.0)])
+def test_tc_model_makes_a_collision_soon_after_the_last_elastic(engine, tc_time, elastic, stops):
+    """The TC model on a hand-computed chain, in one call and in two (the
+    memory travels in ``State.last_collision``)."""
+    state = state_from_arrays(**TC_CHAIN)
+    for stop in stops:
+        state, _ = advance(state, stop, constant(0.5), engine=engine, tc_time=tc_time)
+    expected = [0.25, 0.0, 0.75, 0.0] if elastic else [0.25, 0.75 / 4, 0.75 * 3 / 4, 0.0]
+    np.testing.assert_allclose(state.velocity, [expected], rtol=1e-14, atol=0)
+    np.testing.assert_allclose(state.last_collision, [[1.0, 11 / 3, 11 / 3, -math.inf]], rtol=1e-14)
+    x_ref, v_ref, count = reference.evolve(TC_CHAIN["x"], TC_CHAIN["v"], 100.0, 5.0, constant(0.5), tc_time=tc_time)
+    assert count == 2
+    np.testing.assert_allclose(state.velocity[0], v_ref, rtol=1e-14)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("model, tc_time", [
+    (velocity_dependent(r0=0.5, delta=0.001, sigma=0.2), 0.05),
+    (velocity_dependent(r0=0.1, delta=0.01, sigma=3.0), 0.2),
+    (velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), 0.1),
+])
+def test_tc_model_matches_the_reference_engine(engine, model, tc_time):
+    """Both engines against the reference with t_c near the mean free time
+    (many collisions made elastic), in one call and split in two."""
+    n, t = 200, 2.0
+    state = initial_state(seed=11, n=n, length=float(n), realizations=2)
+    whole = run(state, t, model, engine=engine, tc_time=tc_time)
+    half = run(state, t / 2, model, engine=engine, tc_time=tc_time)
+    split = run(half.state, t, model, engine=engine, tc_time=tc_time)
+    exact = run(state, t, model, engine=engine)
+    for result in (whole, split):
+        np.testing.assert_array_equal(result.status, Status.OK)
+        x, v = numpy_state(result.state)
+        for r in range(2):
+            x_ref, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), n, t, model,
+                                                   tc_time=tc_time)
+            assert int(whole.collisions[r]) == count and int(half.collisions[r] + split.collisions[r]) == count
+            np.testing.assert_allclose(x[r], x_ref, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(v[r], v_ref, rtol=0, atol=1e-9)
+    assert not np.array_equal(numpy_state(whole.state)[1], numpy_state(exact.state)[1])
+    assert exact.state.last_collision is None
+    np.testing.assert_allclose(momentum(whole.state), momentum(state), atol=1e-12)
+    assert np.all(kinetic_energy(whole.state) <= kinetic_energy(state))
 
 
 def test_status_codes_agree_with_the_c_header():

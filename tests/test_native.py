@@ -86,11 +86,12 @@ def test_under_jit():
     state = granjax.initial_state(4, 100, 100.0, 2)
     restitution = paper(3.0)
     expected = run(state, 6.0, restitution)
-    f = jax.jit(lambda x, v, t0, t1, model, guard: native.ffi_evolve(
-        x, v, t0, t1, model, guard, length=100.0, step=False, threads=2))
-    model = np.array([0.5, 0.001, 3.0, 0.0])
-    x, v, time, collisions, _, status, correction = f(state.position, state.velocity, state.time, np.full(2, 6.0),
-                                                      model, native.guard_buffer(CollapseGuard()))
+    f = jax.jit(lambda x, v, t0, t1, model, guard, last: native.ffi_evolve(
+        x, v, t0, t1, model, guard, last, length=100.0, step=False, threads=2))
+    model = np.array([0.5, 0.001, 3.0, 0.0, 0.0, 0.0])
+    x, v, time, _, collisions, _, status, correction = f(state.position, state.velocity, state.time,
+                                                         np.full(2, 6.0), model, native.guard_buffer(CollapseGuard()),
+                                                         np.zeros(1))
     np.testing.assert_array_equal(x, expected.state.position)
     np.testing.assert_array_equal(collisions, expected.collisions)
     np.testing.assert_array_equal(status, Status.OK)
@@ -126,12 +127,12 @@ C_NO_MEMORY = r"""
 #include "granular_core.h"
 int main(void) {
     double x[2] = {0.0, 1.0}, v[2] = {1.0, -1.0};
-    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0};
+    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
     gj_guard guard = {100000, 100, INFINITY, INFINITY, 0.0};
     /* work space of 2^46 particles (2^52 bytes) exceeds any address space; 2^62 overflows size_t */
-    gj_result huge = gj_evolve(4, (int64_t)1 << 46, 10.0, x, v, 1.0, &rest, &guard);
-    gj_result overflow = gj_evolve(4, (int64_t)1 << 62, 10.0, x, v, 1.0, &rest, &guard);
-    gj_result fine = gj_evolve(4, 2, 10.0, x, v, 1.0, &rest, &guard);
+    gj_result huge = gj_evolve(4, (int64_t)1 << 46, 10.0, x, v, NULL, 1.0, &rest, &guard);
+    gj_result overflow = gj_evolve(4, (int64_t)1 << 62, 10.0, x, v, NULL, 1.0, &rest, &guard);
+    gj_result fine = gj_evolve(4, 2, 10.0, x, v, NULL, 1.0, &rest, &guard);
     printf("%d %d %d %lld %.17g %zu %zu %zu\n", huge.status, overflow.status, fine.status,
            (long long)fine.collisions, x[0], gj_work_bytes(1000), gj_work_bytes((int64_t)1 << 62),
            gj_work_bytes(-1));
@@ -163,8 +164,8 @@ def test_no_memory_from_the_kernel_ends_a_run_with_a_resource_error(monkeypatch)
     real = native.ffi_evolve
 
     def out_of_memory(*args, **kwargs):
-        x, v, time, collisions, contacts, status, correction = real(*args, **kwargs)
-        return x, v, time, collisions, contacts, status.at[1].set(Status.NO_MEMORY), correction
+        x, v, time, last, collisions, contacts, status, correction = real(*args, **kwargs)
+        return x, v, time, last, collisions, contacts, status.at[1].set(Status.NO_MEMORY), correction
 
     monkeypatch.setattr(native, "ffi_evolve", out_of_memory)
     with pytest.raises(granjax.ResourceError, match="native engine ran out of memory in realization 1"):

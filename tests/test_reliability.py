@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import errno
 import importlib
+import itertools
 import json
 import os
 import shutil
@@ -84,19 +85,25 @@ def expected(tmp_path_factory):
 
 def test_memory_estimates_cover_what_xla_allocates():
     guard = gj.CollapseGuard().values()
-    model = gj.velocity_dependent(0.5, 0.001, 3.0)
-    for rows, n in [(1, 1000), (4, 20000)]:
+    zero = jnp.float64(0)
+    rule = _jax.CollisionRule(gj.velocity_dependent(0.5, 0.001, 3.0), zero, zero, zero)
+    for (rows, n), memory in itertools.product([(1, 1000), (4, 20000)], (False, True)):
         x = jax.ShapeDtypeStruct((rows, n), jnp.float64)
         stop = jax.ShapeDtypeStruct((rows,), jnp.float64)
-        kernel = _jax._kernel.lower(x, x, stop, model, guard, jnp.float64(0), length=float(n), events_per_turn=8,
-                                    tolerant=False, portable=True).compile().memory_analysis()
-        run = resources.Run(n, rows, rows, "jax", boxes=n, times=1, fixed_values=1)
+        last = x if memory else jax.ShapeDtypeStruct((rows, 0), jnp.float64)
+        kernel = _jax._kernel.lower(x, x, stop, last, rule, guard, length=float(n), events_per_turn=8,
+                                    tolerant=False, portable=True, memory=memory).compile().memory_analysis()
+        run = resources.Run(n, rows, rows, "jax", boxes=n, times=1, fixed_values=1, memory=memory)
         parts = resources.estimate(run)
         assert parts["engine work space"] + parts["chunk state"] >= (
             kernel.temp_size_in_bytes + kernel.argument_size_in_bytes + kernel.output_size_in_bytes)
+    for rows, n in [(1, 1000), (4, 20000)]:
+        x = jax.ShapeDtypeStruct((rows, n), jnp.float64)
+        stop = jax.ShapeDtypeStruct((rows,), jnp.float64)
+        run = resources.Run(n, rows, rows, "sticky", boxes=n, times=1, fixed_values=1)
         projection = gj.sticky._project.lower(gj.State(x, x, stop, float(n)), stop,
                                               keep_still=False).compile().memory_analysis()
-        parts = resources.estimate(run.with_changes(engine="sticky"))
+        parts = resources.estimate(run)
         assert parts["engine work space"] + parts["chunk state"] >= (
             projection.temp_size_in_bytes + projection.argument_size_in_bytes + projection.output_size_in_bytes)
     for n, boxes, names in [(1000, 1000, "all"), (20000, 2000, "all"), (2000, 32000, "all"), (20000, 20000, "rho2")]:

@@ -85,11 +85,18 @@ def test_resume_after_a_crash_is_bit_identical(tmp_path, monkeypatch, state, ref
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
 
 
-def test_granular_resume_is_bit_identical(tmp_path, monkeypatch):
-    model = GranularGas(velocity_dependent(0.5, 0.1, 3.0))
+@pytest.mark.parametrize("model", [
+    GranularGas(velocity_dependent(0.5, 0.1, 3.0)),
+    GranularGas(velocity_dependent(0.5, 0.1, 3.0), elastic_velocity=0.3),
+    GranularGas(velocity_dependent(0.5, 0.1, 3.0), tc_time=0.4),
+], ids=["exact", "elastic velocity", "tc model"])
+def test_granular_resume_is_bit_identical(tmp_path, monkeypatch, model):
+    """Also the regularized models; the TC model's memory (``last_collision``)
+    travels in the checkpoint and the saved states."""
     state = initial_state(3, 8, 8.0, 3)
     saveat = SaveAt(TIMES, "rho2,C_vv", boxes=4, state=True)
     reference = sim.simulate(model, state, saveat, realization_chunk=CHUNK)
+    assert ("last_collision" in reference) == (model.tc_time is not None)
     crash_after(monkeypatch, len(TIMES) + 1)
     with pytest.raises(Crash):
         sim.simulate(model, state, saveat, realization_chunk=CHUNK, output=Output(checkpoint=tmp_path / "ck"))

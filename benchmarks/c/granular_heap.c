@@ -46,7 +46,7 @@ int main(int argc, char **argv) {
     double length = -1, t = 100, warmup = 0, mean = 0, start, cpu_start, wall, cpu;
     uint64_t seed = 0, stream;
     int arity = 4, a;
-    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0};
+    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
     gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0};
     gj_result result;
     double *x, *v;
@@ -88,10 +88,10 @@ int main(int argc, char **argv) {
     mean /= (double)n;
     for (i = 0; i < n; ++i) v[i] -= mean;
 
-    if (warmup > 0) result = gj_evolve(arity, n, length, x, v, warmup, &rest, &guard);
+    if (warmup > 0) result = gj_evolve(arity, n, length, x, v, NULL, warmup, &rest, &guard);
     start = now(CLOCK_MONOTONIC);
     cpu_start = now(CLOCK_PROCESS_CPUTIME_ID);
-    result = gj_evolve(arity, n, length, x, v, t, &rest, &guard);
+    result = gj_evolve(arity, n, length, x, v, NULL, t, &rest, &guard);
     wall = now(CLOCK_MONOTONIC) - start;
     cpu = now(CLOCK_PROCESS_CPUTIME_ID) - cpu_start;
     printf("{\"program\": \"granular_heap\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "

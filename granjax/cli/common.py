@@ -44,6 +44,15 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
         "--elastic-tolerance", type=_float, default=None, metavar="TOL",
         help="approximation: treat collisions with 1 - r < TOL as elastic (absent: the exact model)",
     )
+    model.add_argument(
+        "--elastic-velocity", type=_float, default=None, metavar="V",
+        help="regularization: collisions with |v_rel| < V are elastic (absent: the exact model)",
+    )
+    model.add_argument(
+        "--tc-time", type=_float, default=None, metavar="T",
+        help="regularization (TC model): a collision of a particle that collided less than T ago is elastic "
+             "(absent: the exact model)",
+    )
 
 
 def model_from_args(args: argparse.Namespace):
@@ -55,7 +64,8 @@ def model_from_args(args: argparse.Namespace):
         raise InputError("--threads applies to the native engine only: add --engine native")
     engine = NativeEngine(args.threads) if args.engine == "native" else ENGINES[args.engine]()
     restitution = velocity_dependent(args.r0, args.delta, args.sigma)
-    return GranularGas(restitution, elastic_tolerance=args.elastic_tolerance, engine=engine)
+    return GranularGas(restitution, elastic_tolerance=args.elastic_tolerance, elastic_velocity=args.elastic_velocity,
+                       tc_time=args.tc_time, engine=engine)
 
 
 def add_initial_condition_arguments(parser: argparse.ArgumentParser) -> None:

@@ -14,7 +14,8 @@ def register(commands) -> None:
     parser = commands.add_parser(
         "evolve", help="evolve an initial condition to time T and write x, v, collisions (.npz)",
         description="Evolve to time --t exactly. OUT.npz holds x (wrapped into [0, L)), v (R, N), "
-        "collisions (R,) (sticky: merges) and, for a random initial condition, x0 and v0.",
+        "collisions (R,) (sticky: merges), for the TC model (--tc-time) last_collision (R, N) and, for a random "
+        "initial condition, x0 and v0.",
     )
     common.add_model_arguments(parser)
     parser.add_argument("--t", type=float, required=True, help="final time T >= 0")
@@ -29,6 +30,8 @@ def run(args) -> int:
     model = common.model_from_args(args)
     state, echo = common.state_from_args(args, model)
     final, collisions = evolve(model, state, args.t)
+    if final.last_collision is not None:
+        echo = dict(echo, last_collision=np.asarray(final.last_collision))
     with atomic_path(args.output) as tmp, open(tmp, "wb") as handle:
         np.savez(
             handle,

@@ -144,7 +144,7 @@ def command_line(args) -> str:
     with --input) left out."""
     skip = {"command", "handler"}
     if args.model == "sticky":
-        skip |= {"r0", "delta", "sigma", "engine", "threads", "elastic_tolerance"}
+        skip |= {"r0", "delta", "sigma", "engine", "threads", "elastic_tolerance", "elastic_velocity", "tc_time"}
     if args.input is not None:
         skip |= {"realizations", "seed"}
     words = ["granjax", "simulate"]

@@ -12,6 +12,7 @@ kernel, CPU) or :class:`AutoEngine` (the fastest exact engine that runs here).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Union
 
 import jax
@@ -60,12 +61,21 @@ class GranularGas:
         1 - r < eps is treated as elastic (r = 1), an approximation of the model.
     engine: :class:`AutoEngine` (default), :class:`JaxEngine` or :class:`NativeEngine`.
     guard: the :class:`CollapseGuard`.
+    elastic_velocity: None (the exact model) or v_e > 0, in units of the initial
+        r.m.s. velocity: a collision with |v_rel| < v_e is elastic (r = 1), the
+        "elastic velocity" regularization of inelastic collapse.
+    tc_time: None (the exact model) or t_c > 0: a collision of a particle whose
+        previous collision was less than t_c ago is elastic, the TC model of Luding
+        and McNamara (1998); each particle's last collision time travels in
+        ``State.last_collision``.
     """
 
     restitution: VelocityDependent
     elastic_tolerance: float | None = None
     engine: Engine = AutoEngine()
     guard: CollapseGuard = CollapseGuard()
+    elastic_velocity: float | None = None
+    tc_time: float | None = None
 
     name = "granular"
 
@@ -77,6 +87,10 @@ class GranularGas:
             tolerance = validate.number("elastic_tolerance", self.elastic_tolerance)
             if not 0 < tolerance <= 1:
                 raise InputError(f"elastic_tolerance must be None or a number in (0, 1]; got {tolerance!r}")
+        for name in ("elastic_velocity", "tc_time"):
+            value = getattr(self, name)
+            if value is not None and not 0 < validate.number(name, value) < math.inf:
+                raise InputError(f"{name} must be None or a finite number > 0; got {value!r}")
         if not isinstance(self.engine, (AutoEngine, JaxEngine, NativeEngine)):
             raise InputError(f"engine must be AutoEngine(), JaxEngine(...) or NativeEngine(...); "
                              f"got {self.engine!r}")
@@ -84,10 +98,22 @@ class GranularGas:
             raise InputError(f"guard must be a CollapseGuard; got {type(self.guard).__name__}")
 
     def describe(self) -> dict:
-        """Plain scalars for dataset attributes (elastic_tolerance -1: the exact model)."""
+        """Plain scalars for dataset attributes (the exact model: elastic_tolerance
+        -1, elastic_velocity 0, tc_time 0)."""
         tolerance = -1.0 if self.elastic_tolerance is None else float(self.elastic_tolerance)
         return dict(model=self.name, **self.restitution.describe(), elastic_tolerance=tolerance,
+                    elastic_velocity=self.velocity_floor, tc_time=self.memory_time,
                     **self.engine.describe(), **self.guard.describe())
+
+    @property
+    def velocity_floor(self) -> float:
+        """|v_rel| below which collisions are elastic: ``elastic_velocity``, 0 for the exact model."""
+        return 0.0 if self.elastic_velocity is None else float(self.elastic_velocity)
+
+    @property
+    def memory_time(self) -> float:
+        """t_c of the TC model, 0 for the exact model."""
+        return 0.0 if self.tc_time is None else float(self.tc_time)
 
     def provenance(self) -> dict:
         """Run-time facts: the engine that runs here (``engine_used``) and its options."""
@@ -112,7 +138,7 @@ def advance(gas: GranularGas, state: State, t: float) -> EngineResult:
     last collision (``time_reached``), the others at t."""
     if not isinstance(state, State):
         raise InputError(f"state must be a granjax State; got {type(state).__name__}")
-    return resolve(gas.engine).advance(state, t, gas.restitution, gas.elastic_tolerance, gas.guard)
+    return resolve(gas.engine).advance(state, t, gas)
 
 
 __all__ = ["AutoEngine", "CollapseGuard", "ENGINES", "EngineResult", "GranularGas", "GuardValues", "JaxEngine",

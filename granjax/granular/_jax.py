@@ -55,7 +55,7 @@ from .. import sharding, validate
 from ..restitution import VelocityDependent, portable_coefficient
 from ..state import State
 from ..x64 import require_x64
-from ._shared import CollapseGuard, EngineResult, Status, checked_end_time
+from ._shared import EngineResult, Status, checked_end_time, last_collision_since
 
 _LEAF_BLOCK, _NODE_BLOCK, _TOP = 32, 16, 64
 
@@ -86,21 +86,27 @@ class JaxEngine:
         return dict(engine=self.name, events_per_turn=int(self.events_per_turn),
                     portable_math=int(self.portable_math))
 
-    def advance(self, state: State, t: float, restitution: VelocityDependent, elastic_tolerance: float | None,
-                guard: CollapseGuard) -> EngineResult:
-        """Advance every realization exactly to absolute time ``t``; realizations
-        stopped by the guard come back at the time of their last collision."""
+    def advance(self, state: State, t: float, gas) -> EngineResult:
+        """Advance every realization of ``gas`` (a :class:`granjax.GranularGas`)
+        exactly to absolute time ``t``; realizations stopped by the guard come
+        back at the time of their last collision."""
         require_x64()
         t = checked_end_time(state, t)
-        tolerance = jnp.float64(0.0 if elastic_tolerance is None else elastic_tolerance)
+        restitution, elastic_tolerance, guard = gas.restitution, gas.elastic_tolerance, gas.guard
+        rule = CollisionRule(restitution, jnp.float64(0.0 if elastic_tolerance is None else elastic_tolerance),
+                             jnp.float64(gas.velocity_floor), jnp.float64(gas.memory_time))
         stop = t - state.time
-        x, v, reached, collisions, contacts, status, correction = sharding.map_realizations(
-            _kernel, (state.position, state.velocity, stop), (restitution, guard.values(), tolerance),
+        memory = gas.tc_time is not None
+        last = last_collision_since(state) if memory else jnp.zeros((state.realizations, 0))
+        x, v, reached, collisions, contacts, status, correction, last = sharding.map_realizations(
+            _kernel, (state.position, state.velocity, stop, last), (rule, guard.values()),
             static=dict(length=float(state.length), events_per_turn=int(self.events_per_turn),
-                        tolerant=elastic_tolerance is not None, portable=self.portable_math))
+                        tolerant=elastic_tolerance is not None, portable=self.portable_math, memory=memory))
         time = jnp.where(status == Status.OK, t, state.time + reached)
-        return EngineResult(State(x, v, time, state.length), collisions, contacts, status, time, self.name,
+        last = state.time[:, None] + last if memory else None
+        return EngineResult(State(x, v, time, state.length, last), collisions, contacts, status, time, self.name,
                             correction)
+
 
 
 # The kernel.
@@ -123,11 +129,31 @@ def predict(fa, va, ta, fb, vb, tb, offset):
     return jnp.where(closing > 0, meet, jnp.inf), contact
 
 
-def collide(vi, vj, restitution, tolerance=None, portable=True):
-    """Post-collision velocities of the left particle i and the right one j."""
-    r = portable_coefficient(restitution, vi - vj) if portable else restitution(vi - vj)
-    if tolerance is not None:
-        r = jnp.where(1.0 - r < tolerance, 1.0, r)
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class CollisionRule:
+    """r(v_rel) with its departures from the exact model: r := 1 where
+    1 - r < ``elastic_tolerance`` (applied only where the kernel is ``tolerant``),
+    where |v_rel| < ``elastic_velocity`` (0: never) or, in the TC model, where
+    either particle collided less than ``tc_time`` ago (applied only where the
+    kernel keeps the collision memory)."""
+
+    restitution: VelocityDependent
+    elastic_tolerance: jax.Array
+    elastic_velocity: jax.Array
+    tc_time: jax.Array
+
+
+def collide(vi, vj, rule, tolerant=False, portable=True, elastic=None):
+    """Post-collision velocities of the left particle i and the right one j under
+    ``rule``; ``elastic``: where True, the collision is elastic whatever r(v_rel)."""
+    v_rel = vi - vj
+    r = portable_coefficient(rule.restitution, v_rel) if portable else rule.restitution(v_rel)
+    if tolerant:
+        r = jnp.where(1.0 - r < rule.elastic_tolerance, 1.0, r)
+    r = jnp.where(jnp.abs(v_rel) < rule.elastic_velocity, 1.0, r)
+    if elastic is not None:
+        r = jnp.where(elastic, 1.0, r)
     keep, give = (1.0 - r) / 2, (1.0 + r) / 2
     return vi * keep + vj * give, vj * keep + vi * give
 
@@ -182,19 +208,20 @@ def _next_event(values, fanouts, rows):
     return low, node
 
 
-@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant", "portable"))
-def _kernel(x, v, stop, restitution, guard, tolerance, *, length, events_per_turn, tolerant, portable):
+@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant", "portable", "memory"))
+def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant, portable, memory):
     """Event loop on (R, N) positions/velocities to relative times ``stop`` (R,),
-    with the collapse guard ``guard`` (:class:`GuardValues`) and, where
-    ``tolerant``, r := 1 for 1 - r < ``tolerance``.
+    with the :class:`CollisionRule` ``rule`` and the collapse guard ``guard``
+    (:class:`GuardValues`); with ``memory`` (the TC model), ``last`` (R, N) holds
+    each particle's last collision time relative to the start.
 
     Returns positions, velocities, relative time reached, collisions, contact
-    predictions, status and the order correction, all per realization.
+    predictions, status, the order correction (all per realization) and ``last``
+    at the end.
     """
     rows, n = x.shape
     window, patience = guard.window, guard.patience
     max_share, max_rate, rate_floor = guard.max_contact_share, guard.max_collision_rate, guard.contact_rate_floor
-    tolerance = tolerance if tolerant else None
     fanouts = _tree_fanouts(n)
     index = jnp.int32 if rows * n < 2**30 else jnp.int64
     # pairs p - 1, p, p + 1 change; p shares a block with p - 1 or p + 1 unless
@@ -209,8 +236,10 @@ def _kernel(x, v, stop, restitution, guard, tolerance, *, length, events_per_tur
                                        jnp.roll(v, -1, axis=1), zero, offset)
     values = _build_tree(initial, fanouts)
     # row k: position relative to its origin, velocity, time of last update,
-    # origin of k + 1 minus origin of k (pair k's offset; read only)
-    particles = jnp.stack([x - origin, v, zero, offset], axis=-1).reshape(rows * n, 4)
+    # origin of k + 1 minus origin of k (pair k's offset; read only) and, with
+    # memory, the time of its last collision
+    columns = [x - origin, v, zero, offset] + ([last] if memory else [])
+    particles = jnp.stack(columns, axis=-1).reshape(rows * n, len(columns))
     base = (jnp.arange(rows, dtype=index) * n)[:, None]
     pair_base = (jnp.arange(rows, dtype=index) * (values[0].shape[0] // rows))[:, None]
     neighbourhood = jnp.arange(-1, 3, dtype=index)
@@ -228,9 +257,11 @@ def _kernel(x, v, stop, restitution, guard, tolerance, *, length, events_per_tur
         at_i = a[:, 0] + a[:, 1] * (when - a[:, 2])
         at_j = b[:, 0] + b[:, 1] * (when - b[:, 2])
         half_gap = (d[:, 1] + (at_j - at_i)) / 2
-        vi, vj = collide(a[:, 1], b[:, 1], restitution, tolerance, portable)
-        new_a = jnp.stack([at_i + half_gap, vi, when, d[:, 1]], -1)
-        new_b = jnp.stack([at_j - half_gap, vj, when, d[:, 2]], -1)
+        remembered = (when - a[:, 4] < rule.tc_time) | (when - b[:, 4] < rule.tc_time) if memory else None
+        vi, vj = collide(a[:, 1], b[:, 1], rule, tolerant, portable, remembered)
+        memory_column = [when] if memory else []
+        new_a = jnp.stack([at_i + half_gap, vi, when, d[:, 1]] + memory_column, -1)
+        new_b = jnp.stack([at_j - half_gap, vj, when, d[:, 2]] + memory_column, -1)
         if n == 2:
             left, right = new_b, new_a
         t_left, c_left = predict(left[:, 0], left[:, 1], left[:, 2], new_a[:, 0], vi, when, d[:, 0])
@@ -280,8 +311,9 @@ def _kernel(x, v, stop, restitution, guard, tolerance, *, length, events_per_tur
     core, *_ = jax.lax.while_loop(pending, turn, (core, counts, counts, jnp.zeros(rows), counts))
     particles, _, collisions, contacts, clock, status = core
     reached = jnp.where(status == Status.OK, stop, clock)
-    f, v, last = (particles[:, k].reshape(rows, n) for k in range(3))
-    streamed = origin + (f + v * (reached[:, None] - last))
+    f, v, updated = (particles[:, k].reshape(rows, n) for k in range(3))
+    streamed = origin + (f + v * (reached[:, None] - updated))
     x = jax.lax.cummax(streamed, axis=1)
     x = jnp.minimum(x, x[:, :1] + length)
-    return x, v, reached, collisions, contacts, status, jnp.max(jnp.abs(x - streamed), axis=1)
+    last = particles[:, 4].reshape(rows, n) if memory else last
+    return x, v, reached, collisions, contacts, status, jnp.max(jnp.abs(x - streamed), axis=1), last

@@ -165,3 +165,10 @@ def checked_end_time(state: State, t) -> float:
     """``t`` as a float, after checking that it is finite and no earlier than any
     realization's time."""
     return validate.end_time(t, state.time)
+
+
+def last_collision_since(state: State) -> jax.Array:
+    """Each particle's last collision time relative to ``state.time`` (-inf: none yet)."""
+    if state.last_collision is None:
+        return jnp.full(state.position.shape, -jnp.inf)
+    return jnp.asarray(state.last_collision, jnp.float64) - state.time[:, None]

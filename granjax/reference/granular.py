@@ -16,12 +16,16 @@ import math
 import numpy as np
 
 
-def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None):
+def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elastic_velocity=0.0, tc_time=0.0):
     """Advance one realization from time 0 to ``t``.
 
     x: (N,) sorted positions in [0, length); v: (N,) velocities;
     restitution: a :class:`granjax.restitution.VelocityDependent`, evaluated
-    here from its parameters with plain floats; events: None, or a list that
+    here from its parameters with plain floats; elastic_velocity: collisions
+    with |v_rel| below it are elastic (0: the exact model); tc_time: the TC
+    model, a collision of a particle that collided less than tc_time ago is
+    elastic (0: the exact model; no particle has collided before time 0);
+    events: None, or a list that
     gets (time, pair, contact) for each collision in order, contact: the pair
     was predicted at gap <= 0 (in contact to rounding).
     Returns (x, v, collisions) at t, x unwrapped (non-decreasing, as State).
@@ -29,8 +33,9 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None):
     x = np.array(x, np.float64)
     v = np.array(v, np.float64)
     n = len(x)
-    r_of = coefficient(**restitution.describe())
+    r_of = coefficient(**restitution.describe(), elastic_velocity=elastic_velocity)
     last = np.zeros(n)
+    collided = np.full(n, -math.inf)
     due = np.full(n, math.inf)
     touching = np.zeros(n, bool)
     heap = []
@@ -62,7 +67,8 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None):
         xi, xj = position(i, when), position(j, when) + wrap
         middle = 0.5 * (xi + xj)
         x[i], x[j] = middle, middle - wrap
-        r = r_of(v[i] - v[j])
+        r = 1.0 if when - collided[i] < tc_time or when - collided[j] < tc_time else r_of(v[i] - v[j])
+        collided[i] = collided[j] = when
         v[i], v[j] = v[i] * (1 - r) / 2 + v[j] * (1 + r) / 2, v[j] * (1 - r) / 2 + v[i] * (1 + r) / 2
         last[i] = last[j] = when
         collisions += 1
@@ -74,11 +80,14 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None):
     return x + v * (t - last), v, collisions
 
 
-def coefficient(r0, delta, sigma):
-    """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 with plain floats."""
+def coefficient(r0, delta, sigma, elastic_velocity=0.0):
+    """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 with plain floats,
+    and r = 1 for |v_rel| < ``elastic_velocity``."""
 
     def r(v_rel):
         u = abs(float(v_rel))
+        if u < elastic_velocity:
+            return 1.0
         if math.isinf(sigma):
             return 1.0 if u < delta else r0
         if delta == 0 or u == math.inf:

@@ -28,10 +28,9 @@ import numpy as np
 
 from ... import validate
 from ...errors import InputError
-from ...restitution import VelocityDependent
 from ...state import State
 from ...x64 import require_x64
-from .._shared import CollapseGuard, EngineResult, checked_end_time
+from .._shared import CollapseGuard, EngineResult, checked_end_time, last_collision_since
 from . import _build
 
 
@@ -72,25 +71,30 @@ class NativeEngine:
         """``threads`` 0 stands for "every core"."""
         return dict(engine=self.name, threads=0 if self.threads is None else int(self.threads))
 
-    def advance(self, state: State, t: float, restitution: VelocityDependent, elastic_tolerance: float | None,
-                guard: CollapseGuard) -> EngineResult:
-        """Advance every realization exactly to absolute time ``t``; realizations
-        stopped by the guard come back at the time of their last collision."""
+    def advance(self, state: State, t: float, gas) -> EngineResult:
+        """Advance every realization of ``gas`` (a :class:`granjax.GranularGas`)
+        exactly to absolute time ``t``; realizations stopped by the guard come
+        back at the time of their last collision."""
         require_x64()
         reason = unavailable_reason()
         if reason is not None:
             raise InputError(f"the native engine is not available: {reason}")
         t = checked_end_time(state, t)
         threads = default_threads() if self.threads is None else self.threads
-        tolerance = 0.0 if elastic_tolerance is None else float(elastic_tolerance)
+        restitution = gas.restitution
+        tolerance = 0.0 if gas.elastic_tolerance is None else float(gas.elastic_tolerance)
         device = jax.devices("cpu")[0]
         put = lambda a: jax.device_put(jnp.asarray(a, jnp.float64), device)
-        model = jnp.stack([restitution.r0, restitution.delta, restitution.sigma, jnp.float64(tolerance)])
-        x, v, time, collisions, contacts, status, correction = ffi_evolve(
+        model = jnp.stack([restitution.r0, restitution.delta, restitution.sigma, jnp.float64(tolerance),
+                           jnp.float64(gas.velocity_floor), jnp.float64(gas.memory_time)])
+        memory = gas.tc_time is not None
+        last = last_collision_since(state) if memory else jnp.zeros(1)
+        x, v, time, last, collisions, contacts, status, correction = ffi_evolve(
             put(state.position), put(state.velocity), put(state.time), put(jnp.full(state.time.shape, t)),
-            put(model), put(guard_buffer(guard)), length=float(state.length), step=bool(restitution.step),
-            threads=int(threads))
-        return EngineResult(State(x, v, time, state.length), collisions, contacts, status, time, self.name,
+            put(model), put(guard_buffer(gas.guard)), put(last), length=float(state.length),
+            step=bool(restitution.step), threads=int(threads))
+        last = state.time[:, None] + last if memory else None
+        return EngineResult(State(x, v, time, state.length, last), collisions, contacts, status, time, self.name,
                             correction)
 
 
@@ -103,21 +107,25 @@ def guard_buffer(guard: CollapseGuard) -> jax.Array:
 
 
 @functools.partial(jax.jit, static_argnames=("length", "step", "threads"))
-def ffi_evolve(x, v, time, t_end, model, guard, *, length, step, threads):
+def ffi_evolve(x, v, time, t_end, model, guard, last, *, length, step, threads):
     """The FFI call itself, jit-compatible, no checks: (R, N) float64 positions
     (unwrapped, as :class:`State`) and velocities, (R,) start and end times,
-    model = [r0, delta, sigma, elastic tolerance] (tolerance 0: exact), guard
-    (:func:`guard_buffer`), static ring length, step (sigma = inf) and thread
-    count. Returns x, v, time reached, collisions, contact predictions, status and
-    the order correction (:class:`granjax.EngineResult`)."""
+    model = [r0, delta, sigma, elastic tolerance, elastic velocity, tc time] (0, 0, 0:
+    exact), guard (:func:`guard_buffer`), last: (R, N) last collision times
+    relative to the start (the TC model) or (1,) (no memory), static ring length,
+    step (sigma = inf) and thread count. Returns x, v, time reached, last,
+    collisions, contact predictions, status and the order correction
+    (:class:`granjax.EngineResult`)."""
     reason = unavailable_reason()
     if reason is not None:
         raise InputError(f"the native engine is not available: {reason}")
     rows = x.shape[0]
     shapes = (jax.ShapeDtypeStruct(x.shape, jnp.float64), jax.ShapeDtypeStruct(v.shape, jnp.float64),
-              jax.ShapeDtypeStruct((rows,), jnp.float64), jax.ShapeDtypeStruct((rows,), jnp.int64),
+              jax.ShapeDtypeStruct((rows,), jnp.float64), jax.ShapeDtypeStruct(last.shape, jnp.float64),
+              jax.ShapeDtypeStruct((rows,), jnp.int64),
               jax.ShapeDtypeStruct((rows,), jnp.int64), jax.ShapeDtypeStruct((rows,), jnp.int32),
               jax.ShapeDtypeStruct((rows,), jnp.float64))
-    call = jax.ffi.ffi_call(_build.TARGET, shapes, vmap_method="sequential", input_output_aliases={0: 0, 1: 1})
-    return call(x, v, time, t_end, model, guard, length=np.float64(length), step=np.int64(step),
+    call = jax.ffi.ffi_call(_build.TARGET, shapes, vmap_method="sequential",
+                            input_output_aliases={0: 0, 1: 1, 6: 3})
+    return call(x, v, time, t_end, model, guard, last, length=np.float64(length), step=np.int64(step),
                 threads=np.int64(threads))

@@ -48,6 +48,8 @@ typedef struct {
     double r0, delta, sigma;
     int step;                  /* sigma = inf */
     double elastic_tolerance;  /* r := 1 when 1 - r < tol; 0: exact */
+    double elastic_velocity;   /* r := 1 when |v_rel| < it; 0: exact */
+    double tc_time;            /* TC model: r := 1 when a particle collided less than tc_time ago */
 } gj_restitution;
 
 /* Collapse guard (granjax.granular.CollapseGuard): at the end of every window of
@@ -100,6 +102,8 @@ GJ_INLINE double gj_saturation(const gj_restitution *rest) {
 
 GJ_INLINE double gj_coefficient(const gj_restitution *rest, double saturation, double v_rel) {
     double u = fabs(v_rel), r;
+    if (u < rest->elastic_velocity)
+        return 1.0;
     if (rest->step)
         r = u < rest->delta ? 1.0 : rest->r0;
     else if (u > saturation || !(rest->delta > 0))
@@ -191,10 +195,11 @@ GJ_INLINE size_t gj_work_bytes(int64_t n) {
 
 /* Evolve one realization, x and v (n values each, all at one time) in place, by
  * the time interval `stop`. arity: heap arity (2 and 4 are the tested ones).
- * Work space that cannot be allocated (or whose size overflows) ends the call
- * with GJ_NO_MEMORY before x and v are read. */
-GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, double *v, double stop,
-                              const gj_restitution *rest, const gj_guard *guard) {
+ * last: NULL, or (the TC model) each particle's last collision time relative to
+ * the start (-inf: none), updated in place. Work space that cannot be allocated
+ * (or whose size overflows) ends the call with GJ_NO_MEMORY before x and v are read. */
+GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, double *v, double *last,
+                              double stop, const gj_restitution *rest, const gj_guard *guard) {
     gj_result result = {0, 0, GJ_OK, stop, 0.0};
     const double saturation = gj_saturation(rest);
     const int fits = gj_work_bytes(n) > 0;
@@ -247,7 +252,11 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
         half_gap = (offset[k] + (at_j - at_i)) / 2;
         vi = p[k].v;
         vj = p[j].v;
-        r = gj_coefficient(rest, saturation, vi - vj);
+        if (last && (when - last[k] < rest->tc_time || when - last[j] < rest->tc_time))
+            r = 1.0;
+        else
+            r = gj_coefficient(rest, saturation, vi - vj);
+        if (last) last[k] = last[j] = when;
         keep = (1.0 - r) / 2;
         give = (1.0 + r) / 2;
         p[k].f = at_i + half_gap;

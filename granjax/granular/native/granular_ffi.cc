@@ -4,10 +4,12 @@
 // `threads` std::threads, so the results do not depend on the thread count.
 //
 // Inputs:  position (R, N) f64, velocity (R, N) f64, time (R,) f64,
-//          t_end (R,) f64, model (4,) f64 = [r0, delta, sigma, elastic_tolerance],
+//          t_end (R,) f64, model (6,) f64 = [r0, delta, sigma, elastic_tolerance, elastic_velocity,
+//          tc_time], last (R, N) f64 (the TC model: last collision times relative to
+//          the start, -inf for none) or (1,) (no collision memory),
 //          guard (5,) f64 = [window, patience, max_contact_share, max_collision_rate,
 //          contact_rate_floor] (the fields of gj_guard, see granular_core.h).
-// Outputs: position, velocity, time (as above), collisions (R,) s64,
+// Outputs: position, velocity, time, last (as above), collisions (R,) s64,
 //          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*),
 //          order correction (R,) f64 (largest move of the final order clamp).
 // Attributes: length f64, step s64 (sigma = inf), threads s64.
@@ -31,32 +33,37 @@ namespace ffi = xla::ffi;
 static ffi::Error GranularEvolveImpl(
     ffi::Buffer<ffi::F64> position, ffi::Buffer<ffi::F64> velocity, ffi::Buffer<ffi::F64> time,
     ffi::Buffer<ffi::F64> t_end, ffi::Buffer<ffi::F64> model, ffi::Buffer<ffi::F64> guard_values,
-    ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
-    ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::S64> collisions,
+    ffi::Buffer<ffi::F64> last, ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
+    ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::F64> last_out, ffi::ResultBuffer<ffi::S64> collisions,
     ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status,
     ffi::ResultBuffer<ffi::F64> order_correction, double length, int64_t step, int64_t threads) {
   auto dims = position.dimensions();
   if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
       time.element_count() != static_cast<size_t>(dims[0]) ||
-      t_end.element_count() != static_cast<size_t>(dims[0]) || model.element_count() != 4 ||
-      guard_values.element_count() != 5) {
+      t_end.element_count() != static_cast<size_t>(dims[0]) || model.element_count() != 6 ||
+      guard_values.element_count() != 5 ||
+      (last.element_count() != 1 && last.element_count() != position.element_count())) {
     return ffi::Error::InvalidArgument("granjax_granular_evolve: inconsistent shapes");
   }
   const int64_t realizations = dims[0], n = dims[1];
   const double* m = model.typed_data();
-  const gj_restitution rest = {m[0], m[1], m[2], step != 0, m[3]};
+  const gj_restitution rest = {m[0], m[1], m[2], step != 0, m[3], m[4], m[5]};
+  const bool memory = last.element_count() == position.element_count();
   const double* g = guard_values.typed_data();
   const gj_guard guard = {static_cast<int64_t>(g[0]), static_cast<int64_t>(g[1]), g[2], g[3], g[4]};
   double* x = position_out->typed_data();
   double* v = velocity_out->typed_data();
   if (x != position.typed_data()) std::memcpy(x, position.typed_data(), position.size_bytes());
   if (v != velocity.typed_data()) std::memcpy(v, velocity.typed_data(), velocity.size_bytes());
+  double* remembered = last_out->typed_data();
+  if (remembered != last.typed_data()) std::memcpy(remembered, last.typed_data(), last.size_bytes());
 
   std::atomic<int64_t> next{0};
   auto work = [&]() {
     for (int64_t r; (r = next.fetch_add(1)) < realizations;) {
       const double start = time.typed_data()[r], end = t_end.typed_data()[r];
-      gj_result result = gj_evolve(4, n, length, x + r * n, v + r * n, end - start, &rest, &guard);
+      gj_result result = gj_evolve(4, n, length, x + r * n, v + r * n, memory ? remembered + r * n : nullptr,
+                                   end - start, &rest, &guard);
       time_out->typed_data()[r] = result.status == GJ_OK ? end : start + result.reached;
       collisions->typed_data()[r] = result.collisions;
       contacts->typed_data()[r] = result.contacts;
@@ -86,6 +93,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GranjaxGranularEvolve, GranularEvolveImpl,
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Arg<ffi::Buffer<ffi::F64>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()

@@ -1,0 +1,196 @@
+"""Beyond the paper's reach: <rho^2>(t), t_1 and the growth exponent for sigma = 1/5,
+1/4, 1/2, 1 joined to the paper's sigma = 3 and inf, with the elastic-velocity
+regularization (collisions with |v_rel| < v_e elastic) and its measured effect."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import xarray as xr
+from matplotlib.figure import Figure
+
+from granjax import analysis, plot, study
+from granjax.theory import STICKY_RHO2_EXPONENT
+
+NAME = "smallsigma"
+ORDER = 13
+
+# studied: the regularizations of the study, ("elastic velocity", v_e / delta) or
+# ("tc model", t_c); convergence: per sigma, the exact model against v_e = f delta for
+# f in floors and against t_c in tc_times, on t <= until (before the exact model's
+# clusters stall at small sigma). fit_from: start of the growth-exponent window (after t_c).
+TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 7)), deltas=(0.1,), sigmas=(0.2, 3.0),
+            r0=0.5, seed=0, studied=(("tc model", 1e-3),), fit_from=3.0,
+            convergence=dict(sigmas=(3.0, 0.2), until=(60.0, 8.0), floors=(0.1,), tc_times=(1e-2,)))
+QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 2000, 18)), deltas=(0.01,),
+             sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0, studied=(("elastic velocity", 0.01), ("tc model", 1e-5)), fit_from=10.0,
+             convergence=dict(sigmas=(3.0, 0.2), until=(2000.0, 15.0), floors=(0.1, 0.01, 0.001),
+                              tc_times=(1e-3, 1e-4, 1e-5, 1e-6)))
+FULL = dict(length=study.PAPER_LENGTH, realizations=8, times=tuple(np.geomspace(1, 1e4, 25)), deltas=(0.001, 0.004),
+            sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0, studied=(("elastic velocity", 0.01),), fit_from=10.0,
+            convergence=dict(sigmas=(3.0, 0.2), until=(1e4, 15.0), floors=(0.1, 0.01), tc_times=(1e-5, 1e-6)))
+
+expected_cost = (
+    "not run at N = 20000; measured at N = 2000, delta 0.01, v_e = delta / 100, to t = 2000: 1.5e5 collisions "
+    "per particle at sigma 1/5 and 1/4, 4.4e4 at sigma 1/2, 4.7e3 at sigma 3; scaled to N = 20000 and t = 1e4 "
+    "that is >= 3e9 collisions per realization and sigma, >= 3e11 for the full set (8 realizations, six sigmas, "
+    "two deltas): days at 1.5e7 collisions/s"
+)
+
+
+def run(config: dict, output_dir) -> list:
+    return convergence(config, output_dir) + study_run(config, output_dir)
+
+
+def gas(config: dict, delta: float, sigma: float, regularization: tuple | None = None):
+    """The granular gas at r0, delta, sigma, exact (None) or regularized:
+    ("elastic velocity", f) is v_e = f delta, ("tc model", t_c) the TC model."""
+    model = study.granular_gas(config["r0"], delta, sigma)
+    if regularization is None:
+        return model
+    kind, value = regularization
+    if kind == "elastic velocity":
+        return dataclasses.replace(model, elastic_velocity=value * delta)
+    return dataclasses.replace(model, tc_time=value)
+
+
+def regularizations(plan: dict) -> dict:
+    """{case label: regularization} of the convergence plan."""
+    cases = {f"v_e = {f:g} delta": ("elastic velocity", f) for f in plan["floors"]}
+    cases.update({f"t_c = {t:g}": ("tc model", t) for t in plan["tc_times"]})
+    return cases
+
+
+def convergence(config: dict, output_dir) -> list:
+    """The exact model against v_e = f delta and against the TC model with t_c on
+    t <= until, per sigma of ``config["convergence"]``: the largest deviation of <rho^2> over the
+    ensemble's standard error, the paired deviation over its own error, and the
+    collision count relative to the exact model's."""
+    plan = config["convergence"]
+    delta = config["deltas"][0]
+    rows, runs = [], []
+    for sigma, until in zip(plan["sigmas"], plan["until"]):
+        times = tuple(t for t in config["times"] if t <= until)
+        cases = {"sticky": study.sticky_gas(), "exact": gas(config, delta, sigma)}
+        cases.update({label: gas(config, delta, sigma, rule) for label, rule in regularizations(plan).items()})
+        stacked = study.run_cases(cases, config, times, observables=("rho2",), output_dir=output_dir)
+        runs.append(stacked)
+        exact = stacked["rho2_per_realization"].sel(case="exact").values
+        error = stacked["rho2_stderr"].sel(case="exact").values
+        t1 = analysis.crossover_times(stacked)
+        for case, (kind, value) in regularizations(plan).items():
+            paired = stacked["rho2_per_realization"].sel(case=case).values - exact
+            mean, spread = paired.mean(axis=0), paired.std(axis=0, ddof=1) / math.sqrt(paired.shape[0])
+            collisions = stacked["collisions"].sel(case=case).values[-1] / stacked["collisions"].sel(
+                case="exact").values[-1]
+            rows.append(dict(sigma=sigma, until=times[-1], regularization=kind, parameter=value,
+                             effect_over_error=_max_ratio(mean, error),
+                             paired_effect_over_error=_max_ratio(mean, spread),
+                             relative_effect=float(np.max(np.abs(mean) / stacked["rho2"].sel(case="exact").values)),
+                             collision_ratio=float(collisions), t1=t1[case].mean, t1_exact=t1["exact"].mean))
+    table = {key: np.array([row[key] for row in rows]) for key in rows[0]}
+    attrs = study.combined_attrs(runs, [f"sigma = {sigma:g}" for sigma in plan["sigmas"]])
+    return [_write_table(table, attrs, output_dir)]
+
+
+def _max_ratio(deviation, error) -> float:
+    error = np.where(error > 0, error, np.nan)
+    ratio = np.abs(deviation) / error
+    return float(np.nanmax(ratio)) if np.any(np.isfinite(ratio)) else 0.0
+
+
+def _write_table(table: dict, attrs: dict, output_dir):
+    dataset = xr.Dataset({key: ("row", values, dict(long_name=_TABLE_NAMES[key])) for key, values in table.items()},
+                         attrs=attrs)
+    return study.write(dataset, output_dir, "smallsigma_convergence.nc",
+                       title="smallsigma: effect of the elastic velocity v_e against the exact model")
+
+
+_TABLE_NAMES = dict(
+    sigma="sigma of r(v_rel)", until="last time compared",
+    regularization="elastic velocity (v_e = parameter delta) or tc model (t_c = parameter)",
+    parameter="v_e / delta, or t_c",
+    effect_over_error="max over t of |<rho^2>(v_e) - <rho^2>(exact)| / standard error of <rho^2>(exact)",
+    paired_effect_over_error="max over t of the same deviation / its own standard error (same initial states)",
+    relative_effect="max over t of |<rho^2>(v_e) - <rho^2>(exact)| / <rho^2>(exact)",
+    collision_ratio="collisions at the last time compared, regularized / exact",
+    t1="t_1 of the regularized gas (NaN: not reached by the last time compared)", t1_exact="t_1 of the exact model",
+)
+
+
+def study_run(config: dict, output_dir) -> list:
+    """Sticky gas and every (delta, sigma) under each regularization of
+    ``config["studied"]``: t_1 per case and the growth exponent of <rho^2> on
+    fit_from <= t <= t_1."""
+    cases = {"sticky": study.sticky_gas()}
+    for rule in config["studied"]:
+        for delta in config["deltas"]:
+            for sigma in config["sigmas"]:
+                cases[_label(delta, sigma, rule)] = gas(config, delta, sigma, rule)
+    stacked = study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
+    times = stacked["time"].values
+    t1 = analysis.crossover_times(stacked)
+    exponents = {}
+    for case, crossing in t1.items():
+        end = crossing.mean if np.isfinite(crossing.mean) else times[-1]
+        exponents[case] = analysis.fit_power_law(times, stacked["rho2"].sel(case=case).values, config["fit_from"], end)
+    granular = list(t1)
+    data = study.write(
+        stacked, output_dir, "smallsigma.nc", fit_cases=", ".join(granular),
+        rho2_exponent=np.array([exponents[c][0] for c in granular]),
+        rho2_exponent_stderr=np.array([exponents[c][1] for c in granular]),
+        fit_window=f"{config['fit_from']:g} <= t <= t_1 (t_1: the last output time where t_1 is not reached)",
+        crossover_threshold=analysis.CROSSOVER_THRESHOLD,
+        t1=np.array([t1[c].mean for c in granular]), t1_stderr=np.array([t1[c].stderr for c in granular]),
+        t1_crossed=np.array([t1[c].crossed for c in granular]), t1_cases=", ".join(granular),
+        regularizations="; ".join(_rule_label(rule) for rule in config["studied"]))
+    return [data, plot.save(_figure(stacked, t1, exponents, config), output_dir / "smallsigma.png")]
+
+
+def _rule_label(rule: tuple) -> str:
+    kind, value = rule
+    return f"v_e = {value:g} delta" if kind == "elastic velocity" else f"t_c = {value:g}"
+
+
+def _label(delta: float, sigma: float, rule: tuple) -> str:
+    return f"delta = {delta:g}, sigma = {sigma:g}, {_rule_label(rule)}"
+
+
+def _figure(stacked, t1: dict, exponents: dict, config: dict) -> Figure:
+    figure = Figure(figsize=(13.5, 4.6), layout="constrained")
+    growth, crossover, slope = figure.subplots(1, 3)
+    first = _rule_label(config["studied"][0])
+    shown = stacked.sel(case=[c for c in stacked["case"].values if c == "sticky" or c.endswith(first)])
+    plot.draw(growth, study.rho2_curves(shown), legend_size=6, legend_position="lower right")
+    growth.set(xlabel="t", ylabel=r"$\langle\rho^2\rangle$", title=f"(a) <rho^2>, {first}; sticky dotted")
+    sigmas, end = config["sigmas"], float(stacked["time"].values[-1])
+    x = np.arange(len(sigmas), dtype=float)  # sigma as categories, in the config's order
+    for index, delta in enumerate(config["deltas"]):
+        for kind, rule in enumerate(config["studied"]):
+            cases = [_label(delta, s, rule) for s in sigmas]
+            label = f"delta = {delta:g}, {_rule_label(rule)}"
+            style = dict(color=f"C{index}", marker="os^v"[kind % 4], markersize=4, capsize=3,
+                         linestyle=("-", "--", ":", "-.")[kind % 4], linewidth=1.0)
+            means = np.array([t1[c].mean for c in cases])
+            errors = np.array([t1[c].stderr for c in cases])
+            crossover.errorbar(x, means, yerr=np.where(np.isfinite(errors), errors, np.nan), label=label, **style)
+            missing = ~np.isfinite(means)
+            if missing.any():
+                crossover.plot(x[missing], np.full(missing.sum(), end), linestyle="none", marker="^",
+                               markerfacecolor="none", color=f"C{index}")
+            slope.errorbar(x, [exponents[c][0] for c in cases], yerr=[exponents[c][1] for c in cases], label=label,
+                           **style)
+    labels = ["inf" if math.isinf(s) else f"{s:g}" for s in sigmas]
+    for axes in (crossover, slope):
+        axes.set_xticks(x, labels)
+        axes.set_xlabel("sigma")
+        axes.legend(fontsize=7, frameon=False)
+    crossover.set_yscale("log")
+    crossover.set(ylabel="t_1", title=f"(b) t_1 (open ^: not reached by t = {end:g})")
+    slope.axhline(STICKY_RHO2_EXPONENT, color="black", linestyle="--", linewidth=1.0)
+    slope.set(ylabel="growth exponent of <rho^2>",
+              title=f"(c) growth exponent, {config['fit_from']:g} <= t <= t_1")
+    plot.add_note(figure, study.run_note(config, "sigma >= 3 only, L = 20000"), width=180)
+    return figure
