@@ -567,33 +567,6 @@ def test_elastic_velocity_makes_slow_collisions_elastic(engine, speed, elastic):
         np.testing.assert_allclose(after.velocity, [[-speed / 2, speed / 2]], rtol=1e-15)
 
 
-@pytest.mark.parametrize("engine", ENGINES)
-@pytest.mark.parametrize("model, floor", [
-    (velocity_dependent(r0=0.5, delta=0.001, sigma=0.2), 0.3),
-    (velocity_dependent(r0=0.1, delta=0.01, sigma=3.0), 0.5),
-    (velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), 0.2),
-])
-def test_elastic_velocity_matches_the_reference_engine(engine, model, floor):
-    """Both engines against the reference with v_e near the typical |v_rel| (so
-    that about half of the collisions are made elastic), and its invariants:
-    momentum, energy never increasing."""
-    n, t = 200, 2.0
-    state = initial_state(seed=7, n=n, length=float(n), realizations=2)
-    result = run(state, t, model, engine=engine, elastic_velocity=floor)
-    exact = run(state, t, model, engine=engine)
-    x, v = numpy_state(result.state)
-    np.testing.assert_array_equal(result.status, Status.OK)
-    for r in range(2):
-        x_ref, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), n, t, model,
-                                               elastic_velocity=floor)
-        assert int(result.collisions[r]) == count and count >= n / 2
-        np.testing.assert_allclose(x[r], x_ref, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(v[r], v_ref, rtol=0, atol=1e-9)
-    assert not np.array_equal(v, numpy_state(exact.state)[1])
-    np.testing.assert_allclose(momentum(result.state), momentum(state), atol=1e-12)
-    assert np.all(kinetic_energy(result.state) <= kinetic_energy(state))
-
-
 def test_reference_elastic_velocity_conserves_energy_below_the_floor():
     """v_e above every |v_rel|: the reference gas is elastic, r = 1 exchanges velocities."""
     state = initial_state(seed=3, n=50, length=50.0)
@@ -626,30 +599,35 @@ def test_tc_model_makes_a_collision_soon_after_the_last_elastic(engine, tc_time,
 
 
 @pytest.mark.parametrize("engine", ENGINES)
-@pytest.mark.parametrize("model, tc_time", [
-    (velocity_dependent(r0=0.5, delta=0.001, sigma=0.2), 0.05),
-    (velocity_dependent(r0=0.1, delta=0.01, sigma=3.0), 0.2),
-    (velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), 0.1),
+@pytest.mark.parametrize("model, regularization", [
+    (velocity_dependent(r0=0.5, delta=0.001, sigma=0.2), dict(elastic_velocity=0.3)),
+    (velocity_dependent(r0=0.1, delta=0.01, sigma=3.0), dict(elastic_velocity=0.5)),
+    (velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), dict(elastic_velocity=0.2)),
+    (velocity_dependent(r0=0.5, delta=0.001, sigma=0.2), dict(tc_time=0.05)),
+    (velocity_dependent(r0=0.1, delta=0.01, sigma=3.0), dict(tc_time=0.2)),
+    (velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), dict(tc_time=0.1)),
 ])
-def test_tc_model_matches_the_reference_engine(engine, model, tc_time):
-    """Both engines against the reference with t_c near the mean free time
-    (many collisions made elastic), in one call and split in two."""
+def test_regularized_gas_matches_the_reference_engine(engine, model, regularization):
+    """Both engines against the reference with v_e near the typical |v_rel| or t_c
+    near the mean free time (many collisions made elastic), in one call and split
+    in two (the TC memory crosses the split), and the invariants: momentum,
+    energy never increasing."""
     n, t = 200, 2.0
     state = initial_state(seed=11, n=n, length=float(n), realizations=2)
-    whole = run(state, t, model, engine=engine, tc_time=tc_time)
-    half = run(state, t / 2, model, engine=engine, tc_time=tc_time)
-    split = run(half.state, t, model, engine=engine, tc_time=tc_time)
+    whole = run(state, t, model, engine=engine, **regularization)
+    half = run(state, t / 2, model, engine=engine, **regularization)
+    split = run(half.state, t, model, engine=engine, **regularization)
     exact = run(state, t, model, engine=engine)
     for result in (whole, split):
         np.testing.assert_array_equal(result.status, Status.OK)
         x, v = numpy_state(result.state)
         for r in range(2):
-            x_ref, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), n, t, model,
-                                                   tc_time=tc_time)
+            x_ref, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), n, t, model, **regularization)
             assert int(whole.collisions[r]) == count and int(half.collisions[r] + split.collisions[r]) == count
             np.testing.assert_allclose(x[r], x_ref, rtol=0, atol=1e-9)
             np.testing.assert_allclose(v[r], v_ref, rtol=0, atol=1e-9)
     assert not np.array_equal(numpy_state(whole.state)[1], numpy_state(exact.state)[1])
+    assert (whole.state.last_collision is None) == ("tc_time" not in regularization)
     assert exact.state.last_collision is None
     np.testing.assert_allclose(momentum(whole.state), momentum(state), atol=1e-12)
     assert np.all(kinetic_energy(whole.state) <= kinetic_energy(state))
