@@ -108,7 +108,6 @@ class JaxEngine:
                             correction)
 
 
-
 # The kernel.
 
 
