@@ -3,6 +3,7 @@ true collapses (constant r, delta = 0) must stop within their first flagged wind
 
     nice -n 10 .venv/bin/python scripts/guard_sweep.py            # reduced: N = 1e3, 5e3 to t = 300 / 100
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --full     # N = 1e3 .. 2e5 to t = 1e4 (hours)
+    nice -n 10 .venv/bin/python scripts/guard_sweep.py --stalled  # the 17 runs one stalled window stopped
 
 Every case runs one realization on the native engine (one thread) with the
 default guard. A run that reaches t is healthy; for those, a second run with
@@ -34,6 +35,11 @@ REDUCED = dict(r0=(0.1, 0.5, 0.9), delta=(1e-4, 1e-3, 0.05, 0.0), sigma=(0.2, 1.
                n_t=((1000, 300.0), (5000, 100.0)))
 FULL = dict(r0=(0.1, 0.3, 0.5, 0.7, 0.9), delta=(1e-4, 1e-3, 4e-3, 0.05, 0.0),
             sigma=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), n_t=((1000, 1e4), (20000, 1e4), (200000, 1e3)))
+# the 17 reduced-sweep runs that one stalled window stopped (stall_patience 1), as (r0, delta, sigma, n, t)
+STALLED = ([(r0, delta, 0.2, n, t) for r0 in (0.1, 0.5) for delta in (1e-4, 1e-3, 0.05)
+            for n, t in REDUCED["n_t"]]
+           + [(r0, 1e-4, 1.0, n, t) for r0 in (0.1, 0.5) for n, t in REDUCED["n_t"]]
+           + [(0.1, 1e-4, 3.0, 1000, 300.0)])
 
 
 def advance(model, state, t, **guard):
@@ -104,16 +110,20 @@ def summary(records) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--full", action="store_true", help="the full sweep (hours)")
+    parser.add_argument("--stalled", action="store_true",
+                        help="only the 17 reduced-sweep runs that a single stalled window stopped")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     gj.enable_x64()
     grid = FULL if args.full else REDUCED
+    cases = STALLED if args.stalled else [
+        (r0, delta, sigma, n, t) for (n, t), r0, delta in itertools.product(grid["n_t"], grid["r0"], grid["delta"])
+        for sigma in (grid["sigma"] if delta else (None,))]
     records = []
-    for (n, t), r0, delta in itertools.product(grid["n_t"], grid["r0"], grid["delta"]):
-        for sigma in grid["sigma"] if delta else (None,):
-            record = case(r0, delta, sigma, n, t, args.seed)
-            records.append(record)
-            print(json.dumps(record), flush=True)
+    for r0, delta, sigma, n, t in cases:
+        record = case(r0, delta, sigma, n, t, args.seed)
+        records.append(record)
+        print(json.dumps(record), flush=True)
     print(table(records))
     print(summary(records))
     return 0 if all((r["status"] == "ok") != r["true_collapse"] for r in records) else 1

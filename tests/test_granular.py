@@ -364,12 +364,13 @@ def spec_verdict(windows, guard):
     """The guard's rule as documented (docs/physics.md), on window counters
     (collisions, contact predictions, particles x clock advance): the index of
     the window it stops at and the status, or (None, OK)."""
-    strikes = 0
+    strikes = stalls = 0
     for k, (collisions, contacts, elapsed) in enumerate(windows):
         fast = collisions > guard.max_collision_rate * elapsed
         contact = contacts > guard.max_contact_share * collisions and collisions > guard.contact_rate_floor * elapsed
         strikes = strikes + 1 if fast or contact else 0
-        if fast and elapsed == 0:
+        stalls = stalls + 1 if fast and elapsed == 0 else 0
+        if stalls >= guard.stall_patience:
             return k, Status.RATE_COLLAPSE
         if (fast or contact) and strikes >= guard.patience:
             return k, Status.CONTACT_COLLAPSE if contact else Status.RATE_COLLAPSE
@@ -392,7 +393,9 @@ def cradle_windows(window, resting=16, length=64.0, bursts=5):
 
 GUARDS = [
     dict(),                                                          # healthy: nothing flagged
-    dict(window=8),                                                  # second window of a burst: no clock advance
+    dict(window=8, stall_patience=1),                                # second window of a burst: no clock advance
+    dict(window=4, stall_patience=3),                                # fourth window of a burst: three stalled
+    dict(window=4, stall_patience=4),                                # a burst holds only three stalled windows
     dict(window=8, max_collision_rate=math.inf),                     # stall rule off with the rate signal
     dict(window=16, contact_rate_floor=0.0, patience=3),             # contact signal, third window
     dict(window=16, contact_rate_floor=0.0, max_contact_share=30 / 16, patience=1),  # at the threshold: not above
@@ -429,8 +432,8 @@ def test_three_particle_collapse_below_the_derived_threshold_is_stopped(engine):
     (infinitely many collisions before a finite time) exactly when r < 7 - 4
     sqrt(3) = 0.0718 (the pair-collision map's eigenvalues; Bernu & Mazighi
     1990, McNamara & Young 1994). In floating point the collision times stop
-    advancing, and the guard stops that window at once; above the threshold the
-    sequence is finite and reaches t."""
+    advancing, and the guard stops at the stall_patience-th stalled window; above
+    the threshold the sequence is finite and reaches t."""
     x, v = [0.0, 1.0, 3.0], [1.0, 0.0, -1.0]
     start = state_from_arrays(x, v, 100.0)
     threshold = 7 - 4 * math.sqrt(3)

@@ -128,7 +128,7 @@ C_NO_MEMORY = r"""
 int main(void) {
     double x[2] = {0.0, 1.0}, v[2] = {1.0, -1.0};
     gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
-    gj_guard guard = {100000, 100, INFINITY, INFINITY, 0.0};
+    gj_guard guard = {100000, 100, INFINITY, INFINITY, 0.0, 10};
     /* work space of 2^46 particles (2^52 bytes) exceeds any address space; 2^62 overflows size_t */
     gj_result huge = gj_evolve(4, (int64_t)1 << 46, 10.0, x, v, NULL, 1.0, &rest, &guard);
     gj_result overflow = gj_evolve(4, (int64_t)1 << 62, 10.0, x, v, NULL, 1.0, &rest, &guard);

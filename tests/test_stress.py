@@ -5,15 +5,15 @@ measured table at large N and the discussion). Every case must end in one of two
 ways: a healthy run (finite state, the final order clamp moving no particle by
 more than rounding, momentum to rounding, energy not above its start, status
 OK), or an early stop by the collapse guard that names the realization, time and
-collision count. Never NaN, never a hang: each case is bounded by the guard (a
-window after the clock stalls; its patience, 1e7 collisions, for a run whose
-clock creeps). Random initial states only check these endings; what the guard
+collision count. Never NaN, never a hang: each case is bounded by the guard
+(stall_patience windows after the clock stalls, 1e6 collisions; its patience,
+1e7 collisions, for a run whose clock creeps). Random initial states only check these endings; what the guard
 decides is checked on hand-built states whose collisions are known.
 
 The paper could not run sigma = 1/5 or 1/4 ("particle overlap and inelastic
 collapse"); with the engines' local origins both run through cascades of ~1e5
 collisions at rounding-level gaps, and the guard stops a realization where the
-clock stands still for a whole window.
+clock stands still for stall_patience whole windows.
 """
 
 from __future__ import annotations
@@ -134,10 +134,18 @@ def test_impact_on_a_cluster_in_contact_is_a_finite_cascade_at_one_instant(engin
     np.testing.assert_array_equal(nudged.collisions, result.collisions)
     # fewer than two default windows: the default guard lets it through
     np.testing.assert_array_equal(run(start, 30.0, model, options(engine)).status, Status.OK)
-    # a second full window at t = 20 has no clock advance: stopped at once
-    stalled, error = ends_healthy_or_named(start, 30.0, model, options(engine, window=10_000))
-    np.testing.assert_array_equal(stalled.status, Status.RATE_COLLAPSE)
-    assert int(stalled.collisions[0]) == 20_000 and float(stalled.time_reached[0]) == 20.0
+    # windows of 1e4: the second to the last full one inside the cascade have no
+    # clock advance (t = 20); stall_patience k stops the (k + 1)-th window, and one
+    # more than the stalled windows lets the cascade through
+    stalled_windows = cascade // 10_000 - 1
+    for patience in (1, stalled_windows):
+        stalled, error = ends_healthy_or_named(start, 30.0, model,
+                                               options(engine, window=10_000, stall_patience=patience))
+        np.testing.assert_array_equal(stalled.status, Status.RATE_COLLAPSE)
+        assert int(stalled.collisions[0]) == (patience + 1) * 10_000 and float(stalled.time_reached[0]) == 20.0
+    through = run(start, 30.0, model, options(engine, window=10_000, stall_patience=stalled_windows + 1))
+    np.testing.assert_array_equal(through.status, Status.OK)
+    np.testing.assert_array_equal(through.collisions, result.collisions)
     # the contact signal alone (no rate floor, patience 1) flags the first window
     contact = run(start, 30.0, model, options(engine, window=10_000, max_collision_rate=math.inf,
                                               contact_rate_floor=0.0, patience=1))
@@ -166,11 +174,12 @@ def test_nearly_constant_r_collapses_and_is_stopped_early(engine, delta, sigma, 
     model = velocity_dependent(r0=0.5, delta=delta, sigma=sigma)
     result, error = ends_healthy_or_named(start, 30.0, model, options(engine))
     assert error is not None and error.time < before
-    # the clock stops: the guard ends it at the first window without clock advance
-    # (the same for initial velocities 1e-12 apart: t = 7.1-8.0 and 13.0-13.5)
+    # the clock stops: the guard ends it at the stall_patience-th consecutive window
+    # without clock advance (stall_patience 1: t = 7.1-8.0 and 13.0-13.5, the same for
+    # initial velocities 1e-12 apart; 5: t = 7.2-9.3 and 13.4-14.3)
     np.testing.assert_array_equal(result.status, Status.RATE_COLLAPSE)
     assert np.all(np.asarray(result.contact_predictions) > np.asarray(result.collisions))
-    assert np.all(np.asarray(result.collisions) <= 10 * CollapseGuard().window)  # measured: 2-7
+    assert np.all(np.asarray(result.collisions) <= 25 * CollapseGuard().window)  # measured: 11-21
 
 
 # ------------------------------------------------------------- delta = 1e-4

@@ -47,7 +47,7 @@ int main(int argc, char **argv) {
     uint64_t seed = 0, stream;
     int arity = 4, a;
     gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
-    gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0};
+    gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0, 1};
     gj_result result;
     double *x, *v;
 

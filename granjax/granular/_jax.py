@@ -278,7 +278,7 @@ def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant,
         return particles, values, collisions, contacts, clock, status
 
     def turn(carry):
-        core, window_collisions, window_contacts, window_start, strikes = carry
+        core, window_collisions, window_contacts, window_start, strikes, stalls = carry
         for _ in range(events_per_turn):
             core = event(core)
         particles, values, collisions, contacts, clock, status = core
@@ -291,13 +291,14 @@ def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant,
                              & (window_collisions > rate_floor * elapsed))
         flagged = too_many_contacts | too_fast
         strikes = jnp.where(full, jnp.where(flagged, strikes + 1, 0), strikes)
-        stalled = too_fast & (elapsed == 0)
+        stalls = jnp.where(full, jnp.where(too_fast & (elapsed == 0), stalls + 1, 0), stalls)
+        stalled = stalls >= guard.stall_patience
         stop = full & (status == Status.OK) & (stalled | (flagged & (strikes >= patience)))
         verdict = jnp.where(too_many_contacts & ~stalled, Status.CONTACT_COLLAPSE, Status.RATE_COLLAPSE)
         status = jnp.where(stop, verdict, status)
         core = particles, values, collisions, contacts, clock, status
         return (core, jnp.where(full, 0, window_collisions), jnp.where(full, 0, window_contacts),
-                jnp.where(full, clock, window_start), strikes)
+                jnp.where(full, clock, window_start), strikes, stalls)
 
     def pending(carry):
         values, status = carry[0][1], carry[0][5]
@@ -307,7 +308,7 @@ def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant,
     status = jnp.full(rows, Status.OK, jnp.int32)
     core = (particles, values, counts, jnp.sum(initial_contact, axis=1, dtype=jnp.int64),
             jnp.zeros(rows), status)
-    core, *_ = jax.lax.while_loop(pending, turn, (core, counts, counts, jnp.zeros(rows), counts))
+    core, *_ = jax.lax.while_loop(pending, turn, (core, counts, counts, jnp.zeros(rows), counts, counts))
     particles, _, collisions, contacts, clock, status = core
     reached = jnp.where(status == Status.OK, stop, clock)
     f, v, updated = (particles[:, k].reshape(rows, n) for k in range(3))

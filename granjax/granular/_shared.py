@@ -38,8 +38,8 @@ _MESSAGES = {
     Status.CONTACT_COLLAPSE: "contact collapse: too many neighbour pairs predicted in contact (gap <= 0) per "
                              "collision, at a high collision rate, for `patience` consecutive guard windows",
     Status.RATE_COLLAPSE: "rate collapse: collisions per particle per unit time above max_collision_rate for "
-                          "`patience` consecutive guard windows, or a guard window during which the clock did "
-                          "not advance at all",
+                          "`patience` consecutive guard windows, or `stall_patience` consecutive guard windows "
+                          "during which the clock did not advance at all",
     Status.NO_MEMORY: "no memory: the engine could not allocate its work space",
 }
 
@@ -57,9 +57,14 @@ class CollapseGuard:
       time.
 
     The realization stops at the ``patience``-th consecutive flagged window, or at
-    once at a window during which its clock did not move at all. Collapse stalls
-    the clock for good: constant r = 0.05 with N = 50 gives window after window
-    with no clock advance and ~1.6 contact predictions per collision. Healthy
+    the ``stall_patience``-th consecutive window during which its clock did not
+    move at all. A true collapse holds the clock window after window: constant
+    r = 0.05 with N = 50 never moves it again (~1.6 contact predictions per
+    collision), and nearly constant r (delta = 1e-12, sigma 1/5, N = 200) stalls
+    for 8 and more consecutive windows of 1e5 collisions. The finite contact
+    cascades of a healthy gas (r -> 1 as v_rel -> 0; strongly inelastic gases with
+    delta = 1e-4 or sigma = 1/5) hold it for 1-3 windows; the default
+    ``stall_patience`` lies between. Healthy
     clusters average 0.01-0.05 contact predictions per collision and ~30
     collisions per particle per unit time (r0 0.5, sigma 3, delta 0.001,
     N = 20000), with finite bursts when clusters meet at v_rel >> delta and r = r0
@@ -77,25 +82,30 @@ class CollapseGuard:
     max_contact_share: float = 1.0
     max_collision_rate: float = 1e9
     contact_rate_floor: float = 1e7
+    stall_patience: int = 5
 
     def __post_init__(self):
         validate.integer("window", self.window, 1)
         validate.integer("patience", self.patience, 1)
+        validate.integer("stall_patience", self.stall_patience, 1)
         for name in ("max_contact_share", "max_collision_rate"):
             validate.positive_or_inf(name, getattr(self, name))
         validate.finite_non_negative("contact_rate_floor", self.contact_rate_floor)
 
     def describe(self) -> dict:
-        """Dataset attributes: guard_window, guard_patience and the three thresholds."""
+        """Dataset attributes: guard_window, guard_patience, the three thresholds and
+        guard_stall_patience."""
         return dict(guard_window=int(self.window), guard_patience=int(self.patience),
                     max_contact_share=float(self.max_contact_share),
                     max_collision_rate=float(self.max_collision_rate),
-                    contact_rate_floor=float(self.contact_rate_floor))
+                    contact_rate_floor=float(self.contact_rate_floor),
+                    guard_stall_patience=int(self.stall_patience))
 
     def values(self) -> "GuardValues":
         """The guard as a pytree of arrays, the form the kernels take."""
         return GuardValues(jnp.int64(self.window), jnp.int64(self.patience), jnp.float64(self.max_contact_share),
-                           jnp.float64(self.max_collision_rate), jnp.float64(self.contact_rate_floor))
+                           jnp.float64(self.max_collision_rate), jnp.float64(self.contact_rate_floor),
+                           jnp.int64(self.stall_patience))
 
 
 @jax.tree_util.register_dataclass
@@ -108,6 +118,7 @@ class GuardValues:
     max_contact_share: jax.Array
     max_collision_rate: jax.Array
     contact_rate_floor: jax.Array
+    stall_patience: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)

@@ -103,7 +103,7 @@ def guard_buffer(guard: CollapseGuard) -> jax.Array:
     ``gj_guard`` struct (``granular_ffi.cc`` unpacks it)."""
     values = guard.values()
     return jnp.stack([jnp.float64(values.window), jnp.float64(values.patience), values.max_contact_share,
-                      values.max_collision_rate, values.contact_rate_floor])
+                      values.max_collision_rate, values.contact_rate_floor, jnp.float64(values.stall_patience)])
 
 
 @functools.partial(jax.jit, static_argnames=("length", "step", "threads"))

@@ -58,8 +58,8 @@ typedef struct {
  * `max_contact_share` contacts per collision and ran faster than
  * `contact_rate_floor` (contact). Stop at the `patience`-th consecutive flagged
  * window (GJ_CONTACT_COLLAPSE if it had the contact flag, else
- * GJ_RATE_COLLAPSE), or at once with GJ_RATE_COLLAPSE if the clock did not move
- * during the window.
+ * GJ_RATE_COLLAPSE), or with GJ_RATE_COLLAPSE at the `stall_patience`-th
+ * consecutive window during which the clock did not move (0 counts as 1).
  * window <= 0 switches the guard off; inf switches one signal off. */
 typedef struct {
     int64_t window;
@@ -67,6 +67,7 @@ typedef struct {
     double max_contact_share;
     double max_collision_rate;
     double contact_rate_floor;
+    int64_t stall_patience;
 } gj_guard;
 
 typedef struct {
@@ -211,7 +212,7 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
     gj_node *block =
         fits ? (gj_node *)aligned_alloc(64, (((size_t)n + 3) * sizeof(gj_node) + 63) / 64 * 64) : NULL;
     gj_node *heap = block ? block + 3 : NULL;
-    int64_t i, k, size = 0, window_collisions = 0, window_contacts = 0, strikes = 0;
+    int64_t i, k, size = 0, window_collisions = 0, window_contacts = 0, strikes = 0, stalls = 0;
     double window_start = 0.0, clock = 0.0;
     if (!p || !origin || !offset || !where || !block) {
         free(p), free(origin), free(offset), free(where), free(block);
@@ -278,7 +279,8 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
                                 (double)window_collisions > guard->contact_rate_floor * elapsed;
             const int fast = (double)window_collisions > guard->max_collision_rate * elapsed;
             strikes = contact || fast ? strikes + 1 : 0;
-            if (fast && elapsed == 0.0) {
+            stalls = fast && elapsed == 0.0 ? stalls + 1 : 0;
+            if (stalls > 0 && stalls >= guard->stall_patience) {
                 result.status = GJ_RATE_COLLAPSE;
                 break;
             }

@@ -7,8 +7,8 @@
 //          t_end (R,) f64, model (6,) f64 = [r0, delta, sigma, elastic_tolerance, elastic_velocity,
 //          tc_time], last (R, N) f64 (the TC model: last collision times relative to
 //          the start, -inf for none) or (1,) (no collision memory),
-//          guard (5,) f64 = [window, patience, max_contact_share, max_collision_rate,
-//          contact_rate_floor] (the fields of gj_guard, see granular_core.h).
+//          guard (6,) f64 = [window, patience, max_contact_share, max_collision_rate,
+//          contact_rate_floor, stall_patience] (the fields of gj_guard, see granular_core.h).
 // Outputs: position, velocity, time, last (as above), collisions (R,) s64,
 //          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*),
 //          order correction (R,) f64 (largest move of the final order clamp).
@@ -41,7 +41,7 @@ static ffi::Error GranularEvolveImpl(
   if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
       time.element_count() != static_cast<size_t>(dims[0]) ||
       t_end.element_count() != static_cast<size_t>(dims[0]) || model.element_count() != 6 ||
-      guard_values.element_count() != 5 ||
+      guard_values.element_count() != 6 ||
       (last.element_count() != 1 && last.element_count() != position.element_count())) {
     return ffi::Error::InvalidArgument("granjax_granular_evolve: inconsistent shapes");
   }
@@ -50,7 +50,8 @@ static ffi::Error GranularEvolveImpl(
   const gj_restitution rest = {m[0], m[1], m[2], step != 0, m[3], m[4], m[5]};
   const bool memory = last.element_count() == position.element_count();
   const double* g = guard_values.typed_data();
-  const gj_guard guard = {static_cast<int64_t>(g[0]), static_cast<int64_t>(g[1]), g[2], g[3], g[4]};
+  const gj_guard guard = {static_cast<int64_t>(g[0]), static_cast<int64_t>(g[1]), g[2], g[3], g[4],
+                          static_cast<int64_t>(g[5])};
   double* x = position_out->typed_data();
   double* v = velocity_out->typed_data();
   if (x != position.typed_data()) std::memcpy(x, position.typed_data(), position.size_bytes());
