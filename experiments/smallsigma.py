@@ -4,7 +4,6 @@ regularization (collisions with |v_rel| < v_e elastic) and its measured effect."
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -47,13 +46,12 @@ def run(config: dict, output_dir) -> list:
 def gas(config: dict, delta: float, sigma: float, regularization: tuple | None = None):
     """The granular gas at r0, delta, sigma, exact (None) or regularized:
     ("elastic velocity", f) is v_e = f delta, ("tc model", t_c) the TC model."""
-    model = study.granular_gas(config["r0"], delta, sigma)
     if regularization is None:
-        return model
+        return study.granular_gas(config["r0"], delta, sigma)
     kind, value = regularization
     if kind == "elastic velocity":
-        return dataclasses.replace(model, elastic_velocity=value * delta)
-    return dataclasses.replace(model, tc_time=value)
+        return study.granular_gas(config["r0"], delta, sigma, elastic_velocity=value * delta)
+    return study.granular_gas(config["r0"], delta, sigma, tc_time=value)
 
 
 def regularizations(plan: dict) -> dict:

@@ -39,10 +39,11 @@ PAPER_LENGTH = 20000
 """The paper's ring: L = N = 20000 (density 1, box length 1)."""
 
 
-def granular_gas(r0: float, delta: float, sigma: float, elastic_velocity: float | None = None):
+def granular_gas(r0: float, delta: float, sigma: float, elastic_velocity: float | None = None,
+                 tc_time: float | None = None):
     """The paper's granular gas on the fastest exact engine, default collapse guard
-    (with ``elastic_velocity``: the regularized gas, :class:`granjax.GranularGas`)."""
-    return GranularGas(velocity_dependent(r0, delta, sigma), elastic_velocity=elastic_velocity)
+    (with ``elastic_velocity`` or ``tc_time``: the regularized gas, :class:`granjax.GranularGas`)."""
+    return GranularGas(velocity_dependent(r0, delta, sigma), elastic_velocity=elastic_velocity, tc_time=tc_time)
 
 
 def sticky_gas():

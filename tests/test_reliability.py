@@ -92,7 +92,8 @@ def test_memory_estimates_cover_what_xla_allocates():
         stop = jax.ShapeDtypeStruct((rows,), jnp.float64)
         last = x if memory else jax.ShapeDtypeStruct((rows, 0), jnp.float64)
         kernel = _jax._kernel.lower(x, x, stop, last, rule, guard, length=float(n), events_per_turn=8,
-                                    tolerant=False, portable=True, memory=memory).compile().memory_analysis()
+                                    tolerant=False, floored=False, portable=True,
+                                    memory=memory).compile().memory_analysis()
         run = resources.Run(n, rows, rows, "jax", boxes=n, times=1, fixed_values=1, memory=memory)
         parts = resources.estimate(run)
         assert parts["engine work space"] + parts["chunk state"] >= (

@@ -101,7 +101,8 @@ class JaxEngine:
         x, v, reached, collisions, contacts, status, correction, last = sharding.map_realizations(
             _kernel, (state.position, state.velocity, stop, last), (rule, guard.values()),
             static=dict(length=float(state.length), events_per_turn=int(self.events_per_turn),
-                        tolerant=elastic_tolerance is not None, portable=self.portable_math, memory=memory))
+                        tolerant=elastic_tolerance is not None, floored=gas.elastic_velocity is not None,
+                        portable=self.portable_math, memory=memory))
         time = jnp.where(status == Status.OK, t, state.time + reached)
         last = state.time[:, None] + last if memory else None
         return EngineResult(State(x, v, time, state.length, last), collisions, contacts, status, time, self.name,
@@ -133,7 +134,7 @@ def predict(fa, va, ta, fb, vb, tb, offset):
 class CollisionRule:
     """r(v_rel) with its departures from the exact model: r := 1 where
     1 - r < ``elastic_tolerance`` (applied only where the kernel is ``tolerant``),
-    where |v_rel| < ``elastic_velocity`` (0: never) or, in the TC model, where
+    where |v_rel| < ``elastic_velocity`` (only where it is ``floored``) or, in the TC model, where
     either particle collided less than ``tc_time`` ago (applied only where the
     kernel keeps the collision memory)."""
 
@@ -143,14 +144,16 @@ class CollisionRule:
     tc_time: jax.Array
 
 
-def collide(vi, vj, rule, tolerant=False, portable=True, elastic=None):
+def collide(vi, vj, rule, tolerant=False, portable=True, elastic=None, floored=False):
     """Post-collision velocities of the left particle i and the right one j under
-    ``rule``; ``elastic``: where True, the collision is elastic whatever r(v_rel)."""
+    ``rule`` (its elastic tolerance applied where ``tolerant``, its elastic velocity
+    where ``floored``); ``elastic``: where True, the collision is elastic whatever r(v_rel)."""
     v_rel = vi - vj
     r = portable_coefficient(rule.restitution, v_rel) if portable else rule.restitution(v_rel)
     if tolerant:
         r = jnp.where(1.0 - r < rule.elastic_tolerance, 1.0, r)
-    r = jnp.where(jnp.abs(v_rel) < rule.elastic_velocity, 1.0, r)
+    if floored:
+        r = jnp.where(jnp.abs(v_rel) < rule.elastic_velocity, 1.0, r)
     if elastic is not None:
         r = jnp.where(elastic, 1.0, r)
     keep, give = (1.0 - r) / 2, (1.0 + r) / 2
@@ -207,8 +210,9 @@ def _next_event(values, fanouts, rows):
     return low, node
 
 
-@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant", "portable", "memory"))
-def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant, portable, memory):
+@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant", "floored", "portable",
+                                             "memory"))
+def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant, floored, portable, memory):
     """Event loop on (R, N) positions/velocities to relative times ``stop`` (R,),
     with the :class:`CollisionRule` ``rule`` and the collapse guard ``guard``
     (:class:`GuardValues`); with ``memory`` (the TC model), ``last`` (R, N) holds
@@ -257,7 +261,7 @@ def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant,
         at_j = b[:, 0] + b[:, 1] * (when - b[:, 2])
         half_gap = (d[:, 1] + (at_j - at_i)) / 2
         remembered = (when - a[:, 4] < rule.tc_time) | (when - b[:, 4] < rule.tc_time) if memory else None
-        vi, vj = collide(a[:, 1], b[:, 1], rule, tolerant, portable, remembered)
+        vi, vj = collide(a[:, 1], b[:, 1], rule, tolerant, portable, remembered, floored)
         memory_column = [when] if memory else []
         new_a = jnp.stack([at_i + half_gap, vi, when, d[:, 1]] + memory_column, -1)
         new_b = jnp.stack([at_j - half_gap, vj, when, d[:, 2]] + memory_column, -1)
