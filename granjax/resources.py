@@ -28,7 +28,7 @@ from .errors import InputError, ResourceError
 RUNTIME_BYTES = 256 << 20
 """Headroom for compiling and running the kernels and for the Python objects around them."""
 
-NATIVE_BYTES_PER_PARTICLE = 24 + 3 * 8 + 16
+NATIVE_BYTES_PER_PARTICLE = 32 + 2 * 8 + 16
 """Native work space per particle and thread (``gj_work_bytes``: a particle row
 of f, v, t, its origin, offset and heap position, one heap node)."""
 JAX_ENGINE_BYTES_PER_PARTICLE = 80

@@ -4,7 +4,8 @@ The paper's model (Shinde, Das & Rajesh, eq. (1)):
 ``r = (1 - r0) exp(-|v_rel / delta|^sigma) + r0``; ``sigma = inf`` is the step
 r = 1 for |v_rel| < delta and r = r0 for |v_rel| >= delta. ``delta = 0`` is a
 constant r = r0. Continuous parameters are array leaves (a sweep over delta or r0
-does not recompile); sigma = inf versus finite is static structure.
+does not recompile); sigma = inf versus finite, and how |v_rel/delta|^sigma is
+evaluated (:func:`power_steps`), are static structure.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ class VelocityDependent:
     delta: jax.Array
     sigma: jax.Array
     step: bool = dataclasses.field(metadata=dict(static=True))
+    power: int = dataclasses.field(default=0, metadata=dict(static=True))
+    """:func:`power_steps` of sigma (0: ``pow``)."""
 
     def __call__(self, v_rel: jax.Array) -> jax.Array:
         u = jnp.abs(v_rel)
@@ -35,7 +38,7 @@ class VelocityDependent:
             return jnp.where(u < self.delta, 1.0, self.r0)
         # delta = 0 (constant r0) and huge (u/delta)^sigma both give exp(-inf) = 0, no NaN.
         scaled = jnp.where(self.delta > 0, u / jnp.where(self.delta > 0, self.delta, 1.0), jnp.inf)
-        return (1.0 - self.r0) * jnp.exp(-(scaled**self.sigma)) + self.r0
+        return (1.0 - self.r0) * jnp.exp(-raise_to(scaled, self.sigma, self.power, jnp.sqrt)) + self.r0
 
     def describe(self) -> dict:
         return dict(r0=float(self.r0), delta=float(self.delta),
@@ -53,7 +56,36 @@ def velocity_dependent(r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0
         raise InputError(f"sigma must be > 0 or inf; got {sigma}")
     step = math.isinf(sigma)
     as_leaf = lambda value: jnp.asarray(value, jnp.float64)
-    return VelocityDependent(as_leaf(r0), as_leaf(delta), as_leaf(1.0 if step else sigma), step)
+    return VelocityDependent(as_leaf(r0), as_leaf(delta), as_leaf(1.0 if step else sigma), step,
+                             0 if step else power_steps(sigma))
+
+
+def power_steps(sigma: float) -> int:
+    """How s^sigma is evaluated, the same in every engine and the reference: n
+    for integer sigma = n in [1, 64] (square and multiply, :func:`raise_to`), -2
+    for sigma = 1/2 (sqrt), -4 for 1/4 (sqrt of sqrt), 0 for ``pow``. The fast
+    paths agree with ``pow`` to a few ulp and cost a fraction of it."""
+    if 1 <= sigma <= 64 and sigma == math.floor(sigma):
+        return int(sigma)
+    return {0.5: -2, 0.25: -4}.get(sigma, 0)
+
+
+def raise_to(s, sigma, steps: int, sqrt):
+    """s^sigma by the rule ``steps`` of :func:`power_steps` (``sqrt``: the square
+    root for s's type); for n > 0, square and multiply over the bits of n from
+    the top: s^3 = (s s) s, s^4 = (s s)(s s), s^5 = ((s s)(s s)) s."""
+    if steps > 0:
+        result = s
+        for bit in bin(steps)[3:]:
+            result = result * result
+            if bit == "1":
+                result = result * s
+        return result
+    if steps == -2:
+        return sqrt(s)
+    if steps == -4:
+        return sqrt(sqrt(s))
+    return s**sigma
 
 
 def constant(r: float) -> VelocityDependent:
@@ -77,7 +109,10 @@ def portable_coefficient(restitution: VelocityDependent, v_rel):
     u = jnp.abs(v_rel)
     delta = restitution.delta
     ratio = u / jnp.where(delta > 0, delta, 1.0)
-    power = elementary_exp(restitution.sigma * elementary_log(ratio))
+    if restitution.power:
+        power = raise_to(ratio, restitution.sigma, restitution.power, jnp.sqrt)
+    else:
+        power = elementary_exp(restitution.sigma * elementary_log(ratio))
     power = jnp.where((delta > 0) & (ratio > 0), power, jnp.where(delta > 0, 0.0, jnp.inf))
     return (1.0 - restitution.r0) * elementary_exp(-power) + restitution.r0
 

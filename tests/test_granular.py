@@ -201,6 +201,29 @@ def test_one_collision_applies_the_restitution_model(engine, sigma, r0):
     np.testing.assert_allclose(np.asarray(end.velocity)[:, 1] / (speeds / 2), expected, rtol=0, atol=4 * EPS)
 
 
+@needs_native
+@pytest.mark.parametrize("sigma", [0.2, 0.25, 0.5, 1.0, 2.5, 3.0, 4.0, 10.0, 50.0])
+def test_native_r_is_the_reference_r_to_the_bit(sigma):
+    """The native kernel and the reference evaluate r(v_rel) by the same rule
+    (power_steps) with the same C library: one collision per row gives the
+    reference's velocities bit for bit."""
+    delta, r0 = 1e-3, 0.5
+    speeds = delta * np.geomspace(0.05, 4.0, 300)
+    x = np.tile([1.0, 1.5], (len(speeds), 1))
+    start = 1.0 - 0.5 / speeds
+    state = state_from_arrays(x, np.stack([speeds / 2, -speeds / 2], 1), length=1e20, time=start - start.min())
+    end, collisions = advance(state, 1.0 - start.min() + 1e-9, velocity_dependent(r0, delta, sigma),
+                              engine="native")
+    np.testing.assert_array_equal(collisions, 1)
+    r_of = reference.coefficient(r0, delta, sigma)
+    expected = []
+    for u in speeds:
+        r = r_of(u)
+        vi, vj = u / 2, -u / 2
+        expected.append([vi * ((1 - r) / 2) + vj * ((1 + r) / 2), vj * ((1 - r) / 2) + vi * ((1 + r) / 2)])
+    np.testing.assert_array_equal(np.asarray(end.velocity), expected)
+
+
 # ------------------------------------------------------------ against the reference
 
 

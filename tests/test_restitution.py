@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from granjax import InputError
-from granjax.restitution import constant, elastic, velocity_dependent
+from granjax.restitution import constant, elastic, power_steps, raise_to, velocity_dependent
 
 
 def r_of(model, v_rel):
@@ -60,3 +60,33 @@ def test_bad_parameters_raise_input_error(kwargs):
         velocity_dependent(**kwargs)
     with pytest.raises(InputError):
         constant(1.5)
+
+
+@pytest.mark.parametrize("sigma, steps", [(1.0, 1), (3.0, 3), (4, 4), (10.0, 10), (64.0, 64), (65.0, 0),
+                                          (2.5, 0), (0.5, -2), (0.25, -4), (0.2, 0), (1e-3, 0)])
+def test_power_steps_picks_the_fast_path_of_each_sigma(sigma, steps):
+    assert power_steps(sigma) == steps
+    assert velocity_dependent(sigma=sigma).power == steps
+    assert velocity_dependent(sigma=math.inf).power == 0
+
+
+@pytest.mark.parametrize("sigma", [1, 2, 3, 4, 5, 7, 10, 33, 64, 0.5, 0.25])
+def test_raise_to_is_the_power_to_a_few_ulp(sigma):
+    s = np.geomspace(1e-6, 30.0, 997)
+    steps = power_steps(sigma)
+    ours = np.array([raise_to(float(value), sigma, steps, math.sqrt) for value in s])
+    exact = np.array([float(value) ** sigma for value in s])
+    finite = np.isfinite(exact) & (exact > 1e-290)
+    # square and multiply: a squaring doubles the relative error, so it stays below n ulp
+    bound = max(sigma, 1) * np.finfo(float).eps
+    np.testing.assert_allclose(ours[finite], exact[finite], rtol=bound, atol=0)
+    vectorized = np.asarray(raise_to(jnp.asarray(s), sigma, steps, jnp.sqrt))
+    np.testing.assert_array_equal(vectorized[finite], ours[finite])  # XLA flushes subnormals
+
+
+def test_fast_path_changes_r_at_rounding_only():
+    v = np.geomspace(1e-5, 1e-1, 400)
+    for sigma in (3.0, 4.0, 10.0, 0.5, 0.25):
+        model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
+        through_pow = (1 - 0.5) * np.exp(-np.abs(v / 0.001) ** sigma) + 0.5
+        np.testing.assert_allclose(r_of(model, v), through_pow, rtol=4e-16, atol=0)

@@ -1,6 +1,11 @@
 /* Sequential C baseline: one realization of the exact event-driven granular gas
- * on a ring (the algorithm of granjax/granular/native/granular_core.h, shared with the
- * native engine), with a binary or a 4-ary heap of (time, pair) nodes.
+ * on a ring, the plain event loop (`baseline_evolve` below: particle rows
+ * (f, v, t) and a separate offset array; per event the collided pair leaves the
+ * heap and both neighbour pairs are updated, three heap operations; r(v_rel)
+ * with pow and exp), with a binary or a 4-ary heap of (time, pair) nodes (the
+ * heap of granjax/granular/native/granular_core.h). `--code kernel` times the
+ * native engine's own loop (`gj_evolve`) instead, on the same state, for
+ * single-core comparisons without Python.
  *
  * Initial condition as in the paper: N positions uniform on [0, L), sorted;
  * velocities standard normal minus their mean (own generator: splitmix64 and
@@ -8,6 +13,7 @@
  *
  *   granular_heap [--n 20000] [--length L=N] [--seed 0] [--t 100] [--r0 0.5]
  *                 [--delta 0.001] [--sigma 3|inf] [--arity 2|4] [--warmup-t 0]
+ *                 [--code baseline|kernel]
  *
  * Evolves to warmup_t untimed (a clustered state), then times [warmup_t,
  * warmup_t + t]. Prints one JSON line: collisions (in the timed interval),
@@ -35,6 +41,91 @@ static int by_value(const void *a, const void *b) {
     return (u > w) - (u < w);
 }
 
+typedef struct {
+    double f, v, t;
+} baseline_particle;
+
+static double baseline_predict(baseline_particle a, baseline_particle b, double offset, int64_t *contacts) {
+    double t0 = a.t > b.t ? a.t : b.t;
+    double gap = offset + ((b.f + b.v * (t0 - b.t)) - (a.f + a.v * (t0 - a.t)));
+    if (gap <= 0) ++*contacts;
+    if (!(a.v - b.v > 0)) return INFINITY;
+    return gap <= 0 ? t0 : t0 + gap / (a.v - b.v);
+}
+
+/* The exact model without guard, memory or regularization, by `stop`; the
+ * final positions as gj_evolve's (order clamp included). */
+static gj_result baseline_evolve(int arity, int64_t n, double length, double *x, double *v, double stop,
+                                 const gj_restitution *rest) {
+    gj_result result = {0, 0, GJ_OK, stop, 0.0};
+    const double saturation = gj_saturation(rest);
+    baseline_particle *p = (baseline_particle *)malloc((size_t)n * sizeof(baseline_particle));
+    double *origin = (double *)malloc((size_t)n * sizeof(double));
+    double *offset = (double *)malloc((size_t)n * sizeof(double));
+    int64_t *where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
+    gj_node *block = (gj_node *)aligned_alloc(64, (((size_t)n + 3) * sizeof(gj_node) + 63) / 64 * 64);
+    gj_node *heap = block + 3;
+    int64_t i, k, size = 0;
+    for (i = 0; i < n; ++i) {
+        origin[i] = floor(x[i]);
+        p[i].f = x[i] - origin[i];
+        p[i].v = v[i];
+        p[i].t = 0.0;
+    }
+    for (k = 0; k + 1 < n; ++k) offset[k] = origin[k + 1] - origin[k];
+    offset[n - 1] = (origin[0] - origin[n - 1]) + length;
+    for (k = 0; k < n; ++k) {
+        double key = baseline_predict(p[k], p[k + 1 == n ? 0 : k + 1], offset[k], &result.contacts);
+        where[k] = -1;
+        if (key < INFINITY) {
+            heap[size].key = key;
+            heap[size].id = k;
+            where[k] = size++;
+        }
+    }
+    for (k = size > 1 ? (size - 2) / arity : -1; k >= 0; --k) gj_sift_down(heap, where, size, k, arity);
+    while (size > 0 && heap[0].key <= stop) {
+        const double when = heap[0].key;
+        int64_t j, left;
+        double at_i, at_j, half_gap, vi, vj, u, r;
+        k = heap[0].id;
+        j = k + 1 == n ? 0 : k + 1;
+        left = k == 0 ? n - 1 : k - 1;
+        at_i = p[k].f + p[k].v * (when - p[k].t);
+        at_j = p[j].f + p[j].v * (when - p[j].t);
+        half_gap = (offset[k] + (at_j - at_i)) / 2;
+        vi = p[k].v;
+        vj = p[j].v;
+        u = fabs(vi - vj);
+        if (rest->step)
+            r = u < rest->delta ? 1.0 : rest->r0;
+        else if (u > saturation || !(rest->delta > 0))
+            r = rest->r0;
+        else
+            r = (1.0 - rest->r0) * exp(-pow(u / rest->delta, rest->sigma)) + rest->r0;
+        p[k].f = at_i + half_gap;
+        p[k].v = vi * (1.0 - r) / 2 + vj * (1.0 + r) / 2;
+        p[k].t = when;
+        p[j].f = at_j - half_gap;
+        p[j].v = vj * (1.0 - r) / 2 + vi * (1.0 + r) / 2;
+        p[j].t = when;
+        ++result.collisions;
+        gj_update(heap, where, &size, k, INFINITY, arity);
+        gj_update(heap, where, &size, left, baseline_predict(p[left], p[k], offset[left], &result.contacts), arity);
+        gj_update(heap, where, &size, j, baseline_predict(p[j], p[j + 1 == n ? 0 : j + 1], offset[j],
+                                                          &result.contacts), arity);
+    }
+    for (i = 0; i < n; ++i) {
+        double at = origin[i] + (p[i].f + p[i].v * (stop - p[i].t));
+        x[i] = i > 0 && at < x[i - 1] ? x[i - 1] : at;
+        v[i] = p[i].v;
+    }
+    for (i = 0; i < n; ++i)
+        if (x[i] > x[0] + length) x[i] = x[0] + length;
+    free(p), free(origin), free(offset), free(where), free(block);
+    return result;
+}
+
 static double now(clockid_t clock) {
     struct timespec ts;
     clock_gettime(clock, &ts);
@@ -45,7 +136,7 @@ int main(int argc, char **argv) {
     int64_t n = 20000, i;
     double length = -1, t = 100, warmup = 0, mean = 0, start, cpu_start, wall, cpu;
     uint64_t seed = 0, stream;
-    int arity = 4, a;
+    int arity = 4, a, kernel = 0;
     gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
     gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0, 1};
     gj_result result;
@@ -62,6 +153,8 @@ int main(int argc, char **argv) {
         else if (!strcmp(key, "--sigma")) rest.sigma = strtod(value, NULL);
         else if (!strcmp(key, "--arity")) arity = atoi(value);
         else if (!strcmp(key, "--warmup-t")) warmup = atof(value);
+        else if (!strcmp(key, "--code") && (!strcmp(value, "baseline") || !strcmp(value, "kernel")))
+            kernel = !strcmp(value, "kernel");
         else {
             fprintf(stderr, "granular_heap: unknown option %s\n", key);
             return 2;
@@ -88,17 +181,20 @@ int main(int argc, char **argv) {
     mean /= (double)n;
     for (i = 0; i < n; ++i) v[i] -= mean;
 
-    if (warmup > 0) result = gj_evolve(arity, n, length, x, v, NULL, warmup, &rest, &guard);
+    if (warmup > 0)
+        result = kernel ? gj_evolve(arity, n, length, x, v, NULL, warmup, &rest, &guard)
+                        : baseline_evolve(arity, n, length, x, v, warmup, &rest);
     start = now(CLOCK_MONOTONIC);
     cpu_start = now(CLOCK_PROCESS_CPUTIME_ID);
-    result = gj_evolve(arity, n, length, x, v, NULL, t, &rest, &guard);
+    result = kernel ? gj_evolve(arity, n, length, x, v, NULL, t, &rest, &guard)
+                    : baseline_evolve(arity, n, length, x, v, t, &rest);
     wall = now(CLOCK_MONOTONIC) - start;
     cpu = now(CLOCK_PROCESS_CPUTIME_ID) - cpu_start;
-    printf("{\"program\": \"granular_heap\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "
+    printf("{\"program\": \"granular_heap\", \"code\": \"%s\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "
            "\"seed\": %llu, \"warmup_t\": %.17g, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "
            "\"collisions\": %lld, \"contacts\": %lld, \"status\": %d, \"wall_seconds\": %.6f, "
            "\"cpu_seconds\": %.6f, \"collisions_per_second\": %.6g, \"collisions_per_cpu_second\": %.6g}\n",
-           arity, (long long)n, length, (unsigned long long)seed, warmup, t, rest.r0,
+           kernel ? "kernel" : "baseline", arity, (long long)n, length, (unsigned long long)seed, warmup, t, rest.r0,
            rest.delta, rest.step ? "\"" : "", rest.step ? INFINITY : rest.sigma, rest.step ? "\"" : "",
            (long long)result.collisions, (long long)result.contacts, result.status, wall, cpu,
            result.collisions / wall, result.collisions / cpu);

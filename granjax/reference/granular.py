@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from ..restitution import power_steps, raise_to
+
 
 def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elastic_velocity=0.0, tc_time=0.0):
     """Advance one realization from time 0 to ``t``.
@@ -81,8 +83,10 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elas
 
 
 def coefficient(r0, delta, sigma, elastic_velocity=0.0):
-    """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 with plain floats,
-    and r = 1 for |v_rel| < ``elastic_velocity``."""
+    """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 with plain floats
+    (the power by :func:`granjax.restitution.raise_to`, as in the engines), and
+    r = 1 for |v_rel| < ``elastic_velocity``."""
+    steps = 0 if math.isinf(sigma) else power_steps(sigma)
 
     def r(v_rel):
         u = abs(float(v_rel))
@@ -93,7 +97,7 @@ def coefficient(r0, delta, sigma, elastic_velocity=0.0):
         if delta == 0 or u == math.inf:
             return r0
         try:
-            return (1 - r0) * math.exp(-((u / delta) ** sigma)) + r0
+            return (1 - r0) * math.exp(-raise_to(u / delta, sigma, steps, math.sqrt)) + r0
         except OverflowError:
             return r0
 

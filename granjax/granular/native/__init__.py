@@ -5,7 +5,7 @@ and stop-exactly-at-t semantics as the JAX engine, with the same floating-point
 operations in the same order (``granular_core.h``); the two differ in the last
 bit only where XLA fuses a multiply-add or evaluates ``exp``/``pow``
 differently from the C library, which chaos later amplifies. Each realization
-runs the sequential algorithm with a 4-ary heap; realizations are split over
+runs the sequential algorithm with a binary heap; realizations are split over
 ``threads`` std::threads, and the result does not depend on the thread count.
 
 The kernel is a ``jax.ffi.ffi_call`` (it works under ``jax.jit``: see

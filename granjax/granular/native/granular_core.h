@@ -8,12 +8,20 @@
  *
  * The arithmetic is that of the JAX engine (granjax/granular/_jax.py), operation
  * for operation:
- * - each particle holds (f, v, t): position relative to its origin floor(x) at
- *   the start of the call (so gaps are rounded at O(1), not O(L)), velocity, and
- *   time of its last update relative to the start of the call (lazy streaming);
+ * - each particle is one 32-byte row (f, v, t, offset): position relative to its
+ *   origin floor(x) at the start of the call (so gaps are rounded at O(1), not
+ *   O(L)), velocity, time of its last update relative to the start of the call
+ *   (lazy streaming), and the origin of its right neighbour minus its own (+ L
+ *   across the wrap: pair k's offset);
  * - each pair's next collision time sits in a d-ary min-heap of (time, pair)
  *   nodes; pairs that never meet (time inf) are left out; ties go to the lower
- *   pair index, so the event order does not depend on the heap;
+ *   pair index, so the event order does not depend on the heap or on how it is
+ *   updated: the collided pair leaves the root, and a neighbour pair that was
+ *   not in the heap takes the root slot over (one sift instead of two);
+ * - r(v_rel) evaluates |v_rel/delta|^sigma by repeated squaring for integer
+ *   sigma <= 64 and by square roots for sigma = 1/2 and 1/4, pow otherwise:
+ *   the rule of granjax.restitution.power_steps, shared with the JAX engine
+ *   and the reference;
  * - a prediction streams both particles to the later of their update times; a
  *   closing pair at gap <= 0 (contact, to rounding) collides at once; every
  *   prediction with gap <= 0 is counted as a contact (the collapse signal);
@@ -79,7 +87,7 @@ typedef struct {
 } gj_result;
 
 typedef struct {
-    double f, v, t;
+    double f, v, t, offset;
 } gj_particle;
 
 typedef struct {
@@ -101,7 +109,35 @@ GJ_INLINE double gj_saturation(const gj_restitution *rest) {
     return rest->delta * pow(y, 1.0 / rest->sigma) * (1.0 + 1e-9);
 }
 
-GJ_INLINE double gj_coefficient(const gj_restitution *rest, double saturation, double v_rel) {
+/* How s^sigma is evaluated (granjax.restitution.power_steps): n > 0 for integer
+ * sigma = n <= 64 (repeated squaring), -2 for sigma = 1/2 (sqrt), -4 for 1/4
+ * (sqrt of sqrt), 0 for pow. */
+GJ_INLINE int gj_power_steps(double sigma) {
+    if (sigma >= 1 && sigma <= 64 && sigma == floor(sigma)) return (int)sigma;
+    if (sigma == 0.5) return -2;
+    if (sigma == 0.25) return -4;
+    return 0;
+}
+
+/* s^sigma: for n > 0, square-and-multiply over the bits of n from the top
+ * (s^3 = (s s) s, s^4 = (s s)(s s), s^5 = ((s s)(s s)) s). */
+GJ_INLINE double gj_power(double s, double sigma, int steps) {
+    if (steps > 0) {
+        double p = s;
+        int bit = 1;
+        while (bit * 2 <= steps) bit *= 2;
+        for (bit /= 2; bit > 0; bit /= 2) {
+            p *= p;
+            if (steps & bit) p *= s;
+        }
+        return p;
+    }
+    if (steps == -2) return sqrt(s);
+    if (steps == -4) return sqrt(sqrt(s));
+    return pow(s, sigma);
+}
+
+GJ_INLINE double gj_coefficient(const gj_restitution *rest, double saturation, int steps, double v_rel) {
     double u = fabs(v_rel), r;
     if (u < rest->elastic_velocity)
         return 1.0;
@@ -110,7 +146,7 @@ GJ_INLINE double gj_coefficient(const gj_restitution *rest, double saturation, d
     else if (u > saturation || !(rest->delta > 0))
         r = rest->r0;
     else
-        r = (1.0 - rest->r0) * exp(-pow(u / rest->delta, rest->sigma)) + rest->r0;
+        r = (1.0 - rest->r0) * exp(-gj_power(u / rest->delta, rest->sigma, steps)) + rest->r0;
     return 1.0 - r < rest->elastic_tolerance ? 1.0 : r;
 }
 
@@ -176,12 +212,28 @@ GJ_INLINE void gj_update(gj_node *heap, int64_t *where, int64_t *size, int64_t i
     }
 }
 
-/* Next collision time of a and b (b to the right), offset = origin_b - origin_a
- * (+ L across the wrap); counts gap <= 0 in *contacts. */
-GJ_INLINE double gj_predict(gj_particle a, gj_particle b, double offset, int64_t *contacts) {
-    double t0 = a.t > b.t ? a.t : b.t;
-    double gap = offset + ((b.f + b.v * (t0 - b.t)) - (a.f + a.v * (t0 - a.t)));
-    double closing = a.v - b.v;
+/* The root leaves the heap. */
+GJ_INLINE void gj_pop(gj_node *heap, int64_t *where, int64_t *size, int arity) {
+    where[heap[0].id] = -1;
+    if (--*size == 0) return;
+    heap[0] = heap[*size];
+    gj_sift_down(heap, where, *size, 0, arity);
+}
+
+/* The root leaves the heap and pair id (not in it) enters with time key < inf. */
+GJ_INLINE void gj_replace_root(gj_node *heap, int64_t *where, int64_t size, int64_t id, double key, int arity) {
+    where[heap[0].id] = -1;
+    heap[0].key = key;
+    heap[0].id = id;
+    gj_sift_down(heap, where, size, 0, arity);
+}
+
+/* Next collision time of a and b (b to the right; a.offset = origin_b - origin_a,
+ * + L across the wrap); counts gap <= 0 in *contacts. */
+GJ_INLINE double gj_predict(const gj_particle *a, const gj_particle *b, int64_t *contacts) {
+    double t0 = a->t > b->t ? a->t : b->t;
+    double gap = a->offset + ((b->f + b->v * (t0 - b->t)) - (a->f + a->v * (t0 - a->t)));
+    double closing = a->v - b->v;
     if (gap <= 0) ++*contacts;
     if (!(closing > 0)) return INFINITY;
     return gap <= 0 ? t0 : t0 + gap / closing;
@@ -189,7 +241,7 @@ GJ_INLINE double gj_predict(gj_particle a, gj_particle b, double offset, int64_t
 
 /* Bytes of work space gj_evolve allocates for n particles (0: more than size_t holds). */
 GJ_INLINE size_t gj_work_bytes(int64_t n) {
-    const size_t per_particle = sizeof(gj_particle) + 3 * sizeof(double) + sizeof(gj_node);
+    const size_t per_particle = sizeof(gj_particle) + 2 * sizeof(double) + sizeof(gj_node);
     if (n < 0 || (uint64_t)n > (SIZE_MAX - 128) / per_particle) return 0;
     return (size_t)n * per_particle + 128;
 }
@@ -203,10 +255,11 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
                               double stop, const gj_restitution *rest, const gj_guard *guard) {
     gj_result result = {0, 0, GJ_OK, stop, 0.0};
     const double saturation = gj_saturation(rest);
+    const int steps = gj_power_steps(rest->sigma);
     const int fits = gj_work_bytes(n) > 0;
-    gj_particle *p = fits ? (gj_particle *)malloc((size_t)n * sizeof(gj_particle)) : NULL;
+    /* rows of 32 bytes, two to a cache line */
+    gj_particle *p = fits ? (gj_particle *)aligned_alloc(64, ((size_t)n * sizeof(gj_particle) + 63) / 64 * 64) : NULL;
     double *origin = fits ? (double *)malloc((size_t)n * sizeof(double)) : NULL;
-    double *offset = fits ? (double *)malloc((size_t)n * sizeof(double)) : NULL;
     int64_t *where = fits ? (int64_t *)malloc((size_t)n * sizeof(int64_t)) : NULL;
     /* Node groups of 64 bytes: the children 4i+1..4i+4 of node i share a cache line. */
     gj_node *block =
@@ -214,8 +267,8 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
     gj_node *heap = block ? block + 3 : NULL;
     int64_t i, k, size = 0, window_collisions = 0, window_contacts = 0, strikes = 0, stalls = 0;
     double window_start = 0.0, clock = 0.0;
-    if (!p || !origin || !offset || !where || !block) {
-        free(p), free(origin), free(offset), free(where), free(block);
+    if (!p || !origin || !where || !block) {
+        free(p), free(origin), free(where), free(block);
         result.status = GJ_NO_MEMORY;
         result.reached = 0.0;
         return result;
@@ -226,10 +279,10 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
         p[i].v = v[i];
         p[i].t = 0.0;
     }
-    for (k = 0; k + 1 < n; ++k) offset[k] = origin[k + 1] - origin[k];
-    offset[n - 1] = (origin[0] - origin[n - 1]) + length;
+    for (k = 0; k + 1 < n; ++k) p[k].offset = origin[k + 1] - origin[k];
+    p[n - 1].offset = (origin[0] - origin[n - 1]) + length;
     for (k = 0; k < n; ++k) {
-        double key = gj_predict(p[k], p[k + 1 == n ? 0 : k + 1], offset[k], &result.contacts);
+        double key = gj_predict(&p[k], &p[k + 1 == n ? 0 : k + 1], &result.contacts);
         where[k] = -1;
         if (key < INFINITY) {
             heap[size].key = key;
@@ -244,34 +297,48 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
         const double when = heap[0].key;
         const int64_t before = result.contacts;
         int64_t j, left;
-        double at_i, at_j, half_gap, vi, vj, r, keep, give;
+        double at_i, at_j, half_gap, vi, vj, r, keep, give, t_left, t_right;
+        gj_particle *a, *b;
         k = heap[0].id;
         j = k + 1 == n ? 0 : k + 1;
         left = k == 0 ? n - 1 : k - 1;
-        at_i = p[k].f + p[k].v * (when - p[k].t);
-        at_j = p[j].f + p[j].v * (when - p[j].t);
-        half_gap = (offset[k] + (at_j - at_i)) / 2;
-        vi = p[k].v;
-        vj = p[j].v;
+        a = &p[k];
+        b = &p[j];
+        at_i = a->f + a->v * (when - a->t);
+        at_j = b->f + b->v * (when - b->t);
+        half_gap = (a->offset + (at_j - at_i)) / 2;
+        vi = a->v;
+        vj = b->v;
         if (last && (when - last[k] < rest->tc_time || when - last[j] < rest->tc_time))
             r = 1.0;
         else
-            r = gj_coefficient(rest, saturation, vi - vj);
+            r = gj_coefficient(rest, saturation, steps, vi - vj);
         if (last) last[k] = last[j] = when;
         keep = (1.0 - r) / 2;
         give = (1.0 + r) / 2;
-        p[k].f = at_i + half_gap;
-        p[k].v = vi * keep + vj * give;
-        p[k].t = when;
-        p[j].f = at_j - half_gap;
-        p[j].v = vj * keep + vi * give;
-        p[j].t = when;
+        a->f = at_i + half_gap;
+        a->v = vi * keep + vj * give;
+        a->t = when;
+        b->f = at_j - half_gap;
+        b->v = vj * keep + vi * give;
+        b->t = when;
         ++result.collisions;
         clock = when;
-        gj_update(heap, where, &size, k, INFINITY, arity);
-        gj_update(heap, where, &size, left, gj_predict(p[left], p[k], offset[left], &result.contacts), arity);
-        gj_update(heap, where, &size, j, gj_predict(p[j], p[j + 1 == n ? 0 : j + 1], offset[j], &result.contacts),
-                  arity);
+        /* pair k is receding (or comoving): it leaves; a neighbour pair not in
+         * the heap reuses its slot */
+        t_left = gj_predict(&p[left], a, &result.contacts);
+        t_right = gj_predict(b, &p[j + 1 == n ? 0 : j + 1], &result.contacts);
+        if (where[left] < 0 && t_left < INFINITY) {
+            gj_replace_root(heap, where, size, left, t_left, arity);
+            gj_update(heap, where, &size, j, t_right, arity);
+        } else if (where[j] < 0 && t_right < INFINITY) {
+            gj_replace_root(heap, where, size, j, t_right, arity);
+            gj_update(heap, where, &size, left, t_left, arity);
+        } else {
+            gj_pop(heap, where, &size, arity);
+            gj_update(heap, where, &size, left, t_left, arity);
+            gj_update(heap, where, &size, j, t_right, arity);
+        }
         window_contacts += result.contacts - before;
         if (guard->window > 0 && ++window_collisions >= guard->window) {
             const double elapsed = (double)n * (clock - window_start);
@@ -305,7 +372,7 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
             x[i] = x[0] + length;
             if (fabs(x[i] - at) > result.order_correction) result.order_correction = fabs(x[i] - at);
         }
-    free(p), free(origin), free(offset), free(where), free(block);
+    free(p), free(origin), free(where), free(block);
     return result;
 }
 

@@ -1,6 +1,6 @@
 // XLA FFI (CPU) kernel: exact event-driven granular gas, batched over
 // realizations. Each realization runs the sequential algorithm of
-// granular_core.h (4-ary heap) on its own; realizations are handed out to
+// granular_core.h (binary heap) on its own; realizations are handed out to
 // `threads` std::threads, so the results do not depend on the thread count.
 //
 // Inputs:  position (R, N) f64, velocity (R, N) f64, time (R,) f64,
@@ -63,7 +63,7 @@ static ffi::Error GranularEvolveImpl(
   auto work = [&]() {
     for (int64_t r; (r = next.fetch_add(1)) < realizations;) {
       const double start = time.typed_data()[r], end = t_end.typed_data()[r];
-      gj_result result = gj_evolve(4, n, length, x + r * n, v + r * n, memory ? remembered + r * n : nullptr,
+      gj_result result = gj_evolve(2, n, length, x + r * n, v + r * n, memory ? remembered + r * n : nullptr,
                                    end - start, &rest, &guard);
       time_out->typed_data()[r] = result.status == GJ_OK ? end : start + result.reached;
       collisions->typed_data()[r] = result.collisions;
