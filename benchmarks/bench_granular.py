@@ -1,36 +1,50 @@
-"""Granular gas throughput: sequential C baselines against granjax, in one run.
+"""Granular gas throughput: the sequential C baseline against granjax, in one run.
 
 Builds benchmarks/c/granular_heap.c with the system ``cc -O2`` into
-benchmarks/build/, times the C code (binary and 4-ary heap, one core, one
-realization) and granjax (each engine, R realizations, every core: the native
-engine's threads, or one XLA host device per core for the jax engine) on the
-same interval [warmup_t, warmup_t + t] of the paper's defaults (N = 20000,
-r0 0.5, delta 0.001, sigma 3), and prints one JSON line per run, then the
-ratios against two bars: at least 0.5x the binary-heap C, and at least 1x the
-4-ary-heap C on one core, using every core. Wall-clock rates are only fair
-on an otherwise idle machine; each line also has CPU-second rates and the load
-average.
+benchmarks/build/ and, for each scene, times on one core the plain C event
+loop (``--code baseline``, binary and 4-ary heap) and the native engine's own
+loop (``--code kernel``), then granjax's native engine on one thread (R = 1:
+the per-core figure) and on every core (R = 1 per core, then each
+``--realizations``), all on the same interval [warmup_t, warmup_t + t] of
+N = L = 20000, r0 0.5. It prints one JSON line per run, then per scene the
+ratios against the single-core 4-ary C baseline of this run: wall-clock
+collisions per second (fair only on an otherwise idle machine; each line has
+the load average), collisions per CPU second (per core), and the baseline's
+wall time over granjax's wall time per realization (the realizations start
+from other samples of the same initial distribution, so their collision
+counts differ a little from the baseline's).
 
-    python benchmarks/bench_granular.py [--engines native jax] [--realizations 1 16 64 256]
+Scenes: ``paper`` (sigma 3, delta 0.001, clustered: t = 100 -> 110; bar: every
+core at least 2.4x the baseline), ``inf-early`` (sigma inf, delta 0.004,
+t = 0 -> 100), ``inf-late`` (sigma inf, delta 0.004, t = 2000 -> 2300) and
+``inf-long`` (sigma inf, delta 0.004, t = 0 -> 8000, the xt and late-time
+scenes; bar: wall time per realization on every core at most 1/3.5 of the
+baseline's).
+
+    python benchmarks/bench_granular.py [--scenes paper inf-early inf-late] [--realizations 16]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 
-os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
-
 ROOT = Path(__file__).resolve().parent
 SOURCE = ROOT / "c" / "granular_heap.c"
 BINARY = ROOT / "build" / "granular_heap"
 CORE = ROOT.parent / "granjax" / "granular" / "native" / "granular_core.h"
-# Timed interval per R: about 1e7 collisions per realization-set at t ~ 100.
-INTERVALS = {1: 10.0, 2: 5.0, 16: 2.0, 64: 1.0, 256: 0.5}
+SCENES = {
+    "paper": dict(sigma=3.0, delta=0.001, warmup_t=100.0, t=10.0, bar=2.4),
+    "inf-early": dict(sigma=math.inf, delta=0.004, warmup_t=0.0, t=100.0, bar=None),
+    "inf-late": dict(sigma=math.inf, delta=0.004, warmup_t=2000.0, t=300.0, bar=None),
+    "inf-long": dict(sigma=math.inf, delta=0.004, warmup_t=0.0, t=8000.0, bar=3.5),
+}
+"""Parameters per scene; bar: the all-core speed-up over the 4-ary C baseline asked for."""
 
 
 def build_c() -> Path:
@@ -42,51 +56,61 @@ def build_c() -> Path:
     return BINARY
 
 
-def run_c(arity: int, args) -> dict:
-    command = [str(build_c()), "--n", str(args.n), "--seed", str(args.seed), "--t", str(args.c_t),
-               "--warmup-t", str(args.warmup_t), "--r0", str(args.r0), "--delta", str(args.delta),
-               "--sigma", str(args.sigma), "--arity", str(arity)]
+def run_c(code: str, arity: int, scene: dict, args) -> dict:
+    """One single-core C run of the scene (``code``: baseline or kernel)."""
+    command = [str(build_c()), "--n", str(args.n), "--seed", str(args.seed), "--t", str(scene["t"]),
+               "--warmup-t", str(scene["warmup_t"]), "--r0", str(args.r0), "--delta", str(scene["delta"]),
+               "--sigma", str(scene["sigma"]), "--arity", str(arity), "--code", code]
     line = json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout)
     return dict(line, load_average=os.getloadavg()[0])
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", nargs="+", default=["paper", "inf-early", "inf-late"], choices=sorted(SCENES))
     parser.add_argument("--n", type=int, default=20000)
-    parser.add_argument("--realizations", type=int, nargs="+", default=[1, 16, 64, 256])
-    parser.add_argument("--engines", nargs="+", default=["native", "jax"])
-    parser.add_argument("--warmup-t", type=float, default=100.0)
-    parser.add_argument("--c-t", type=float, default=10.0, help="timed interval of the C runs")
-    parser.add_argument("--interval-scale", type=float, default=1.0,
-                        help="multiply the per-R timed intervals (INTERVALS) by this")
+    parser.add_argument("--realizations", type=int, nargs="*", default=[],
+                        help="more realization counts on every core (timed interval scaled by cores / R)")
     parser.add_argument("--r0", type=float, default=0.5)
-    parser.add_argument("--delta", type=float, default=0.001)
-    parser.add_argument("--sigma", type=float, default=3.0)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(ROOT.parent))
     import granjax
     from granjax.bench.granular import benchmark
+    from granjax.granular import native
 
     granjax.enable_x64()
-    c = {arity: run_c(arity, args) for arity in (2, 4)}
-    for line in c.values():
-        print(json.dumps(line), flush=True)
-    binary, quaternary = (c[a]["collisions_per_second"] for a in (2, 4))
-    quaternary_cpu = c[4]["collisions_per_cpu_second"]
-    summary = dict(c_binary=binary, c_4ary=quaternary, c_4ary_over_binary=quaternary / binary)
-    for engine in args.engines:
-        for r in args.realizations:
-            t = INTERVALS.get(r, 10.0 / r**0.5) * args.interval_scale
-            line = benchmark(args.n, r, t, r0=args.r0, delta=args.delta, sigma=args.sigma,
-                             seed=args.seed, engine=engine, warmup_t=args.warmup_t)
-            rate = line["events_per_second"]
-            line.update(over_c_binary=rate / binary, over_c_4ary=rate / quaternary,
-                        per_cpu_second_over_c_4ary=line["events_per_cpu_second"] / quaternary_cpu,
-                        half_binary_c_bar_met=rate >= 0.5 * binary, single_core_4ary_c_bar_met=rate >= quaternary)
+    cores = native.default_threads()
+    summary = {}
+    for name in args.scenes:
+        scene = SCENES[name]
+        c = {(code, arity): run_c(code, arity, scene, args) for code, arity in
+             (("baseline", 4), ("baseline", 2), ("kernel", 2))}
+        for line in c.values():
+            print(json.dumps(dict(line, scene=name)), flush=True)
+        base = c[("baseline", 4)]
+        base_wall, base_cpu = base["collisions_per_second"], base["collisions_per_cpu_second"]
+        rows = {f"C {code} {arity}-ary, 1 core": c[(code, arity)]["collisions_per_second"] / base_wall
+                for code, arity in c}
+        runs = [(1, 1, scene["t"]), (cores, None, scene["t"])]
+        runs += [(r, None, scene["t"] * cores / r) for r in args.realizations]
+        for realizations, threads, t in runs:
+            line = benchmark(args.n, realizations, t, r0=args.r0, delta=scene["delta"], sigma=scene["sigma"],
+                             seed=args.seed, engine="native", threads=threads,
+                             warmup_t=scene["warmup_t"] or None)
+            line.update(scene=name, over_c_4ary=line["collisions_per_second"] / base_wall,
+                        per_cpu_second_over_c_4ary=line["collisions_per_cpu_second"] / base_cpu,
+                        wall_seconds_per_realization=line["wall_seconds"] / realizations,
+                        c_4ary_wall_over_wall_per_realization=base["wall_seconds"] * realizations
+                        / line["wall_seconds"])
+            if scene["bar"] is not None and threads is None:
+                line["bar"] = scene["bar"]
+                line["bar_met"] = line["over_c_4ary"] >= scene["bar"]
             print(json.dumps(line), flush=True)
-            summary[f"{line['engine']}_R{r}"] = rate
+            rows[f"native, {line['threads']} threads, R = {realizations}"] = dict(
+                wall=line["over_c_4ary"], per_cpu_second=line["per_cpu_second_over_c_4ary"])
+        summary[name] = dict(c_4ary_collisions_per_second=base_wall, over_c_4ary=rows)
     print(json.dumps(dict(summary=summary)))
     return 0
 

@@ -11,6 +11,7 @@ interval on the same shapes (``compile_seconds`` is that call's wall time).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -31,15 +32,23 @@ WARMUP_DISTINCT = 4
 
 def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float = 0.001,
               sigma: float = 3.0, seed: int = 0, engine: str = "auto",
-              elastic_tolerance: float | None = None, warmup_t: float | None = None) -> dict:
+              elastic_tolerance: float | None = None, warmup_t: float | None = None,
+              threads: int | None = None) -> dict:
     """Time ``evolve`` over an interval of length ``t``; returns a JSON-ready dict
-    (events_per_second = collisions summed over realizations / wall seconds;
-    events_per_cpu_second divides by the CPU time of all this process's threads,
-    the fairer figure where other work shares the cores)."""
+    (collisions_per_second = collisions summed over realizations / wall seconds;
+    collisions_per_cpu_second divides by the CPU time of all this process's
+    threads: the per-core figure, and the fairer one where other work shares the
+    cores; events_per_second and events_per_cpu_second are the same numbers).
+    threads: the native engine's thread count (None: every core)."""
     require_x64()
     if engine not in ENGINES:
         raise InputError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
-    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, engine=resolve(ENGINES[engine]()))
+    chosen = resolve(ENGINES[engine]())
+    if threads is not None:
+        if chosen.name != "native":
+            raise InputError(f"threads applies to the native engine only; engine {engine!r} runs {chosen.name!r}")
+        chosen = dataclasses.replace(chosen, threads=threads)
+    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, engine=chosen)
     used = gas.engine.name
     state, start = _start(seed, n, realizations, gas, warmup_t)
 
@@ -53,6 +62,8 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
     collisions = np.asarray(collisions)
     wall, cpu = time.perf_counter() - began, time.process_time() - cpu_began
     total = int(collisions.sum())
+    per_wall = total / wall if wall > 0 else math.inf
+    per_cpu = total / cpu if cpu > 0 else math.inf
     return dict(
         benchmark="granular", engine=used, engine_requested=engine, n=int(n),
         realizations=int(realizations), t=float(t), t_start=float(start),
@@ -63,15 +74,18 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         guard_patience=gas.guard.patience,
         collisions=total, collisions_per_realization=float(collisions.mean()),
         wall_seconds=wall, cpu_seconds=cpu, compile_seconds=compile_seconds,
-        events_per_second=total / wall if wall > 0 else math.inf,
-        events_per_cpu_second=total / cpu if cpu > 0 else math.inf,
+        collisions_per_second=per_wall, collisions_per_cpu_second=per_cpu,
+        events_per_second=per_wall, events_per_cpu_second=per_cpu,
         device=jax.devices()[0].device_kind, platform=jax.default_backend(),
-        device_count=jax.local_device_count(), threads=_threads(used),
+        device_count=jax.local_device_count(), threads=_threads(gas.engine),
         cpu_count=os.cpu_count(), load_average=os.getloadavg()[0])
 
 
-def _threads(engine: str) -> int | None:
-    return native.default_threads() if engine == "native" else None
+def _threads(engine) -> int | None:
+    """Threads of the native engine (None for the JAX engine, which uses XLA's)."""
+    if engine.name != "native":
+        return None
+    return native.default_threads() if engine.threads is None else int(engine.threads)
 
 
 def _start(seed, n, realizations, gas: GranularGas, warmup_t) -> tuple[State, float]:

@@ -28,6 +28,8 @@ def register(commands) -> None:
     granular.add_argument("--engine", default="auto")
     granular.add_argument("--elastic-tolerance", type=float, default=None, metavar="TOL")
     granular.add_argument("--warmup-t", type=float, default=None, help="evolve to this time first (clustered state)")
+    granular.add_argument("--threads", type=int, default=None, metavar="K",
+                          help="native engine threads (default: every core); 1 gives the per-core figure")
     sticky.set_defaults(handler=run_sticky)
     granular.set_defaults(handler=run_granular)
 
@@ -44,7 +46,7 @@ def run_granular(args) -> int:
     result = granular_benchmark(
         args.n, args.realizations, args.t, r0=args.r0, delta=args.delta, sigma=args.sigma,
         seed=args.seed, engine=args.engine, elastic_tolerance=args.elastic_tolerance,
-        warmup_t=args.warmup_t,
+        warmup_t=args.warmup_t, threads=args.threads,
     )
     print(json.dumps(result))
     return 0
