@@ -191,12 +191,18 @@ def test_c_baseline_heaps_agree(tmp_path):
     binary = tmp_path / "granular_heap"
     subprocess.run(["cc", "-O2", "-o", str(binary), str(ROOT / "benchmarks/c/granular_heap.c"), "-lm"],
                    check=True)
-    runs = [json.loads(subprocess.run([str(binary), "--n", "500", "--t", "30", "--arity", str(a),
-                                       "--sigma", s], check=True, capture_output=True, text=True).stdout)
-            for a in (2, 4) for s in ("3", "inf")]
-    assert runs[0]["collisions"] == runs[2]["collisions"] > 0
-    assert runs[1]["collisions"] == runs[3]["collisions"] > 0
-    assert all(run["status"] == 0 for run in runs)
+    runs = {(code, a, s): json.loads(subprocess.run(
+        [str(binary), "--n", "500", "--t", "30", "--arity", str(a), "--sigma", s, "--code", code],
+        check=True, capture_output=True, text=True).stdout) for code in ("baseline", "kernel") for a in (2, 4)
+        for s in ("3", "inf")}
+    assert all(run["status"] == 0 and run["collisions"] > 0 for run in runs.values())
+    for s in ("3", "inf"):
+        for code in ("baseline", "kernel"):
+            assert runs[(code, 2, s)]["collisions"] == runs[(code, 4, s)]["collisions"]
+    # the kernel's loop (root reuse, row layout) makes the baseline's events: the same
+    # count at sigma = inf; at sigma 3 its power path moves r by ~1 ulp
+    assert runs[("kernel", 2, "inf")]["collisions"] == runs[("baseline", 2, "inf")]["collisions"]
+    assert runs[("kernel", 2, "3")]["collisions"] == pytest.approx(runs[("baseline", 2, "3")]["collisions"], rel=0.02)
 
 
 def test_benchmark_counts_the_timed_interval():
@@ -208,4 +214,16 @@ def test_benchmark_counts_the_timed_interval():
     assert line["engine"] == "native" and line["t_start"] == 1.0
     assert line["collisions"] == int(np.sum(collisions)) > 0
     assert line["events_per_second"] > 0 and json.dumps(line)
+    assert line["collisions_per_second"] == line["events_per_second"]
+    assert line["collisions_per_cpu_second"] == line["events_per_cpu_second"] > 0
+    assert line["threads"] == native.default_threads()
+
+
+def test_benchmark_reports_the_thread_count_it_ran_with():
+    from granjax.bench.granular import benchmark
+
+    one = benchmark(100, 2, 1.0, engine="native", threads=1)
+    assert one["engine"] == "native" and one["threads"] == 1 and one["collisions"] > 0
+    with pytest.raises(granjax.InputError, match="threads applies to the native engine only"):
+        benchmark(100, 1, 1.0, engine="jax", threads=1)
 
