@@ -38,7 +38,6 @@ import sys
 import time as _clock
 import uuid
 
-import jax.numpy as jnp
 import numpy as np
 import xarray as xr
 
@@ -232,13 +231,11 @@ class _Chunk:
 
     @classmethod
     def of(cls, state: State, collisions) -> "_Chunk":
-        last = None if state.last_collision is None else np.asarray(state.last_collision)
-        return cls(np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.time),
-                   np.asarray(collisions), last)
+        position, velocity, time, last = state.to_host()
+        return cls(position, velocity, time, np.asarray(collisions), last)
 
     def state(self, length: float) -> State:
-        last = None if self.last_collision is None else jnp.asarray(self.last_collision)
-        return State(jnp.asarray(self.position), jnp.asarray(self.velocity), jnp.asarray(self.time), length, last)
+        return State.of_arrays(self.position, self.velocity, self.time, length, self.last_collision)
 
 
 def _unit_task(work: bytes, chunk: _Chunk, length: float, rows: slice, t: float, threads: int | None):

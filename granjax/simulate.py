@@ -336,10 +336,10 @@ class _Plan:
         """Checkpoint at ``path`` that ``done`` units are complete: the last one's
         measurements, the state and cumulative collisions of its chunk, the wall
         time so far, under ``parameters`` (default: the run's)."""
-        last = None if state.last_collision is None else np.asarray(state.last_collision)
+        position, velocity, time, last = state.to_host()
         _checkpoint.save(path, _checkpoint.Checkpoint(
-            self.parameters if parameters is None else parameters, done, np.asarray(state.position),
-            np.asarray(state.velocity), np.asarray(state.time), counts, wall_time, last_collision=last,
+            self.parameters if parameters is None else parameters, done, position, velocity, time, counts,
+            wall_time, last_collision=last,
         ), measured)
 
 
@@ -369,9 +369,8 @@ def _run(plan: _Plan, resumed, checkpoint, progress):
                 current = _rows(plan.state, rows)
                 counts = np.zeros(rows.stop - rows.start, np.int64)
             elif current is None:
-                last = None if resumed.last_collision is None else jnp.asarray(resumed.last_collision)
-                current = State(jnp.asarray(resumed.position), jnp.asarray(resumed.velocity),
-                                jnp.asarray(resumed.time), plan.state.length, last)
+                current = State.of_arrays(resumed.position, resumed.velocity, resumed.time, plan.state.length,
+                                          resumed.last_collision)
                 counts = resumed.collisions
             current, counts, measured = plan.work.unit(current, rows, times[j], counts)
             plan.store(results, unit, measured)

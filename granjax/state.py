@@ -53,6 +53,18 @@ class State:
     def particles(self) -> int:
         return self.position.shape[1]
 
+    @classmethod
+    def of_arrays(cls, position, velocity, time, length: float, last_collision=None) -> "State":
+        """A State from host or device arrays (``last_collision`` None: no collision memory)."""
+        last = None if last_collision is None else jnp.asarray(last_collision)
+        return cls(jnp.asarray(position), jnp.asarray(velocity), jnp.asarray(time), length, last)
+
+    def to_host(self) -> tuple:
+        """(position, velocity, time, last_collision) as numpy arrays; last_collision
+        is None without collision memory."""
+        last = None if self.last_collision is None else np.asarray(self.last_collision)
+        return np.asarray(self.position), np.asarray(self.velocity), np.asarray(self.time), last
+
     def rows(self, index) -> "State":
         """The realizations ``index`` (a slice or an index array) of this state."""
         last = None if self.last_collision is None else self.last_collision[index]

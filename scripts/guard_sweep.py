@@ -4,6 +4,7 @@ true collapses (constant r, delta = 0) must stop within their first flagged wind
     nice -n 10 .venv/bin/python scripts/guard_sweep.py            # reduced: N = 1e3, 5e3 to t = 300 / 100
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --full     # N = 1e3 .. 2e5 to t = 1e4 (hours)
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --stalled  # the 17 runs one stalled window stopped
+    nice -n 10 .venv/bin/python scripts/guard_sweep.py --stalled --guard-off 240  # ... and with the guard off
 
 Every case runs one realization on the native engine (one thread) with the
 default guard. A run that reaches t is healthy; for those, a second run with
@@ -14,12 +15,18 @@ would stop it at any patience, so a healthy run has no stalled window). For a
 run that stops, the same patience-1 run gives its first flagged window, and
 the report says how many windows later the default guard stopped it.
 
+With ``--guard-off S`` each case that the default guard stops runs again
+with the guard switched off, in a child process that advances in 50 equal
+steps of time and reports after each; the child is stopped after S seconds of
+wall time, and the report gives the last time it reached.
+
 Prints one JSON line per case, then a markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import itertools
 import json
 import math
@@ -42,6 +49,10 @@ STALLED = ([(r0, delta, 0.2, n, t) for r0 in (0.1, 0.5) for delta in (1e-4, 1e-3
            + [(0.1, 1e-4, 3.0, 1000, 300.0)])
 
 
+def _model(r0, delta, sigma):
+    return gj.constant(r0) if delta == 0 else gj.velocity_dependent(r0, delta, sigma)
+
+
 def advance(model, state, t, **guard):
     gas = gj.GranularGas(model, engine=gj.NativeEngine(threads=1), guard=gj.CollapseGuard(**guard))
     return granular.advance(gas, state, t)
@@ -58,7 +69,7 @@ def longest_streak(model, state, t) -> int:
 
 
 def case(r0, delta, sigma, n, t, seed):
-    model = gj.constant(r0) if delta == 0 else gj.velocity_dependent(r0, delta, sigma)
+    model = _model(r0, delta, sigma)
     state = gj.initial_state(seed, n, float(n), 1)
     started = time.perf_counter()
     result = advance(model, state, t)
@@ -80,6 +91,38 @@ def case(r0, delta, sigma, n, t, seed):
     else:
         record.update(longest_flagged_streak=0)
     return record
+
+
+def _unguarded(r0, delta, sigma, n, t, seed, progress):
+    gj.enable_x64()
+    np.seterr(all="ignore")
+    model = _model(r0, delta, sigma)
+    state = gj.initial_state(seed, n, float(n), 1)
+    collisions = 0
+    for end in np.linspace(0.0, t, 51)[1:]:
+        result = advance(model, state, float(end), max_contact_share=math.inf, max_collision_rate=math.inf)
+        state, collisions = result.state, collisions + int(result.collisions[0])
+        progress.put((float(end), collisions))
+
+
+def without_guard(r0, delta, sigma, n, t, seed, limit) -> dict:
+    """How far the case gets with the guard off in ``limit`` seconds of wall time."""
+    context = multiprocessing.get_context("spawn")
+    progress = context.Queue()
+    child = context.Process(target=_unguarded, args=(r0, delta, sigma, n, t, seed, progress), daemon=True)
+    started = time.perf_counter()
+    child.start()
+    child.join(limit)
+    wall = time.perf_counter() - started
+    finished = not child.is_alive()
+    if not finished:
+        child.terminate()
+        child.join()
+    reached, collisions = 0.0, 0
+    while not progress.empty():
+        reached, collisions = progress.get()
+    return dict(unguarded_time_reached=reached, unguarded_collisions=collisions,
+                unguarded_reached_t=finished and reached == t, unguarded_wall_s=round(wall, 1))
 
 
 def table(records) -> str:
@@ -113,6 +156,8 @@ def main(argv=None) -> int:
     parser.add_argument("--stalled", action="store_true",
                         help="only the 17 reduced-sweep runs that a single stalled window stopped")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--guard-off", type=float, default=None, metavar="S",
+                        help="rerun each stopped case with the guard off, for at most S seconds of wall time")
     args = parser.parse_args(argv)
     gj.enable_x64()
     grid = FULL if args.full else REDUCED
@@ -122,10 +167,20 @@ def main(argv=None) -> int:
     records = []
     for r0, delta, sigma, n, t in cases:
         record = case(r0, delta, sigma, n, t, args.seed)
+        if args.guard_off is not None and record["status"] != "ok":
+            record.update(without_guard(r0, delta, sigma, n, t, args.seed, args.guard_off))
         records.append(record)
         print(json.dumps(record), flush=True)
     print(table(records))
     print(summary(records))
+    unguarded = [r for r in records if "unguarded_time_reached" in r]
+    if unguarded:
+        print("\n| r0 | delta | sigma | N | t | guard stops at t | guard off: t reached | collisions | wall s |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        for r in unguarded:
+            print(f"| {r['r0']} | {r['delta']:g} | {r['sigma']} | {r['n']} | {r['t']:g} | {r['time_reached']:.4g} | "
+                  f"{r['unguarded_time_reached']:.4g}{'' if r['unguarded_reached_t'] else ' (stopped)'} | "
+                  f"{r['unguarded_collisions']:.3g} | {r['unguarded_wall_s']} |")
     return 0 if all((r["status"] == "ok") != r["true_collapse"] for r in records) else 1
 
 
