@@ -24,7 +24,6 @@ import os
 import time as _clock
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import xarray as xr
 
