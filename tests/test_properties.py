@@ -142,8 +142,8 @@ def systems(draw):
     return x, v, length, t, draw(restitutions())
 
 
-def advance(engine, x, v, length, t, restitution):
-    gas = GranularGas(restitution, engine=engine_named(engine))
+def advance(engine, x, v, length, t, restitution, **regularization):
+    gas = GranularGas(restitution, engine=engine_named(engine), **regularization)
     start = state_from_arrays(x, v, length)
     return start, granular.advance(gas, start, t)
 
@@ -156,7 +156,7 @@ def rotated(x, v, length, shift):
     return np.roll(np.where(wraps, moved - length, moved), int(wraps.sum())), np.roll(v, int(wraps.sum()))
 
 
-def reference_on_a_stable_horizon(x, v, length, t, restitution):
+def reference_on_a_stable_horizon(x, v, length, t, restitution, **regularization):
     """The reference's (x, v, collisions) at t, or the example is skipped where
     rounding decides the collisions: a contact cascade (a collision at a gap
     that is zero only to rounding, after t = 0; a pair colliding twice at one
@@ -165,9 +165,9 @@ def reference_on_a_stable_horizon(x, v, length, t, restitution):
     of L."""
     cap, events = COLLISIONS_PER_PARTICLE * len(x), []
     try:
-        found = reference.evolve(x, v, length, t, restitution, max_collisions=cap, events=events)
+        found = reference.evolve(x, v, length, t, restitution, max_collisions=cap, events=events, **regularization)
         moved = reference.evolve(*rotated(x, v, length, 0.3819660112501051 * length), length, t, restitution,
-                                 max_collisions=cap)
+                                 max_collisions=cap, **regularization)
     except RuntimeError:
         assume(False)
     cascade = any(contact and when > 0 for when, _, contact in events) or \
@@ -226,12 +226,34 @@ def generic_systems(draw):
     return x, v, length, t, draw(restitutions())
 
 
+@st.composite
+def regularized_systems(draw):
+    """A generic system with one regularization: an elastic velocity (a fraction
+    or a multiple of the speed scale) or the TC model (a fraction of the horizon)."""
+    x, v, length, t, restitution = draw(generic_systems())
+    if draw(st.booleans()):
+        return x, v, length, t, restitution, dict(
+            elastic_velocity=float(np.abs(v).max()) * draw(st.sampled_from([1e-3, 0.1, 0.5, 2.0])))
+    return x, v, length, t, restitution, dict(tc_time=t * draw(st.sampled_from([1e-3, 0.05, 0.3])))
+
+
 @pytest.mark.parametrize("engine", ENGINES)
 @given(system=generic_systems())
 def test_random_systems_match_the_reference_on_a_short_horizon(engine, system):
-    x, v, length, t, restitution = system
-    x_ref, v_ref, count = reference_on_a_stable_horizon(x, v, length, t, restitution)
-    start, result = advance(engine, x, v, length, t, restitution)
+    assert_matches_the_reference(engine, *system)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@given(system=regularized_systems())
+def test_regularized_systems_match_the_reference_on_a_short_horizon(engine, system):
+    *system, regularization = system
+    assert_matches_the_reference(engine, *system, **regularization)
+
+
+def assert_matches_the_reference(engine, x, v, length, t, restitution, **regularization):
+    """The same collisions, positions and velocities as the reference, where its horizon is stable."""
+    x_ref, v_ref, count = reference_on_a_stable_horizon(x, v, length, t, restitution, **regularization)
+    start, result = advance(engine, x, v, length, t, restitution, **regularization)
     assume(result.ok)
     assert int(result.collisions[0]) == count
     scale = np.abs(v).max()
