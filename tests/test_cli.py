@@ -1,5 +1,6 @@
 """`granjax evolve` contract: the npz round trip and one-line errors for bad input."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -122,3 +123,42 @@ def test_bench_granular_prints_one_json_line(capsys):
     assert main(["bench", "granular", "--n", "100", "--realizations", "2", "--t", "0.5", "--engine", "jax"]) == 0
     record = json.loads(capsys.readouterr().out.strip())
     assert {"events_per_second", "collisions", "wall_seconds", "compile_seconds"} <= set(record)
+
+
+def test_input_file_carries_the_tc_memory(tmp_path):
+    """last_collision and t of an input file are the TC model's memory, on the
+    file's clock: the run from the file is the run from that state."""
+    from granjax.cli.common import load_initial_condition
+
+    state = gj.initial_state(3, 60, 60.0, 2)
+    rng = np.random.default_rng(0)
+    last = np.where(rng.random((2, 60)) < 0.5, -np.inf, 5.0 - 0.01 * rng.random((2, 60)))
+    path = tmp_path / "tc.npz"
+    np.savez(path, x=np.asarray(state.position), v=np.asarray(state.velocity), length=60.0, t=5.0,
+             last_collision=last)
+    loaded = load_initial_condition(str(path))
+    np.testing.assert_array_equal(np.asarray(loaded.last_collision), last - 5.0)
+    out = tmp_path / "out.npz"
+    assert main(["evolve", "--model", "granular", "--delta", "0.3", "--tc-time", "0.05", "--t", "3",
+                 "--input", str(path), "--output", str(out)]) == 0
+    gas = gj.GranularGas(gj.velocity_dependent(0.5, 0.3, 3.0), tc_time=0.05)
+    expected, _ = gas.evolve(loaded, 3.0)
+    without, _ = gas.evolve(dataclasses.replace(loaded, last_collision=None), 3.0)
+    with np.load(out) as data:
+        np.testing.assert_array_equal(data["v"], np.asarray(expected.velocity))
+        assert not np.array_equal(data["v"], np.asarray(without.velocity))
+
+
+@pytest.mark.parametrize("last, message", [
+    (np.full((2, 60), np.nan), "NaN or later times"), (np.full((2, 60), 5.5), "NaN or later times"),
+    (np.zeros((2, 59)), "shape of x"), (np.full((2, 60), "a"), "real numbers"),
+])
+def test_bad_tc_memory_in_an_input_file_is_refused(tmp_path, capsys, last, message):
+    state = gj.initial_state(3, 60, 60.0, 2)
+    path = tmp_path / "tc.npz"
+    np.savez(path, x=np.asarray(state.position), v=np.asarray(state.velocity), length=60.0, t=5.0,
+             last_collision=last)
+    out = tmp_path / "out.npz"
+    assert main(["evolve", "--model", "granular", "--tc-time", "0.05", "--t", "1", "--input", str(path),
+                 "--output", str(out)]) == 2
+    assert message in capsys.readouterr().err and not out.exists()

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import zipfile
 import zlib
 
+import jax.numpy as jnp
 import numpy as np
 
 from .. import resources
@@ -70,7 +72,8 @@ def model_from_args(args: argparse.Namespace):
 
 def add_initial_condition_arguments(parser: argparse.ArgumentParser) -> None:
     ic = parser.add_argument_group("initial condition (either --input, or --n with --length)")
-    ic.add_argument("--input", metavar="IC.npz", help="x and v of shape (R, N), rows sorted in [0, length), and length")
+    ic.add_argument("--input", metavar="IC.npz", help="x and v of shape (R, N), rows sorted in [0, length), and length "
+                    "(optional: last_collision (R, N) and t, the TC model's memory, as granjax evolve writes them)")
     ic.add_argument("--n", type=int, help="particles per realization (random initial condition)")
     ic.add_argument("--length", type=positive_float, help="ring length L (density N/L; the paper: N = L)")
     ic.add_argument("--realizations", type=int, default=1, help="number of realizations R (default 1)")
@@ -130,6 +133,8 @@ def load_initial_condition(path: str) -> State:
                 raise InputError(f"{path}: missing key(s) {', '.join(missing)} (it has "
                                  f"{', '.join(data.files) or 'none'}; needs x, v, length); {how}")
             x, v, length = (data[key] for key in INITIAL_CONDITION_KEYS)
+            last = data["last_collision"] if "last_collision" in data.files else None
+            since = data["t"] if "t" in data.files else np.float64(0.0)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as error:
         if isinstance(error, InputError):
             raise
@@ -142,6 +147,23 @@ def load_initial_condition(path: str) -> State:
     if x.ndim != 2 or v.ndim != 2:
         raise InputError(f"{path}: x and v must have shape (R, N); got {x.shape} and {v.shape}")
     try:
-        return state_from_arrays(x, v, float(length))
+        state = state_from_arrays(x, v, float(length))
     except InputError as error:
         raise InputError(f"{path}: {error}") from None
+    return state if last is None else _with_collision_memory(path, state, last, since)
+
+
+def _with_collision_memory(path: str, state: State, last, since) -> State:
+    """``state`` with the TC model's memory from the file: ``last_collision`` (R, N),
+    each particle's last collision time (-inf: none) on the clock of the file's
+    ``t`` (as ``granjax evolve`` writes them; 0 without ``t``), so at most t."""
+    if not np.issubdtype(last.dtype, np.number) or last.shape != tuple(state.position.shape):
+        raise InputError(f"{path}: last_collision must be real numbers of the shape of x "
+                         f"{tuple(state.position.shape)}; got {last.dtype} {last.shape}")
+    if np.ndim(since) != 0 or not np.isfinite(since):
+        raise InputError(f"{path}: t must be a finite scalar; got {since!r}")
+    last = last.astype(np.float64)
+    if np.any(np.isnan(last)) or np.any(last > since):
+        raise InputError(f"{path}: last_collision must hold times <= t = {float(since):g} or -inf (no collision "
+                         "yet); it has NaN or later times")
+    return dataclasses.replace(state, last_collision=jnp.asarray(last - since))
