@@ -74,16 +74,9 @@ static gj_result baseline_evolve(int arity, int64_t n, double length, double *x,
     }
     for (k = 0; k + 1 < n; ++k) offset[k] = origin[k + 1] - origin[k];
     offset[n - 1] = (origin[0] - origin[n - 1]) + length;
-    for (k = 0; k < n; ++k) {
-        double key = baseline_predict(p[k], p[k + 1 == n ? 0 : k + 1], offset[k], &result.contacts);
-        where[k] = -1;
-        if (key < INFINITY) {
-            heap[size].key = key;
-            heap[size].id = k;
-            where[k] = size++;
-        }
-    }
-    for (k = size > 1 ? (size - 2) / arity : -1; k >= 0; --k) gj_sift_down(heap, where, size, k, arity);
+    for (k = 0; k < n; ++k)
+        gj_append(heap, where, &size, k, baseline_predict(p[k], p[k + 1 == n ? 0 : k + 1], offset[k], &result.contacts));
+    gj_heapify(heap, where, size, arity);
     while (size > 0 && heap[0].key <= stop) {
         const double when = heap[0].key;
         int64_t j, left;

@@ -212,6 +212,23 @@ GJ_INLINE void gj_update(gj_node *heap, int64_t *where, int64_t *size, int64_t i
     }
 }
 
+/* Pair id enters the unordered array of nodes with time key (pairs that never meet stay out). */
+GJ_INLINE void gj_append(gj_node *heap, int64_t *where, int64_t *size, int64_t id, double key) {
+    where[id] = -1;
+    if (key < INFINITY) {
+        heap[*size].key = key;
+        heap[*size].id = id;
+        where[id] = (*size)++;
+    }
+}
+
+/* Order `size` appended nodes into a heap. */
+GJ_INLINE void gj_heapify(gj_node *heap, int64_t *where, int64_t size, int arity) {
+    int64_t k;
+    /* size 0 (no pair closing) must not sift: (0 - 2) / arity rounds to 0 */
+    for (k = size > 1 ? (size - 2) / arity : -1; k >= 0; --k) gj_sift_down(heap, where, size, k, arity);
+}
+
 /* The root leaves the heap. */
 GJ_INLINE void gj_pop(gj_node *heap, int64_t *where, int64_t *size, int arity) {
     where[heap[0].id] = -1;
@@ -281,17 +298,9 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
     }
     for (k = 0; k + 1 < n; ++k) p[k].offset = origin[k + 1] - origin[k];
     p[n - 1].offset = (origin[0] - origin[n - 1]) + length;
-    for (k = 0; k < n; ++k) {
-        double key = gj_predict(&p[k], &p[k + 1 == n ? 0 : k + 1], &result.contacts);
-        where[k] = -1;
-        if (key < INFINITY) {
-            heap[size].key = key;
-            heap[size].id = k;
-            where[k] = size++;
-        }
-    }
-    /* size 0 (no pair closing) must not sift: (0 - 2) / arity rounds to 0 */
-    for (k = size > 1 ? (size - 2) / arity : -1; k >= 0; --k) gj_sift_down(heap, where, size, k, arity);
+    for (k = 0; k < n; ++k)
+        gj_append(heap, where, &size, k, gj_predict(&p[k], &p[k + 1 == n ? 0 : k + 1], &result.contacts));
+    gj_heapify(heap, where, size, arity);
 
     while (size > 0 && heap[0].key <= stop) {
         const double when = heap[0].key;
