@@ -17,19 +17,25 @@ NAME = "smallsigma"
 ORDER = 13
 
 # studied: the regularizations of the study, ("elastic velocity", v_e / delta) or
-# ("tc model", t_c); convergence: per sigma, the exact model against v_e = f delta for
-# f in floors and against t_c in tc_times, on t <= until (before the exact model's
-# clusters stall at small sigma). fit_from: start of the growth-exponent window (after t_c).
+# ("tc model", t_c); convergence: plans, each per sigma the exact model against v_e = f delta
+# for f in floors and against t_c in tc_times, on t <= until (before the exact model's
+# clusters stall at small sigma), at the config's first delta or at the plan's deltas (one
+# per sigma), with the config's length and realizations unless the plan sets its own.
+# fit_from: start of the growth-exponent window (after t_c).
 TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 7)), deltas=(0.1,), sigmas=(0.2, 3.0),
             r0=0.5, seed=0, studied=(("tc model", 1e-3),), fit_from=3.0,
-            convergence=dict(sigmas=(3.0, 0.2), until=(60.0, 8.0), floors=(0.1,), tc_times=(1e-2,)))
+            convergence=(dict(sigmas=(3.0, 0.2), until=(60.0, 8.0), floors=(0.1,), tc_times=(1e-2,)),))
 QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 2000, 18)), deltas=(0.01,),
              sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0, studied=(("elastic velocity", 0.01), ("tc model", 1e-5)), fit_from=10.0,
-             convergence=dict(sigmas=(3.0, 0.2), until=(2000.0, 15.0), floors=(0.1, 0.01, 0.001),
-                              tc_times=(1e-3, 1e-4, 1e-5, 1e-6)))
+             convergence=(dict(sigmas=(3.0, 0.2), until=(2000.0, 15.0), floors=(0.1, 0.01, 0.001),
+                               tc_times=(1e-3, 1e-4, 1e-5, 1e-6)),
+                          # the paper's deltas: sigma 3 at 0.001 (Fig. 1), inf at 0.004 (Fig. 5), 1/5 at 0.001
+                          dict(sigmas=(3.0, math.inf, 0.2), deltas=(0.001, 0.004, 0.001), until=(2000.0, 2000.0, 10.0),
+                               floors=(0.1, 0.01), tc_times=(1e-6,))))
 FULL = dict(length=study.PAPER_LENGTH, realizations=8, times=tuple(np.geomspace(1, 1e4, 25)), deltas=(0.001, 0.004),
             sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0, studied=(("elastic velocity", 0.01),), fit_from=10.0,
-            convergence=dict(sigmas=(3.0, 0.2), until=(1e4, 15.0), floors=(0.1, 0.01), tc_times=(1e-5, 1e-6)))
+            convergence=(dict(sigmas=(3.0, math.inf, 0.2), deltas=(0.001, 0.004, 0.001), until=(1e4, 1e4, 15.0),
+                              floors=(0.1, 0.01), tc_times=(1e-6,)),))
 
 expected_cost = (
     "not run at N = 20000; measured at N = 2000, delta 0.01, v_e = delta / 100, to t = 2000: 1.5e5 collisions "
@@ -63,34 +69,44 @@ def regularizations(plan: dict) -> dict:
 
 def convergence(config: dict, output_dir) -> list:
     """The exact model against v_e = f delta and against the TC model with t_c on
-    t <= until, per sigma of ``config["convergence"]``: the largest deviation of <rho^2> over the
+    t <= until, per plan of ``config["convergence"]`` and sigma: the largest deviation of <rho^2> over the
     ensemble's standard error, the paired deviation over its own error, and the
     collision count relative to the exact model's."""
-    plan = config["convergence"]
-    delta = config["deltas"][0]
-    rows, runs = [], []
-    for sigma, until in zip(plan["sigmas"], plan["until"]):
-        times = tuple(t for t in config["times"] if t <= until)
-        cases = {"sticky": study.sticky_gas(), "exact": gas(config, delta, sigma)}
-        cases.update({label: gas(config, delta, sigma, rule) for label, rule in regularizations(plan).items()})
-        stacked = study.run_cases(cases, config, times, observables=("rho2",), output_dir=output_dir)
-        runs.append(stacked)
-        exact = stacked["rho2_per_realization"].sel(case="exact").values
-        error = stacked["rho2_stderr"].sel(case="exact").values
-        t1 = analysis.crossover_times(stacked)
-        for case, (kind, value) in regularizations(plan).items():
-            paired = stacked["rho2_per_realization"].sel(case=case).values - exact
-            mean, spread = paired.mean(axis=0), paired.std(axis=0, ddof=1) / math.sqrt(paired.shape[0])
-            collisions = stacked["collisions"].sel(case=case).values[-1] / stacked["collisions"].sel(
-                case="exact").values[-1]
-            rows.append(dict(sigma=sigma, until=times[-1], regularization=kind, parameter=value,
-                             effect_over_error=_max_ratio(mean, error),
-                             paired_effect_over_error=_max_ratio(mean, spread),
-                             relative_effect=float(np.max(np.abs(mean) / stacked["rho2"].sel(case="exact").values)),
-                             collision_ratio=float(collisions), t1=t1[case].mean, t1_exact=t1["exact"].mean))
+    rows, runs, labels = [], [], []
+    for plan in config["convergence"]:
+        sized = dict(config, **{key: plan[key] for key in ("length", "realizations") if key in plan})
+        deltas = plan.get("deltas", (config["deltas"][0],) * len(plan["sigmas"]))
+        for sigma, delta, until in zip(plan["sigmas"], deltas, plan["until"]):
+            stacked, plan_rows = _converge(sized, plan, delta, sigma, until, output_dir)
+            runs.append(stacked)
+            rows += plan_rows
+            labels.append(f"delta = {delta:g}, sigma = {sigma:g}")
     table = {key: np.array([row[key] for row in rows]) for key in rows[0]}
-    attrs = study.combined_attrs(runs, [f"sigma = {sigma:g}" for sigma in plan["sigmas"]])
-    return [_write_table(table, attrs, output_dir)]
+    return [_write_table(table, study.combined_attrs(runs, labels), output_dir)]
+
+
+def _converge(config: dict, plan: dict, delta: float, sigma: float, until: float, output_dir):
+    """One sigma of a convergence plan: its stacked run and its table rows."""
+    times = tuple(t for t in config["times"] if t <= until)
+    cases = {"sticky": study.sticky_gas(), "exact": gas(config, delta, sigma)}
+    cases.update({label: gas(config, delta, sigma, rule) for label, rule in regularizations(plan).items()})
+    stacked = study.run_cases(cases, config, times, observables=("rho2",), output_dir=output_dir)
+    rows = []
+    exact = stacked["rho2_per_realization"].sel(case="exact").values
+    error = stacked["rho2_stderr"].sel(case="exact").values
+    t1 = analysis.crossover_times(stacked)
+    for case, (kind, value) in regularizations(plan).items():
+        paired = stacked["rho2_per_realization"].sel(case=case).values - exact
+        mean, spread = paired.mean(axis=0), paired.std(axis=0, ddof=1) / math.sqrt(paired.shape[0])
+        collisions = stacked["collisions"].sel(case=case).values[-1] / stacked["collisions"].sel(
+            case="exact").values[-1]
+        rows.append(dict(sigma=sigma, delta=delta, length=int(config["length"]), until=times[-1],
+                         regularization=kind, parameter=value,
+                         effect_over_error=_max_ratio(mean, error),
+                         paired_effect_over_error=_max_ratio(mean, spread),
+                         relative_effect=float(np.max(np.abs(mean) / stacked["rho2"].sel(case="exact").values)),
+                         collision_ratio=float(collisions), t1=t1[case].mean, t1_exact=t1["exact"].mean))
+    return stacked, rows
 
 
 def _max_ratio(deviation, error) -> float:
@@ -107,7 +123,7 @@ def _write_table(table: dict, attrs: dict, output_dir):
 
 
 _TABLE_NAMES = dict(
-    sigma="sigma of r(v_rel)", until="last time compared",
+    sigma="sigma of r(v_rel)", delta="delta of r(v_rel)", length="N = L of the runs", until="last time compared",
     regularization="elastic velocity (v_e = parameter delta) or tc model (t_c = parameter)",
     parameter="v_e / delta, or t_c",
     effect_over_error="max over t of |<rho^2>(v_e) - <rho^2>(exact)| / standard error of <rho^2>(exact)",
