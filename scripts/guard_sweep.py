@@ -3,6 +3,7 @@ true collapses (constant r, delta = 0) must stop within their first flagged wind
 
     nice -n 10 .venv/bin/python scripts/guard_sweep.py            # reduced: N = 1e3, 5e3 to t = 300 / 100
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --full     # N = 1e3 .. 2e5 to t = 1e4 (hours)
+    nice -n 10 .venv/bin/python scripts/guard_sweep.py --full --sizes 1000  # its N = 1000 part
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --stalled  # the 17 runs one stalled window stopped
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --stalled --guard-off 240  # ... and with the guard off
 
@@ -156,6 +157,8 @@ def main(argv=None) -> int:
     parser.add_argument("--stalled", action="store_true",
                         help="only the 17 reduced-sweep runs that a single stalled window stopped")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sizes", type=int, nargs="+", default=None, metavar="N",
+                        help="only the grid's cases with these N")
     parser.add_argument("--guard-off", type=float, default=None, metavar="S",
                         help="rerun each stopped case with the guard off, for at most S seconds of wall time")
     args = parser.parse_args(argv)
@@ -164,6 +167,8 @@ def main(argv=None) -> int:
     cases = STALLED if args.stalled else [
         (r0, delta, sigma, n, t) for (n, t), r0, delta in itertools.product(grid["n_t"], grid["r0"], grid["delta"])
         for sigma in (grid["sigma"] if delta else (None,))]
+    if args.sizes is not None:
+        cases = [c for c in cases if c[3] in args.sizes]
     records = []
     for r0, delta, sigma, n, t in cases:
         record = case(r0, delta, sigma, n, t, args.seed)
