@@ -227,3 +227,18 @@ def test_benchmark_reports_the_thread_count_it_ran_with():
     with pytest.raises(granjax.InputError, match="threads applies to the native engine only"):
         benchmark(100, 1, 1.0, engine="jax", threads=1)
 
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_benchmark_script_prints_every_ratio_against_its_own_baseline():
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks/bench_granular.py"), "--scenes", "paper", "--n", "300"],
+                          capture_output=True, text=True, timeout=600, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert done.returncode == 0, done.stderr
+    lines = [json.loads(line) for line in done.stdout.splitlines()]
+    codes = {(line["code"], line["heap_arity"]) for line in lines if "program" in line}
+    assert codes == {("baseline", 4), ("baseline", 2), ("kernel", 2)}
+    granjax_lines = [line for line in lines if line.get("benchmark") == "granular"]
+    assert [line["threads"] for line in granjax_lines] == [1, native.default_threads()]
+    assert all(line["over_c_4ary"] > 0 and "bar_met" in line for line in granjax_lines[1:])
+    summary = lines[-1]["summary"]["paper"]
+    assert summary["over_c_4ary"]["C baseline 4-ary, 1 core"] == 1.0
