@@ -52,12 +52,11 @@ def run(config: dict, output_dir) -> list:
 def gas(config: dict, delta: float, sigma: float, regularization: tuple | None = None):
     """The granular gas at r0, delta, sigma, exact (None) or regularized:
     ("elastic velocity", f) is v_e = f delta, ("tc model", t_c) the TC model."""
-    if regularization is None:
-        return study.granular_gas(config["r0"], delta, sigma)
-    kind, value = regularization
-    if kind == "elastic velocity":
-        return study.granular_gas(config["r0"], delta, sigma, elastic_velocity=value * delta)
-    return study.granular_gas(config["r0"], delta, sigma, tc_time=value)
+    options = {}
+    if regularization is not None:
+        kind, value = regularization
+        options = dict(elastic_velocity=value * delta) if kind == "elastic velocity" else dict(tc_time=value)
+    return study.granular_gas(config["r0"], delta, sigma, **options)
 
 
 def regularizations(plan: dict) -> dict:

@@ -56,14 +56,14 @@ def velocity_dependent(r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0
         raise InputError(f"sigma must be > 0 or inf; got {sigma}")
     step = math.isinf(sigma)
     as_leaf = lambda value: jnp.asarray(value, jnp.float64)
-    return VelocityDependent(as_leaf(r0), as_leaf(delta), as_leaf(1.0 if step else sigma), step,
-                             0 if step else power_steps(sigma))
+    return VelocityDependent(as_leaf(r0), as_leaf(delta), as_leaf(1.0 if step else sigma), step, power_steps(sigma))
 
 
 def power_steps(sigma: float) -> int:
     """How s^sigma is evaluated, the same in every engine and the reference: n
     for integer sigma = n in [1, 64] (square and multiply, :func:`raise_to`), -2
-    for sigma = 1/2 (sqrt), -4 for 1/4 (sqrt of sqrt), 0 for ``pow``. The fast
+    for sigma = 1/2 (sqrt), -4 for 1/4 (sqrt of sqrt), 0 for ``pow`` (and for
+    sigma = inf, the step, which has no power). The fast
     paths agree with ``pow`` to a few ulp and cost a fraction of it."""
     if 1 <= sigma <= 64 and sigma == math.floor(sigma):
         return int(sigma)

@@ -182,6 +182,18 @@ RELATIVE_SPEEDS = [0.1, 0.5, np.nextafter(1.0, 0.0), 1.0, np.nextafter(1.0, 2.0)
 step), where the formula is between 1 and r0, and far out (saturation)."""
 
 
+def collide_rows(speeds, model, engine):
+    """One collision per row: two particles closing at v_rel = speeds, each row
+    starting 0.5 / u before its meeting time so that every row meets at t = 1;
+    the state just after, checked to have made exactly one collision per row."""
+    x = np.tile([1.0, 1.5], (len(speeds), 1))
+    start = 1.0 - 0.5 / speeds
+    state = state_from_arrays(x, np.stack([speeds / 2, -speeds / 2], 1), length=1e20, time=start - start.min())
+    end, collisions = advance(state, 1.0 - start.min() + 1e-9, model, engine=engine)
+    np.testing.assert_array_equal(collisions, 1)
+    return end
+
+
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("sigma", [0.2, 0.5, 1.0, 3.0, 50.0, math.inf])
 @pytest.mark.parametrize("r0", [0.0, 0.5, 1.0])
@@ -190,12 +202,7 @@ def test_one_collision_applies_the_restitution_model(engine, sigma, r0):
     each moves away at r(u) u / 2, r from the reference's plain-float formula."""
     delta = 1e-3
     speeds = delta * np.asarray(RELATIVE_SPEEDS)
-    # each row starts 0.5 / u before its meeting time, so every row meets at t = 1
-    x = np.tile([1.0, 1.5], (len(speeds), 1))
-    start = 1.0 - 0.5 / speeds
-    state = state_from_arrays(x, np.stack([speeds / 2, -speeds / 2], 1), length=1e20, time=start - start.min())
-    end, collisions = advance(state, 1.0 - start.min() + 1e-9, velocity_dependent(r0, delta, sigma), engine=engine)
-    np.testing.assert_array_equal(collisions, 1)
+    end = collide_rows(speeds, velocity_dependent(r0, delta, sigma), engine)
     r_of = reference.coefficient(r0, delta, sigma)
     expected = np.array([r_of(u) for u in speeds])
     np.testing.assert_allclose(np.asarray(end.velocity)[:, 1] / (speeds / 2), expected, rtol=0, atol=4 * EPS)
@@ -209,12 +216,7 @@ def test_native_r_is_the_reference_r_to_the_bit(sigma):
     reference's velocities bit for bit."""
     delta, r0 = 1e-3, 0.5
     speeds = delta * np.geomspace(0.05, 4.0, 300)
-    x = np.tile([1.0, 1.5], (len(speeds), 1))
-    start = 1.0 - 0.5 / speeds
-    state = state_from_arrays(x, np.stack([speeds / 2, -speeds / 2], 1), length=1e20, time=start - start.min())
-    end, collisions = advance(state, 1.0 - start.min() + 1e-9, velocity_dependent(r0, delta, sigma),
-                              engine="native")
-    np.testing.assert_array_equal(collisions, 1)
+    end = collide_rows(speeds, velocity_dependent(r0, delta, sigma), "native")
     r_of = reference.coefficient(r0, delta, sigma)
     expected = []
     for u in speeds:

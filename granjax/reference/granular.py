@@ -86,7 +86,7 @@ def coefficient(r0, delta, sigma, elastic_velocity=0.0):
     """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 with plain floats
     (the power by :func:`granjax.restitution.raise_to`, as in the engines), and
     r = 1 for |v_rel| < ``elastic_velocity``."""
-    steps = 0 if math.isinf(sigma) else power_steps(sigma)
+    steps = power_steps(sigma)
 
     def r(v_rel):
         u = abs(float(v_rel))

@@ -95,10 +95,6 @@ typedef struct {
     int64_t id;
 } gj_node;
 
-typedef struct {
-    double saturation;  /* |v_rel| above which r rounds to r0 exactly */
-} gj_cache;
-
 /* Beyond this |v_rel|, (1 - r0) exp(-|v_rel/delta|^sigma) < ulp(r0) / 8, so the
  * formula rounds to r0 and exp and pow can be skipped (the margins cover their
  * rounding). */
