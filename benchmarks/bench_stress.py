@@ -74,7 +74,7 @@ def run_case(name: str, seed: int) -> dict:
     from granjax.state import initial_state, kinetic_energy, momentum, ring_order_preserved
 
     p = dict(r0=0.5, engine="native", chunks=1, guard="default", compare=False) | CASES[name][1]
-    guard = dict(default=CollapseGuard(), off=CollapseGuard(max_contact_share=math.inf, max_collision_rate=math.inf),
+    guard = dict(default=CollapseGuard(), off=CollapseGuard(max_contact_share=math.inf, max_collision_rate=math.inf, stall_patience=math.inf),
                  share2=CollapseGuard(max_contact_share=2.0))[p["guard"]]
     gas = GranularGas(velocity_dependent(p["r0"], p["delta"], p["sigma"]), engine=granular.ENGINES[p["engine"]](),
                       guard=guard)

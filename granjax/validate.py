@@ -45,9 +45,14 @@ def finite_non_negative(name: str, value) -> float:
     return value
 
 
+def is_integer(value) -> bool:
+    """Whether ``value`` is an integer (not a bool, not a float)."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def integer(name: str, value, low: int | None = None) -> int:
     """An integer (not a bool, not a float), at least ``low`` when given."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+    if not is_integer(value):
         raise InputError(f"{name} must be an integer; got {value!r}")
     if low is not None and value < low:
         raise InputError(f"{name} must be an integer >= {low}; got {value}")

@@ -394,7 +394,7 @@ def spec_verdict(windows, guard):
         fast = collisions > guard.max_collision_rate * elapsed
         contact = contacts > guard.max_contact_share * collisions and collisions > guard.contact_rate_floor * elapsed
         strikes = strikes + 1 if fast or contact else 0
-        stalls = stalls + 1 if fast and elapsed == 0 else 0
+        stalls = stalls + 1 if elapsed == 0 else 0
         if stalls >= guard.stall_patience:
             return k, Status.RATE_COLLAPSE
         if (fast or contact) and strikes >= guard.patience:
@@ -421,7 +421,8 @@ GUARDS = [
     dict(window=8, stall_patience=1),                                # second window of a burst: no clock advance
     dict(window=4, stall_patience=3),                                # fourth window of a burst: three stalled
     dict(window=4, stall_patience=4),                                # a burst holds only three stalled windows
-    dict(window=8, max_collision_rate=math.inf),                     # stall rule off with the rate signal
+    dict(window=8, stall_patience=math.inf),                         # stall rule off
+    dict(window=8, max_collision_rate=math.inf, stall_patience=1),   # the stall rule without the rate signal
     dict(window=16, contact_rate_floor=0.0, patience=3),             # contact signal, third window
     dict(window=16, contact_rate_floor=0.0, max_contact_share=30 / 16, patience=1),  # at the threshold: not above
     dict(window=16, contact_rate_floor=0.0, max_contact_share=1.87, patience=2),  # just below: flagged
@@ -436,7 +437,8 @@ GUARDS = [
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("guard", GUARDS, ids=lambda guard: ",".join(f"{k}={v:g}" for k, v in guard.items()) or "default")
 def test_guard_decides_by_its_rule_on_constructed_windows(engine, guard):
-    guard = CollapseGuard(**guard)
+    # the thresholds of a gas that can collapse (the cradle's elastic gas cannot)
+    guard = CollapseGuard(**guard).for_gas(True)
     start = cradle()
     t = 4.0 + 64.0 * 4 + 1.0  # five bursts
     window, status = spec_verdict(cradle_windows(guard.window), guard)
@@ -449,6 +451,40 @@ def test_guard_decides_by_its_rule_on_constructed_windows(engine, guard):
         assert int(result.collisions[0]) == collisions
         assert float(result.time_reached[0]) == 4.0 + 64.0 * ((collisions - 1) // 16)
     assert int(result.contact_predictions[0]) == 15 + 30 * int(result.collisions[0]) // 16
+
+
+def test_default_thresholds_follow_whether_the_gas_can_collapse():
+    collapsing = GranularGas(constant(0.5))
+    assert collapsing.can_collapse
+    assert (collapsing.active_guard.max_contact_share, collapsing.active_guard.max_collision_rate) == (1.0, 1e9)
+    finite_cascades = [GranularGas(DEFAULTS["sigma 3"]), GranularGas(DEFAULTS["sigma inf"]), GranularGas(elastic()),
+                       GranularGas(velocity_dependent(0.5, 1e-12, 0.2)), GranularGas(constant(0.5), elastic_velocity=1e-3),
+                       GranularGas(constant(0.5), tc_time=1e-3), GranularGas(constant(0.9), elastic_tolerance=0.2)]
+    for gas in finite_cascades:
+        assert not gas.can_collapse
+        assert gas.active_guard.max_contact_share == gas.active_guard.max_collision_rate == math.inf
+        assert gas.describe()["max_collision_rate"] == math.inf and gas.describe()["guard_stall_patience"] == 5
+    assert GranularGas(constant(0.9), elastic_tolerance=0.05).can_collapse
+    chosen = GranularGas(DEFAULTS["sigma 3"], guard=CollapseGuard(max_collision_rate=1e9)).active_guard
+    assert (chosen.max_contact_share, chosen.max_collision_rate) == (math.inf, 1e9)
+    with pytest.raises(InputError, match="active_guard"):
+        CollapseGuard().values()
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_gas_that_cannot_collapse_is_stopped_by_the_stall_rule_alone(engine):
+    # the elastic cradle: every window of 16 (one burst) runs at 0.235 or 0.0147
+    # collisions per particle per unit time with 30 contacts, and moves the clock
+    start, t = cradle(), 4.0 + 64.0 * 4 + 1.0
+    collisions = lambda guard: granular.advance(GranularGas(elastic(), engine=engine_named(engine), guard=guard),
+                                                start, t)
+    by_gas = collisions(CollapseGuard(window=16, patience=4, contact_rate_floor=0.0))
+    assert (int(by_gas.status[0]), int(by_gas.collisions[0])) == (Status.OK, 80)
+    chosen = collisions(CollapseGuard(window=16, patience=4, max_collision_rate=0.01))
+    assert (int(chosen.status[0]), int(chosen.collisions[0])) == (Status.RATE_COLLAPSE, 64)
+    # windows of 8: the second of each burst has no clock advance
+    stalled = collisions(CollapseGuard(window=8, stall_patience=1))
+    assert (int(stalled.status[0]), int(stalled.collisions[0])) == (Status.RATE_COLLAPSE, 16)
 
 
 @pytest.mark.parametrize("engine", ENGINES)
@@ -494,8 +530,8 @@ def test_each_signal_alone_stops_collapse(engine):
     state = initial_state(seed=1, n=50, length=50.0, realizations=1)
     rate = run(state, 10.0, constant(0.05), engine=engine, max_contact_share=math.inf)
     np.testing.assert_array_equal(rate.status, Status.RATE_COLLAPSE)
-    contact = run(state, 10.0, constant(0.05), engine=engine, max_collision_rate=math.inf, window=10_000,
-                  patience=20)
+    contact = run(state, 10.0, constant(0.05), engine=engine, max_collision_rate=math.inf, stall_patience=math.inf,
+                  window=10_000, patience=20)
     np.testing.assert_array_equal(contact.status, Status.CONTACT_COLLAPSE)
     assert int(contact.collisions[0]) >= 20 * 10_000
 
@@ -510,7 +546,7 @@ def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name)
     np.testing.assert_array_equal(result.status, Status.OK)
     assert np.all(np.asarray(result.collisions) > 20 * window)
     share = np.asarray(result.contact_predictions) / np.asarray(result.collisions)
-    assert np.all(share < 0.5 * CollapseGuard().max_contact_share)
+    assert np.all(share < 0.5 * CollapseGuard().for_gas(True).max_contact_share)
 
 
 # ------------------------------------------------------------ validation

@@ -90,7 +90,7 @@ def test_under_jit():
         x, v, t0, t1, model, guard, last, length=100.0, step=False, threads=2))
     model = np.array([0.5, 0.001, 3.0, 0.0, 0.0, 0.0])
     x, v, time, _, collisions, _, status, correction = f(state.position, state.velocity, state.time,
-                                                         np.full(2, 6.0), model, native.guard_buffer(CollapseGuard()),
+                                                         np.full(2, 6.0), model, native.guard_buffer(CollapseGuard().for_gas(True)),
                                                          np.zeros(1))
     np.testing.assert_array_equal(x, expected.state.position)
     np.testing.assert_array_equal(collisions, expected.collisions)
@@ -100,9 +100,9 @@ def test_under_jit():
 
 
 def test_guard_patience_counts_windows_as_the_jax_engine():
-    # contact signal only (rate off, so no stall rule): r = 0.05 stops after 20 windows
+    # contact signal only (rate and stall rules off): r = 0.05 stops after 20 windows
     state = granjax.initial_state(1, 50, 50.0, 1)
-    options = dict(max_collision_rate=INF, window=10_000, patience=20)
+    options = dict(max_collision_rate=INF, stall_patience=INF, window=10_000, patience=20)
     ours = run(state, 10.0, granjax.constant(0.05), **options)
     theirs = run_jax(state, 10.0, granjax.constant(0.05), **options)
     np.testing.assert_array_equal(ours.status, Status.CONTACT_COLLAPSE)

@@ -84,7 +84,7 @@ def expected(tmp_path_factory):
 
 
 def test_memory_estimates_cover_what_xla_allocates():
-    guard = gj.CollapseGuard().values()
+    guard = gj.CollapseGuard().for_gas(True).values()
     zero = jnp.float64(0)
     rule = _jax.CollisionRule(gj.velocity_dependent(0.5, 0.001, 3.0), zero, zero, zero)
     for (rows, n), memory in itertools.product([(1, 1000), (4, 20000)], (False, True)):

@@ -126,7 +126,7 @@ def test_impact_on_a_cluster_in_contact_is_a_finite_cascade_at_one_instant(engin
     # 1e-12 apart, so no chaos decides it
     model = velocity_dependent(r0=0.5, delta=0.001, sigma=sigma)
     start = impact()
-    off = options(engine, max_contact_share=math.inf, max_collision_rate=math.inf)
+    off = options(engine, max_contact_share=math.inf, max_collision_rate=math.inf, stall_patience=math.inf)
     result, error = ends_healthy_or_named(start, 30.0, model, off)
     assert error is None and int(result.collisions[0]) == cascade
     assert 1.9 < int(result.contact_predictions[0]) / cascade < 2.0
@@ -146,9 +146,10 @@ def test_impact_on_a_cluster_in_contact_is_a_finite_cascade_at_one_instant(engin
     through = run(start, 30.0, model, options(engine, window=10_000, stall_patience=stalled_windows + 1))
     np.testing.assert_array_equal(through.status, Status.OK)
     np.testing.assert_array_equal(through.collisions, result.collisions)
-    # the contact signal alone (no rate floor, patience 1) flags the first window
-    contact = run(start, 30.0, model, options(engine, window=10_000, max_collision_rate=math.inf,
-                                              contact_rate_floor=0.0, patience=1))
+    # the contact signal alone at the threshold of a gas that can collapse (no
+    # rate floor, patience 1) flags the first window; this gas's default leaves it off
+    contact = run(start, 30.0, model, options(engine, window=10_000, max_contact_share=1.0,
+                                              max_collision_rate=math.inf, contact_rate_floor=0.0, patience=1))
     np.testing.assert_array_equal(contact.status, Status.CONTACT_COLLAPSE)
     assert int(contact.collisions[0]) == 10_000
 

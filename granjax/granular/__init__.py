@@ -60,7 +60,8 @@ class GranularGas:
     elastic_tolerance: None (the exact model) or eps in (0, 1]: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation of the model.
     engine: :class:`AutoEngine` (default), :class:`JaxEngine` or :class:`NativeEngine`.
-    guard: the :class:`CollapseGuard`.
+    guard: the :class:`CollapseGuard`; its default stops only what can stop this
+        gas (:attr:`active_guard`).
     elastic_velocity: None (the exact model) or v_e > 0, in units of the initial
         r.m.s. velocity: a collision with |v_rel| < v_e is elastic (r = 1), the
         "elastic velocity" regularization of inelastic collapse.
@@ -103,7 +104,21 @@ class GranularGas:
         tolerance = -1.0 if self.elastic_tolerance is None else float(self.elastic_tolerance)
         return dict(model=self.name, **self.restitution.describe(), elastic_tolerance=tolerance,
                     elastic_velocity=self.velocity_floor, tc_time=self.memory_time,
-                    **self.engine.describe(), **self.guard.describe())
+                    **self.engine.describe(), **self.active_guard.describe())
+
+    @property
+    def can_collapse(self) -> bool:
+        """Whether the model can collapse in exact arithmetic: constant r < 1
+        (delta = 0), not treated as elastic, without an elastic velocity or TC time.
+        Every other gas has r -> 1 as v_rel -> 0 and only finite cascades."""
+        r0, delta = float(self.restitution.r0), float(self.restitution.delta)
+        elastic = self.elastic_tolerance is not None and 1.0 - r0 < self.elastic_tolerance
+        return r0 < 1.0 and delta == 0.0 and not elastic and self.elastic_velocity is None and self.tc_time is None
+
+    @property
+    def active_guard(self) -> CollapseGuard:
+        """``guard`` with the thresholds it leaves to the gas set (:meth:`CollapseGuard.for_gas`)."""
+        return self.guard.for_gas(self.can_collapse)
 
     @property
     def velocity_floor(self) -> float:

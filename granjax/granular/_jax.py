@@ -92,7 +92,7 @@ class JaxEngine:
         back at the time of their last collision."""
         require_x64()
         t = checked_end_time(state, t)
-        restitution, elastic_tolerance, guard = gas.restitution, gas.elastic_tolerance, gas.guard
+        restitution, elastic_tolerance, guard = gas.restitution, gas.elastic_tolerance, gas.active_guard
         rule = CollisionRule(restitution, jnp.float64(0.0 if elastic_tolerance is None else elastic_tolerance),
                              jnp.float64(gas.velocity_floor), jnp.float64(gas.memory_time))
         stop = t - state.time
@@ -295,7 +295,7 @@ def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant,
                              & (window_collisions > rate_floor * elapsed))
         flagged = too_many_contacts | too_fast
         strikes = jnp.where(full, jnp.where(flagged, strikes + 1, 0), strikes)
-        stalls = jnp.where(full, jnp.where(too_fast & (elapsed == 0), stalls + 1, 0), stalls)
+        stalls = jnp.where(full, jnp.where(elapsed == 0, stalls + 1, 0), stalls)
         stalled = stalls >= guard.stall_patience
         stop = full & (status == Status.OK) & (stalled | (flagged & (strikes >= patience)))
         verdict = jnp.where(too_many_contacts & ~stalled, Status.CONTACT_COLLAPSE, Status.RATE_COLLAPSE)

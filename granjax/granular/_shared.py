@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import validate
-from ..errors import InelasticCollapseError, ResourceError
+from ..errors import InelasticCollapseError, InputError, ResourceError
 from ..state import State
 
 
@@ -44,6 +46,12 @@ _MESSAGES = {
 }
 
 
+COLLAPSE_CONTACT_SHARE = 1.0
+"""Default ``max_contact_share`` of a gas that can collapse."""
+COLLAPSE_COLLISION_RATE = 1e9
+"""Default ``max_collision_rate`` of a gas that can collapse, collisions per particle per unit time."""
+
+
 @dataclasses.dataclass(frozen=True)
 class CollapseGuard:
     """Stops a realization that runs into inelastic collapse, checked at the end
@@ -58,54 +66,83 @@ class CollapseGuard:
 
     The realization stops at the ``patience``-th consecutive flagged window, or at
     the ``stall_patience``-th consecutive window during which its clock did not
-    move at all. A true collapse holds the clock window after window: constant
-    r = 0.05 with N = 50 never moves it again (~1.6 contact predictions per
-    collision), and nearly constant r (delta = 1e-12, sigma 1/5, N = 200) stalls
-    for 8 and more consecutive windows of 1e5 collisions. The finite contact
-    cascades of a healthy gas (r -> 1 as v_rel -> 0; strongly inelastic gases with
-    delta = 1e-4 or sigma = 1/5) hold it for 1-3 windows; the default
-    ``stall_patience`` lies between. Healthy
-    clusters average 0.01-0.05 contact predictions per collision and ~30
-    collisions per particle per unit time (r0 0.5, sigma 3, delta 0.001,
-    N = 20000), with finite bursts when clusters meet at v_rel >> delta and r = r0
-    compresses them until r(v_rel) -> 1 stops it: such bursts flag up to ~20
-    consecutive windows, at up to 1e10 collisions per particle per unit time,
-    while the clock keeps moving, and then end; hence the patience and the floor.
-    ``inf`` switches a signal off.
+    move at all.
 
-    The guard is data, not structure: it reaches both kernels as values, so a new
-    setting does not recompile.
+    Which rules apply depends on the gas (``None``, the default of the two
+    thresholds, means "by the gas"; :meth:`for_gas`):
+
+    - A gas that can collapse in exact arithmetic, constant r < 1 (delta = 0)
+      without a regularization: every rule, with max_contact_share
+      ``COLLAPSE_CONTACT_SHARE`` and max_collision_rate ``COLLAPSE_COLLISION_RATE``.
+      Its collapse need not hold the clock: r = 0.9 at N = 1000 creeps for ~100
+      flagged windows first.
+    - Any other gas, r(v_rel) -> 1 as v_rel -> 0 (delta > 0), or an elastic
+      velocity or TC time: the stall rule alone. n particles collapse only while
+      r stays below a threshold r_c(n) < 1 as the relative velocities go to 0
+      (r_c(3) = 7 - 4 sqrt(3); McNamara & Young 1994), and such an r exceeds
+      r_c(N) below some v_rel. Its contact cascades are finite and end, however
+      long: at sigma = 1/5 they run at more than 1e9 collisions per particle per
+      unit time for hundreds of windows and then release the clock. What remains
+      is floating point: gaps at rounding can freeze the clock for good (nearly
+      constant r, delta = 1e-12, freezes it for 8 and more consecutive windows of
+      1e5 collisions; finite cascades freeze it for at most 3), and the stall rule
+      ends that.
+
+    ``inf`` switches a rule off (``stall_patience=inf`` the stall rule); a number
+    sets it for every gas. The guard is data,
+    not structure: it reaches both kernels as values, so a new setting does not
+    recompile.
     """
 
     window: int = 100_000
     patience: int = 100
-    max_contact_share: float = 1.0
-    max_collision_rate: float = 1e9
+    max_contact_share: float | None = None
+    max_collision_rate: float | None = None
     contact_rate_floor: float = 1e7
     stall_patience: int = 5
 
     def __post_init__(self):
         validate.integer("window", self.window, 1)
         validate.integer("patience", self.patience, 1)
-        validate.integer("stall_patience", self.stall_patience, 1)
+        if self.stall_patience != math.inf and not (validate.is_integer(self.stall_patience) and self.stall_patience >= 1):
+            raise InputError(f"stall_patience must be an integer >= 1, or inf to switch the stall rule off; "
+                             f"got {self.stall_patience!r}")
         for name in ("max_contact_share", "max_collision_rate"):
-            validate.positive_or_inf(name, getattr(self, name))
+            if getattr(self, name) is not None:
+                validate.positive_or_inf(name, getattr(self, name))
         validate.finite_non_negative("contact_rate_floor", self.contact_rate_floor)
+
+    def for_gas(self, can_collapse: bool) -> "CollapseGuard":
+        """This guard with every ``None`` threshold set for a gas that can
+        (``can_collapse``) or cannot collapse in exact arithmetic."""
+        share = COLLAPSE_CONTACT_SHARE if can_collapse else math.inf
+        rate = COLLAPSE_COLLISION_RATE if can_collapse else math.inf
+        return dataclasses.replace(
+            self, max_contact_share=share if self.max_contact_share is None else self.max_contact_share,
+            max_collision_rate=rate if self.max_collision_rate is None else self.max_collision_rate)
+
+    def _settled(self) -> "CollapseGuard":
+        if self.max_contact_share is None or self.max_collision_rate is None:
+            raise InputError("this CollapseGuard sets its thresholds by the gas: use GranularGas(...).active_guard, "
+                             "or guard.for_gas(can_collapse), or give max_contact_share and max_collision_rate")
+        return self
 
     def describe(self) -> dict:
         """Dataset attributes: guard_window, guard_patience, the three thresholds and
         guard_stall_patience."""
-        return dict(guard_window=int(self.window), guard_patience=int(self.patience),
-                    max_contact_share=float(self.max_contact_share),
-                    max_collision_rate=float(self.max_collision_rate),
-                    contact_rate_floor=float(self.contact_rate_floor),
-                    guard_stall_patience=int(self.stall_patience))
+        guard = self._settled()
+        return dict(guard_window=int(guard.window), guard_patience=int(guard.patience),
+                    max_contact_share=float(guard.max_contact_share),
+                    max_collision_rate=float(guard.max_collision_rate),
+                    contact_rate_floor=float(guard.contact_rate_floor),
+                    guard_stall_patience=float(guard.stall_patience))
 
     def values(self) -> "GuardValues":
         """The guard as a pytree of arrays, the form the kernels take."""
-        return GuardValues(jnp.int64(self.window), jnp.int64(self.patience), jnp.float64(self.max_contact_share),
-                           jnp.float64(self.max_collision_rate), jnp.float64(self.contact_rate_floor),
-                           jnp.int64(self.stall_patience))
+        guard = self._settled()
+        return GuardValues(jnp.int64(guard.window), jnp.int64(guard.patience), jnp.float64(guard.max_contact_share),
+                           jnp.float64(guard.max_collision_rate), jnp.float64(guard.contact_rate_floor),
+                           jnp.float64(guard.stall_patience))
 
 
 @jax.tree_util.register_dataclass

@@ -91,7 +91,7 @@ class NativeEngine:
         last = last_collision_since(state) if memory else jnp.zeros(1)
         x, v, time, last, collisions, contacts, status, correction = ffi_evolve(
             put(state.position), put(state.velocity), put(state.time), put(jnp.full(state.time.shape, t)),
-            put(model), put(guard_buffer(gas.guard)), put(last), length=float(state.length),
+            put(model), put(guard_buffer(gas.active_guard)), put(last), length=float(state.length),
             step=bool(restitution.step), threads=int(threads))
         last = state.time[:, None] + last if memory else None
         return EngineResult(State(x, v, time, state.length, last), collisions, contacts, status, time, self.name,

@@ -68,7 +68,8 @@ typedef struct {
  * window (GJ_CONTACT_COLLAPSE if it had the contact flag, else
  * GJ_RATE_COLLAPSE), or with GJ_RATE_COLLAPSE at the `stall_patience`-th
  * consecutive window during which the clock did not move (0 counts as 1).
- * window <= 0 switches the guard off; inf switches one signal off. */
+ * window <= 0 switches the guard off; inf switches one signal off, INT64_MAX
+ * the stall rule. */
 typedef struct {
     int64_t window;
     int64_t patience;
@@ -351,7 +352,7 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
                                 (double)window_collisions > guard->contact_rate_floor * elapsed;
             const int fast = (double)window_collisions > guard->max_collision_rate * elapsed;
             strikes = contact || fast ? strikes + 1 : 0;
-            stalls = fast && elapsed == 0.0 ? stalls + 1 : 0;
+            stalls = elapsed == 0.0 ? stalls + 1 : 0;
             if (stalls > 0 && stalls >= guard->stall_patience) {
                 result.status = GJ_RATE_COLLAPSE;
                 break;

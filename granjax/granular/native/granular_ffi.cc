@@ -50,8 +50,8 @@ static ffi::Error GranularEvolveImpl(
   const gj_restitution rest = {m[0], m[1], m[2], step != 0, m[3], m[4], m[5]};
   const bool memory = last.element_count() == position.element_count();
   const double* g = guard_values.typed_data();
-  const gj_guard guard = {static_cast<int64_t>(g[0]), static_cast<int64_t>(g[1]), g[2], g[3], g[4],
-                          static_cast<int64_t>(g[5])};
+  const int64_t stall_patience = g[5] < 0x1p62 ? static_cast<int64_t>(g[5]) : INT64_MAX;  // inf: stall rule off
+  const gj_guard guard = {static_cast<int64_t>(g[0]), static_cast<int64_t>(g[1]), g[2], g[3], g[4], stall_patience};
   double* x = position_out->typed_data();
   double* v = velocity_out->typed_data();
   if (x != position.typed_data()) std::memcpy(x, position.typed_data(), position.size_bytes());
