@@ -38,10 +38,9 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=8, times=tuple(np.geomspace(
                               floors=(0.1, 0.01), tc_times=(1e-6,)),))
 
 expected_cost = (
-    "not run at N = 20000; measured at N = 2000, delta 0.01, v_e = delta / 100, to t = 2000: 1.5e5 collisions "
-    "per particle at sigma 1/5 and 1/4, 4.4e4 at sigma 1/2, 4.7e3 at sigma 3; scaled to N = 20000 and t = 1e4 "
-    "that is >= 3e9 collisions per realization and sigma, >= 3e11 for the full set (8 realizations, six sigmas, "
-    "two deltas): days at 1.5e7 collisions/s"
+    "not run at N = 20000; measured at N = 20000, sigma 1/5, delta 0.001, v_e = delta / 100, one realization: "
+    "3.8e9 collisions to t = 316 (170 s on one core), growing by 1.8e7 per unit time there; t = 1e4 needs >= 2e11 "
+    "collisions per realization (>= 2.5 h per core), the full set > 40 h of two cores"
 )
 
 

@@ -5,6 +5,7 @@ true collapse (constant r, delta = 0) stopped within its first flagged windows.
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --full     # N = 1e3 .. 2e5 to t = 1e4 (days)
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --full --sizes 1000  # its N = 1000 part
     nice -n 10 .venv/bin/python scripts/guard_sweep.py --stalled  # 17 strongly inelastic cases of the reduced grid
+    nice -n 10 .venv/bin/python scripts/guard_sweep.py --paper-size --budget 60  # N = 20000 to t = 100
 
 Every case runs one realization on the native engine (one thread) with the
 default guard, in a child process that advances in 50 equal steps of time and
@@ -44,6 +45,7 @@ REDUCED = dict(r0=(0.1, 0.5, 0.9), delta=(1e-4, 1e-3, 0.05, 0.0), sigma=(0.2, 1.
                n_t=((1000, 300.0), (5000, 100.0)))
 FULL = dict(r0=(0.1, 0.3, 0.5, 0.7, 0.9), delta=(1e-4, 1e-3, 4e-3, 0.05, 0.0),
             sigma=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), n_t=((1000, 1e4), (20000, 1e4), (200000, 1e3)))
+PAPER_SIZE = dict(REDUCED, delta=(1e-4, 1e-3, 4e-3, 0.05, 0.0), n_t=((20000, 100.0),))
 # the reduced-grid cases with the longest cascades (sigma 1/5 at r0 <= 0.5, sigma 1 and 3 at delta 1e-4),
 # as (r0, delta, sigma, n, t)
 STALLED = ([(r0, delta, 0.2, n, t) for r0 in (0.1, 0.5) for delta in (1e-4, 1e-3, 0.05)
@@ -94,11 +96,15 @@ def budgeted(r0, delta, sigma, n, t, seed, budget, **guard) -> dict:
         except Exception:
             continue
     wall = time.perf_counter() - started
-    if child.is_alive():
+    running = child.is_alive()
+    if running:
         child.terminate()
     child.join()
     status = gj.Status(status)
-    ending = status.label if status != gj.Status.OK else ("ok" if reached == t else "running")
+    if status != gj.Status.OK:
+        ending = status.label
+    else:
+        ending = "ok" if reached == t else "running" if running else f"failed (exit code {child.exitcode})"
     return dict(status=ending, time_reached=reached, collisions=collisions,
                 contact_share=contacts / max(collisions, 1), wall_s=round(wall, 1))
 
@@ -149,7 +155,7 @@ def summary(records) -> str:
     collapses = [r for r in records if r["true_collapse"]]
     count = lambda rows, ending: sum(r["status"] == ending for r in rows)
     stopped_healthy = [r for r in healthy if r["status"] not in ("ok", "running")]
-    missed = [r for r in collapses if r["status"] in ("ok", "running")]
+    missed = [r for r in collapses if r["status"] in ("ok", "running") or r["status"].startswith("failed")]
     late = [r for r in collapses if r.get("windows_after_first_flag", 0) > 0]
     streak = max((r["longest_flagged_streak"] for r in healthy if r["status"] == "ok"), default=0)
     return (f"{len(healthy)} runs with r -> 1 at small v_rel: {len(stopped_healthy)} stopped, {count(healthy, 'ok')} "
@@ -161,7 +167,9 @@ def summary(records) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--full", action="store_true", help="the full sweep (days)")
+    grids = parser.add_mutually_exclusive_group()
+    grids.add_argument("--full", action="store_true", help="the full sweep (days)")
+    grids.add_argument("--paper-size", action="store_true", help="the reduced grid with delta 4e-3 at N = 20000, t = 100")
     parser.add_argument("--stalled", action="store_true",
                         help="only the 17 reduced-grid cases with the longest cascades")
     parser.add_argument("--seed", type=int, default=0)
@@ -171,7 +179,7 @@ def main(argv=None) -> int:
                         help="wall seconds per case before it is reported as still running (default 120)")
     args = parser.parse_args(argv)
     gj.enable_x64()
-    grid = FULL if args.full else REDUCED
+    grid = FULL if args.full else PAPER_SIZE if args.paper_size else REDUCED
     cases = STALLED if args.stalled else [
         (r0, delta, sigma, n, t) for (n, t), r0, delta in itertools.product(grid["n_t"], grid["r0"], grid["delta"])
         for sigma in (grid["sigma"] if delta else (None,))]
@@ -184,7 +192,8 @@ def main(argv=None) -> int:
         print(json.dumps(record), flush=True)
     print(table(records))
     print(summary(records))
-    decided = lambda r: r["status"] not in ("ok", "running") if r["true_collapse"] else r["status"] in ("ok", "running")
+    stopped = lambda r: r["status"] in {status.label for status in gj.Status if status != gj.Status.OK}
+    decided = lambda r: stopped(r) if r["true_collapse"] else r["status"] in ("ok", "running")
     return 0 if all(decided(r) for r in records) else 1
 
 

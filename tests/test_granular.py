@@ -453,38 +453,37 @@ def test_guard_decides_by_its_rule_on_constructed_windows(engine, guard):
     assert int(result.contact_predictions[0]) == 15 + 30 * int(result.collisions[0]) // 16
 
 
-def test_default_thresholds_follow_whether_the_gas_can_collapse():
+def test_default_patiences_follow_whether_the_gas_can_collapse():
     collapsing = GranularGas(constant(0.5))
     assert collapsing.can_collapse
-    assert (collapsing.active_guard.max_contact_share, collapsing.active_guard.max_collision_rate) == (1.0, 1e9)
+    assert (collapsing.active_guard.stall_patience, collapsing.active_guard.patience) == (5, 100)
     finite_cascades = [GranularGas(DEFAULTS["sigma 3"]), GranularGas(DEFAULTS["sigma inf"]), GranularGas(elastic()),
                        GranularGas(velocity_dependent(0.5, 1e-12, 0.2)), GranularGas(constant(0.5), elastic_velocity=1e-3),
                        GranularGas(constant(0.5), tc_time=1e-3), GranularGas(constant(0.9), elastic_tolerance=0.2)]
     for gas in finite_cascades:
         assert not gas.can_collapse
-        assert gas.active_guard.max_contact_share == gas.active_guard.max_collision_rate == math.inf
-        assert gas.describe()["max_collision_rate"] == math.inf and gas.describe()["guard_stall_patience"] == 5
+        assert (gas.active_guard.stall_patience, gas.active_guard.patience) == (10_000, 10_000)
+        assert (gas.describe()["guard_stall_patience"], gas.describe()["guard_patience"]) == (10_000, 10_000)
     assert GranularGas(constant(0.9), elastic_tolerance=0.05).can_collapse
-    chosen = GranularGas(DEFAULTS["sigma 3"], guard=CollapseGuard(max_collision_rate=1e9)).active_guard
-    assert (chosen.max_contact_share, chosen.max_collision_rate) == (math.inf, 1e9)
+    chosen = GranularGas(DEFAULTS["sigma 3"], guard=CollapseGuard(patience=7)).active_guard
+    assert (chosen.stall_patience, chosen.patience) == (10_000, 7)
     with pytest.raises(InputError, match="active_guard"):
         CollapseGuard().values()
 
 
 @pytest.mark.parametrize("engine", ENGINES)
-def test_a_gas_that_cannot_collapse_is_stopped_by_the_stall_rule_alone(engine):
-    # the elastic cradle: every window of 16 (one burst) runs at 0.235 or 0.0147
-    # collisions per particle per unit time with 30 contacts, and moves the clock
+def test_a_gas_that_cannot_collapse_gets_the_long_patiences(engine):
+    # the elastic cradle: the first window of 16 (one burst) runs at 0.235 collisions
+    # per particle per unit time, the later ones at 0.0147; windows of 8: the second
+    # of each burst has no clock advance
     start, t = cradle(), 4.0 + 64.0 * 4 + 1.0
-    collisions = lambda guard: granular.advance(GranularGas(elastic(), engine=engine_named(engine), guard=guard),
-                                                start, t)
-    by_gas = collisions(CollapseGuard(window=16, patience=4, contact_rate_floor=0.0))
-    assert (int(by_gas.status[0]), int(by_gas.collisions[0])) == (Status.OK, 80)
-    chosen = collisions(CollapseGuard(window=16, patience=4, max_collision_rate=0.01))
-    assert (int(chosen.status[0]), int(chosen.collisions[0])) == (Status.RATE_COLLAPSE, 64)
-    # windows of 8: the second of each burst has no clock advance
-    stalled = collisions(CollapseGuard(window=8, stall_patience=1))
-    assert (int(stalled.status[0]), int(stalled.collisions[0])) == (Status.RATE_COLLAPSE, 16)
+    run_with = lambda guard: granular.advance(GranularGas(elastic(), engine=engine_named(engine), guard=guard), start, t)
+    for guard, ending in [(CollapseGuard(window=16, max_collision_rate=0.01), (Status.OK, 80)),
+                          (CollapseGuard(window=16, max_collision_rate=0.01, patience=4), (Status.RATE_COLLAPSE, 64)),
+                          (CollapseGuard(window=8), (Status.OK, 80)),
+                          (CollapseGuard(window=8, stall_patience=1), (Status.RATE_COLLAPSE, 16))]:
+        result = run_with(guard)
+        assert (int(result.status[0]), int(result.collisions[0])) == ending
 
 
 @pytest.mark.parametrize("engine", ENGINES)
@@ -546,7 +545,7 @@ def test_collapse_guard_silent_on_the_papers_parameters_and_dense_clusters(name)
     np.testing.assert_array_equal(result.status, Status.OK)
     assert np.all(np.asarray(result.collisions) > 20 * window)
     share = np.asarray(result.contact_predictions) / np.asarray(result.collisions)
-    assert np.all(share < 0.5 * CollapseGuard().for_gas(True).max_contact_share)
+    assert np.all(share < 0.5 * CollapseGuard().max_contact_share)
 
 
 # ------------------------------------------------------------ validation
@@ -581,7 +580,7 @@ def test_bad_options_raise_input_error(make):
 def test_describe_is_plain_scalars_and_provenance_names_the_engine():
     described = GranularGas(DEFAULTS["sigma 3"], elastic_tolerance=1e-3, engine=JaxEngine(2)).describe()
     assert described["elastic_tolerance"] == 1e-3 and described["engine"] == "jax"
-    assert described["events_per_turn"] == 2 and described["guard_patience"] == 100
+    assert described["events_per_turn"] == 2 and described["guard_patience"] == 10_000
     assert GranularGas(DEFAULTS["sigma 3"]).describe()["elastic_tolerance"] == -1.0
     assert GranularGas(DEFAULTS["sigma 3"]).describe()["elastic_velocity"] == 0.0
     assert GranularGas(DEFAULTS["sigma 3"], elastic_velocity=1e-6).describe()["elastic_velocity"] == 1e-6

@@ -170,10 +170,12 @@ def test_engines_agree_on_small_sigma_over_a_short_horizon():
 @pytest.mark.parametrize("delta, sigma, before", [(1e-12, 0.2, 10.0), (1e-3, 0.01, 15.0)])
 def test_nearly_constant_r_collapses_and_is_stopped_early(engine, delta, sigma, before):
     # delta = 1e-12 (r ~ r0 down to v_rel ~ 1e-13) or sigma = 0.01 (r ~ 0.68 for
-    # every v_rel that is not absurdly small): a true inelastic collapse
+    # every v_rel that is not absurdly small): an inelastic collapse in floating
+    # point; the default patiences of such a gas (r -> 1) would stop it after 1e4
+    # stalled windows, those of a gas that can collapse stop it early
     start = initial_state(seed=0, n=200, length=200.0, realizations=2)
     model = velocity_dependent(r0=0.5, delta=delta, sigma=sigma)
-    result, error = ends_healthy_or_named(start, 30.0, model, options(engine))
+    result, error = ends_healthy_or_named(start, 30.0, model, options(engine, stall_patience=5, patience=100))
     assert error is not None and error.time < before
     # the clock stops: the guard ends it at the stall_patience-th consecutive window
     # without clock advance (stall_patience 1: t = 7.1-8.0 and 13.0-13.5, the same for
@@ -219,7 +221,9 @@ def dense_state(length=20000.0, n_gas=100, n_cluster=100, gap=1e-13, seed=0, com
 def test_dense_cluster_at_rounding_level_gaps_keeps_order_and_momentum(engine, model):
     start = dense_state()
     assert np.sum(np.diff(np.asarray(start.position[0])) == 0) > 50  # the gaps really are 0
-    result, _ = ends_healthy_or_named(start, 2.0, model, options(engine))
+    # at sigma 1/5 the cluster holds the clock; the patiences of a gas that can
+    # collapse end that after 5 windows, the default ones after 1e4 (1e9 collisions)
+    result, _ = ends_healthy_or_named(start, 2.0, model, options(engine, stall_patience=5, patience=100))
     assert np.all(np.asarray(result.collisions) > 100)
 
 

@@ -117,7 +117,7 @@ class GranularGas:
 
     @property
     def active_guard(self) -> CollapseGuard:
-        """``guard`` with the thresholds it leaves to the gas set (:meth:`CollapseGuard.for_gas`)."""
+        """``guard`` with the patiences it leaves to the gas set (:meth:`CollapseGuard.for_gas`)."""
         return self.guard.for_gas(self.can_collapse)
 
     @property

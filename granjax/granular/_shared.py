@@ -46,10 +46,10 @@ _MESSAGES = {
 }
 
 
-COLLAPSE_CONTACT_SHARE = 1.0
-"""Default ``max_contact_share`` of a gas that can collapse."""
-COLLAPSE_COLLISION_RATE = 1e9
-"""Default ``max_collision_rate`` of a gas that can collapse, collisions per particle per unit time."""
+COLLAPSE_PATIENCE = 5, 100
+"""Default (``stall_patience``, ``patience``) of a gas that can collapse, windows."""
+CASCADE_PATIENCE = 10_000, 10_000
+"""Default (``stall_patience``, ``patience``) of a gas that cannot collapse, windows."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,63 +68,59 @@ class CollapseGuard:
     the ``stall_patience``-th consecutive window during which its clock did not
     move at all.
 
-    Which rules apply depends on the gas (``None``, the default of the two
-    thresholds, means "by the gas"; :meth:`for_gas`):
+    The two patiences default to ``None``, "by the gas" (:meth:`for_gas`):
 
     - A gas that can collapse in exact arithmetic, constant r < 1 (delta = 0)
-      without a regularization: every rule, with max_contact_share
-      ``COLLAPSE_CONTACT_SHARE`` and max_collision_rate ``COLLAPSE_COLLISION_RATE``.
-      Its collapse need not hold the clock: r = 0.9 at N = 1000 creeps for ~100
-      flagged windows first.
+      without a regularization: ``COLLAPSE_PATIENCE``, 5 stalled or 100 flagged
+      windows. Its collapse holds the clock for good (r = 0.05, N = 50) or lets it
+      creep (r = 0.9, N = 1000: ~100 flagged windows first).
     - Any other gas, r(v_rel) -> 1 as v_rel -> 0 (delta > 0), or an elastic
-      velocity or TC time: the stall rule alone. n particles collapse only while
-      r stays below a threshold r_c(n) < 1 as the relative velocities go to 0
-      (r_c(3) = 7 - 4 sqrt(3); McNamara & Young 1994), and such an r exceeds
-      r_c(N) below some v_rel. Its contact cascades are finite and end, however
-      long: at sigma = 1/5 they run at more than 1e9 collisions per particle per
-      unit time for hundreds of windows and then release the clock. What remains
-      is floating point: gaps at rounding can freeze the clock for good (nearly
-      constant r, delta = 1e-12, freezes it for 8 and more consecutive windows of
-      1e5 collisions; finite cascades freeze it for at most 3), and the stall rule
-      ends that.
+      velocity or TC time: ``CASCADE_PATIENCE``, 1e4 windows of either kind, 1e9
+      collisions at the default window (about a minute on one core). n particles
+      collapse only while r stays below a threshold r_c(n) < 1 as their relative
+      velocities go to 0 (r_c(3) = 7 - 4 sqrt(3); McNamara & Young 1994), and an
+      r that tends to 1 exceeds r_c(N) below some v_rel: every cascade of such a
+      gas is finite in exact arithmetic. The guard stops only what does not end
+      at an affordable cost: at sigma = 1/5 and r0 <= 0.5 cascades hold the
+      clock for more than 1e8 collisions, or spend more than 3e9 collisions on 6
+      units of time at N = 1000.
 
-    ``inf`` switches a rule off (``stall_patience=inf`` the stall rule); a number
-    sets it for every gas. The guard is data,
-    not structure: it reaches both kernels as values, so a new setting does not
-    recompile.
+    ``inf`` switches a threshold off (``stall_patience=inf`` the stall rule). The
+    guard is data, not structure: it reaches both kernels as values, so a new
+    setting does not recompile.
     """
 
     window: int = 100_000
-    patience: int = 100
-    max_contact_share: float | None = None
-    max_collision_rate: float | None = None
+    patience: int | None = None
+    max_contact_share: float = 1.0
+    max_collision_rate: float = 1e9
     contact_rate_floor: float = 1e7
-    stall_patience: int = 5
+    stall_patience: int | float | None = None
 
     def __post_init__(self):
         validate.integer("window", self.window, 1)
-        validate.integer("patience", self.patience, 1)
-        if self.stall_patience != math.inf and not (validate.is_integer(self.stall_patience) and self.stall_patience >= 1):
+        if self.patience is not None:
+            validate.integer("patience", self.patience, 1)
+        patience = self.stall_patience
+        if patience is not None and patience != math.inf and not (validate.is_integer(patience) and patience >= 1):
             raise InputError(f"stall_patience must be an integer >= 1, or inf to switch the stall rule off; "
                              f"got {self.stall_patience!r}")
         for name in ("max_contact_share", "max_collision_rate"):
-            if getattr(self, name) is not None:
-                validate.positive_or_inf(name, getattr(self, name))
+            validate.positive_or_inf(name, getattr(self, name))
         validate.finite_non_negative("contact_rate_floor", self.contact_rate_floor)
 
     def for_gas(self, can_collapse: bool) -> "CollapseGuard":
-        """This guard with every ``None`` threshold set for a gas that can
+        """This guard with each ``None`` patience set for a gas that can
         (``can_collapse``) or cannot collapse in exact arithmetic."""
-        share = COLLAPSE_CONTACT_SHARE if can_collapse else math.inf
-        rate = COLLAPSE_COLLISION_RATE if can_collapse else math.inf
+        stall_patience, patience = COLLAPSE_PATIENCE if can_collapse else CASCADE_PATIENCE
         return dataclasses.replace(
-            self, max_contact_share=share if self.max_contact_share is None else self.max_contact_share,
-            max_collision_rate=rate if self.max_collision_rate is None else self.max_collision_rate)
+            self, patience=patience if self.patience is None else self.patience,
+            stall_patience=stall_patience if self.stall_patience is None else self.stall_patience)
 
     def _settled(self) -> "CollapseGuard":
-        if self.max_contact_share is None or self.max_collision_rate is None:
-            raise InputError("this CollapseGuard sets its thresholds by the gas: use GranularGas(...).active_guard, "
-                             "or guard.for_gas(can_collapse), or give max_contact_share and max_collision_rate")
+        if self.patience is None or self.stall_patience is None:
+            raise InputError("this CollapseGuard leaves its patiences to the gas: use GranularGas(...).active_guard, "
+                             "or guard.for_gas(can_collapse), or give patience and stall_patience")
         return self
 
     def describe(self) -> dict:
