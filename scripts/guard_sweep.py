@@ -17,11 +17,9 @@ it collapses and must be stopped.
 
 For a case the guard stops, a run with patience 1 and stall_patience 1 gives
 its first flagged window, and the report says how many windows later the
-default guard stopped it. For a healthy case that reaches t, the same run
-says whether any window was flagged (for such a gas only the stall rule
-flags: a window without clock advance); if one was, the longest streak of
-stalled windows is found by bisection over stall_patience (a run stops at
-stall_patience p exactly when a streak reaches p).
+default guard stopped it. For a healthy case that reaches t with a flagged or
+stalled window, a rerun with the short patiences of a gas that can collapse
+(5 stalled, 100 flagged windows) says whether those would have stopped it.
 
 Prints one JSON line per case, then a markdown table and a summary.
 """
@@ -114,14 +112,10 @@ def _stops(r0, delta, sigma, n, t, seed, **guard) -> tuple[bool, int]:
     return int(result.status[0]) != gj.Status.OK, int(result.collisions[0])
 
 
-def longest_stall(r0, delta, sigma, n, t, seed) -> int:
-    """The longest run of consecutive stalled windows of a case that reaches t (< the default stall_patience)."""
-    low, high = 1, gj.CollapseGuard().stall_patience - 1
-    while low < high:
-        middle = (low + high + 1) // 2
-        stopped, _ = _stops(r0, delta, sigma, n, t, seed, stall_patience=middle)
-        low, high = (middle, high) if stopped else (low, middle - 1)
-    return low
+def short_patiences_stop(r0, delta, sigma, n, t, seed) -> bool:
+    """Whether the patiences of a gas that can collapse (5 stalled, 100 flagged windows) stop the case."""
+    stall_patience, patience = gj.granular.COLLAPSE_PATIENCE
+    return _stops(r0, delta, sigma, n, t, seed, patience=patience, stall_patience=stall_patience)[0]
 
 
 def case(r0, delta, sigma, n, t, seed, budget) -> dict:
@@ -134,16 +128,16 @@ def case(r0, delta, sigma, n, t, seed, budget) -> dict:
     if record["status"] != "ok":
         record.update(windows_after_first_flag=(record["collisions"] - first) // gj.CollapseGuard().window)
     else:
-        record.update(longest_flagged_streak=longest_stall(r0, delta, sigma, n, t, seed) if flagged else 0)
+        record.update(short_patiences_stop=flagged and short_patiences_stop(r0, delta, sigma, n, t, seed))
     return record
 
 
 def table(records) -> str:
     rows = ["| r0 | delta | sigma | N | t | ending | t reached | collisions | contacts / collision | wall s | "
-            "stalled streak (ok) / windows after first flag (stopped) |",
+            "ok: stopped by the short patiences? / stopped: windows after the first flagged |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in records:
-        last = r.get("windows_after_first_flag", r.get("longest_flagged_streak", "-"))
+        last = r.get("windows_after_first_flag", {True: "yes", False: "no"}.get(r.get("short_patiences_stop"), "-"))
         rows.append(f"| {r['r0']} | {r['delta']:g} | {r['sigma']} | {r['n']} | {r['t']:g} | {r['status']} | "
                     f"{r['time_reached']:.4g} | {r['collisions']:.3g} | {r['contact_share']:.3f} | {r['wall_s']} | "
                     f"{last} |")
@@ -157,10 +151,10 @@ def summary(records) -> str:
     stopped_healthy = [r for r in healthy if r["status"] not in ("ok", "running")]
     missed = [r for r in collapses if r["status"] in ("ok", "running") or r["status"].startswith("failed")]
     late = [r for r in collapses if r.get("windows_after_first_flag", 0) > 0]
-    streak = max((r["longest_flagged_streak"] for r in healthy if r["status"] == "ok"), default=0)
+    rescued = sum(bool(r.get("short_patiences_stop")) for r in healthy if r["status"] == "ok")
     return (f"{len(healthy)} runs with r -> 1 at small v_rel: {len(stopped_healthy)} stopped, {count(healthy, 'ok')} "
-            f"reached t, {count(healthy, 'running')} still advancing at their wall budget; longest streak of stalled "
-            f"windows in a run that reached t {streak} (stall_patience {gj.CollapseGuard().stall_patience}). "
+            f"reached t ({rescued} of them stopped by the short patiences of a gas that can collapse), "
+            f"{count(healthy, 'running')} still advancing at their wall budget. "
             f"{len(collapses)} constant-r runs (delta = 0): {len(missed)} not stopped, {len(late)} stopped after "
             f"their first flagged window, the others at it.")
 

@@ -23,7 +23,8 @@ from ..restitution import VelocityDependent
 from ..state import State
 from . import native
 from ._jax import JaxEngine
-from ._shared import CollapseGuard, EngineResult, GuardValues, Status, checked_end_time
+from ._shared import (CASCADE_PATIENCE, COLLAPSE_PATIENCE, CollapseGuard, EngineResult, GuardValues, Status,
+                      checked_end_time)
 from .native import NativeEngine
 
 
@@ -156,5 +157,6 @@ def advance(gas: GranularGas, state: State, t: float) -> EngineResult:
     return resolve(gas.engine).advance(state, t, gas)
 
 
-__all__ = ["AutoEngine", "CollapseGuard", "ENGINES", "EngineResult", "GranularGas", "GuardValues", "JaxEngine",
-           "NativeEngine", "Status", "advance", "checked_end_time", "resolve"]
+__all__ = ["AutoEngine", "CASCADE_PATIENCE", "COLLAPSE_PATIENCE", "CollapseGuard", "ENGINES", "EngineResult",
+           "GranularGas", "GuardValues", "JaxEngine", "NativeEngine", "Status", "advance", "checked_end_time",
+           "resolve"]
