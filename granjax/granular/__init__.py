@@ -61,8 +61,8 @@ class GranularGas:
     elastic_tolerance: None (the exact model) or eps in (0, 1]: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation of the model.
     engine: :class:`AutoEngine` (default), :class:`JaxEngine` or :class:`NativeEngine`.
-    guard: the :class:`CollapseGuard`; its default stops only what can stop this
-        gas (:attr:`active_guard`).
+    guard: the :class:`CollapseGuard`; patiences it leaves at None are set by
+        whether this gas can collapse (:attr:`active_guard`).
     elastic_velocity: None (the exact model) or v_e > 0, in units of the initial
         r.m.s. velocity: a collision with |v_rel| < v_e is elastic (r = 1), the
         "elastic velocity" regularization of inelastic collapse.
