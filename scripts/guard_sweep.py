@@ -31,6 +31,7 @@ import itertools
 import json
 import math
 import multiprocessing
+import queue
 import sys
 import time
 
@@ -91,7 +92,7 @@ def budgeted(r0, delta, sigma, n, t, seed, budget, **guard) -> dict:
             break
         try:
             reached, collisions, contacts, status = progress.get(timeout=0.5)
-        except Exception:
+        except queue.Empty:
             continue
     wall = time.perf_counter() - started
     running = child.is_alive()

@@ -228,7 +228,6 @@ def test_benchmark_reports_the_thread_count_it_ran_with():
         benchmark(100, 1, 1.0, engine="jax", threads=1)
 
 
-
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_benchmark_script_prints_every_ratio_against_its_own_baseline():
     done = subprocess.run([sys.executable, str(ROOT / "benchmarks/bench_granular.py"), "--scenes", "paper", "--n", "300"],
