@@ -11,7 +11,7 @@ so a crash at any moment leaves a consistent checkpoint: a unit file newer than
 ``progress.npz`` is ignored and rewritten. One file per unit keeps the total
 checkpoint I/O equal to the size of the results (rewriting everything after
 each unit would grow quadratically). :func:`load` refuses a checkpoint whose
-fingerprint differs and names the parameters that differ.
+parameters differ (numbers compared by value) and names those that differ.
 
 Every file holds, in its ``meta`` entry, the SHA-256 of its arrays (a unit file
 also its index, the run's fingerprint and the wall time at its end), so a
@@ -213,11 +213,24 @@ def load(path, parameters: dict) -> Checkpoint | None:
                       units=[values for _, values in units], **state)
 
 
+def _same(a, b) -> bool:
+    """Equal as run parameters: numbers by value (a patience written as 5 or 5.0
+    is one run), flags, strings and None by type and value, containers entry by entry."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[key], b[key]) for key in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    numbers = (int, float)
+    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool) and not isinstance(b, bool):
+        return a == b
+    return type(a) is type(b) and a == b
+
+
 def _refuse_other_run(path: str, stored: dict | None, stored_fingerprint: str | None, expected: dict) -> None:
-    if stored_fingerprint == fingerprint(expected) and stored == expected:
+    if stored_fingerprint == fingerprint(stored) and _same(stored, expected):
         return
     stored = stored if isinstance(stored, dict) else {}
-    differ = sorted(key for key in set(expected) | set(stored) if expected.get(key) != stored.get(key))
+    differ = sorted(key for key in set(expected) | set(stored) if not _same(expected.get(key), stored.get(key)))
     raise InputError(
         f"{path}: checkpoint belongs to a different run (differs in: {', '.join(differ) or 'fingerprint'}); "
         "delete it or rerun with the original parameters")

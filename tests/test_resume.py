@@ -1,11 +1,14 @@
 """Checkpoints and resume: an interrupted run continues to the same bits."""
 
 import importlib
+import json
 import pathlib
+import shutil
 import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
 from granjax import checkpoint
@@ -148,6 +151,27 @@ def test_checkpoint_of_another_run_is_refused(tmp_path, monkeypatch, state):
         sim.simulate(StickyGas(), state, SaveAt(TIMES, state=True), realization_chunk=CHUNK,
                      output=Output(checkpoint=ck))
     assert snapshot(ck) == before
+
+
+def test_parameters_are_compared_by_value(tmp_path, state):
+    """A checkpoint that spells a number differently (10 for 10.0) is the same run;
+    a different value, or a flag written as a number, is not."""
+    expected = parameters(state)
+    rows = np.zeros((CHUNK, N))
+    ck = tmp_path / "ck"
+
+    def written_with(**changes):
+        shutil.rmtree(ck, ignore_errors=True)
+        stored = dict(json.loads(json.dumps(expected)), **changes)
+        checkpoint.save(ck, checkpoint.Checkpoint(stored, 1, rows, rows, np.zeros(CHUNK),
+                                                  np.zeros(CHUNK, np.int64), 0.0), dict(rho2=np.zeros(CHUNK)))
+
+    written_with(length=int(expected["length"]))
+    assert checkpoint.load(ck, expected).done == 1
+    for change, differs in [(dict(length=expected["length"] + 1), "length"), (dict(save_state=1), "save_state")]:
+        written_with(**change)
+        with pytest.raises(InputError, match=f"different run \\(differs in: {differs}\\)"):
+            checkpoint.load(ck, expected)
 
 
 def test_unreadable_checkpoint(tmp_path, state):
