@@ -10,9 +10,11 @@ N = L = 20000, r0 0.5. It prints one JSON line per run, then per scene the
 ratios against the single-core 4-ary C baseline of this run: wall-clock
 collisions per second (fair only on an otherwise idle machine; each line has
 the load average), collisions per CPU second (per core), and the baseline's
-wall time over granjax's wall time per realization (the realizations start
-from other samples of the same initial distribution, so their collision
-counts differ a little from the baseline's).
+wall time per realization over granjax's. Every C run starts from granjax's
+own realizations (``start_state``, passed with ``--state``): the rates come
+from realization 0, and the wall time per realization of the run on every
+core is compared with the baseline's mean over the same realizations, so
+both sides simulate the same collisions (to rounding and chaos).
 
 Scenes: ``paper`` (sigma 3, delta 0.001, clustered: t = 100 -> 110; bar: every
 core at least 2.4x the baseline), ``inf-early`` (sigma inf, delta 0.004,
@@ -34,17 +36,21 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent
 SOURCE = ROOT / "c" / "granular_heap.c"
 BINARY = ROOT / "build" / "granular_heap"
 CORE = ROOT.parent / "granjax" / "granular" / "native" / "granular_core.h"
 SCENES = {
-    "paper": dict(sigma=3.0, delta=0.001, warmup_t=100.0, t=10.0, bar=2.4),
+    "paper": dict(sigma=3.0, delta=0.001, warmup_t=100.0, t=10.0, bar=2.4, bar_of="over_c_4ary"),
     "inf-early": dict(sigma=math.inf, delta=0.004, warmup_t=0.0, t=100.0, bar=None),
     "inf-late": dict(sigma=math.inf, delta=0.004, warmup_t=2000.0, t=300.0, bar=None),
-    "inf-long": dict(sigma=math.inf, delta=0.004, warmup_t=0.0, t=8000.0, bar=3.5),
+    "inf-long": dict(sigma=math.inf, delta=0.004, warmup_t=0.0, t=8000.0, bar=3.5,
+                     bar_of="c_4ary_wall_over_wall_per_realization"),
 }
-"""Parameters per scene; bar: the all-core speed-up over the 4-ary C baseline asked for."""
+"""Parameters per scene; bar: the all-core speed-up over the 4-ary C baseline asked
+for, in the output field bar_of (collision rate, or wall time per realization)."""
 
 
 def build_c() -> Path:
@@ -56,13 +62,20 @@ def build_c() -> Path:
     return BINARY
 
 
-def run_c(code: str, arity: int, scene: dict, args) -> dict:
-    """One single-core C run of the scene (``code``: baseline or kernel)."""
-    command = [str(build_c()), "--n", str(args.n), "--seed", str(args.seed), "--t", str(scene["t"]),
-               "--warmup-t", str(scene["warmup_t"]), "--r0", str(args.r0), "--delta", str(scene["delta"]),
-               "--sigma", str(scene["sigma"]), "--arity", str(arity), "--code", code]
+def run_c(code: str, arity: int, scene: dict, args, realization: int = 0) -> dict:
+    """One single-core C run of the scene (``code``: baseline or kernel) on
+    granjax's realization ``realization``, from the scene's start."""
+    from granjax.bench.granular import start_state
+
+    state, _ = start_state(args.n, realization + 1, args.r0, scene["delta"], scene["sigma"], args.seed,
+                           warmup_t=scene["warmup_t"] or None)
+    file = BINARY.parent / "state.f64"
+    np.concatenate([np.asarray(state.position[realization]), np.asarray(state.velocity[realization])]).tofile(file)
+    command = [str(build_c()), "--n", str(args.n), "--state", str(file), "--t", str(scene["t"]),
+               "--r0", str(args.r0), "--delta", str(scene["delta"]), "--sigma", str(scene["sigma"]),
+               "--arity", str(arity), "--code", code]
     line = json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout)
-    return dict(line, load_average=os.getloadavg()[0])
+    return dict(line, warmup_t=scene["warmup_t"], realization=realization, load_average=os.getloadavg()[0])
 
 
 def main(argv=None) -> int:
@@ -93,20 +106,27 @@ def main(argv=None) -> int:
         base_wall, base_cpu = base["collisions_per_second"], base["collisions_per_cpu_second"]
         rows = {f"C {code} {arity}-ary, 1 core": c[(code, arity)]["collisions_per_second"] / base_wall
                 for code, arity in c}
-        runs = [(1, 1, scene["t"]), (cores, None, scene["t"])]
-        runs += [(r, None, scene["t"] * cores / r) for r in args.realizations]
-        for realizations, threads, t in runs:
+        # the baseline on every realization of the all-core run, for wall time per realization
+        same = [base] + [run_c("baseline", 4, scene, args, r) for r in range(1, cores)]
+        for line in same[1:]:
+            print(json.dumps(dict(line, scene=name)), flush=True)
+        runs = [(1, 1, scene["t"], [base]), (cores, None, scene["t"], same)]
+        runs += [(r, None, scene["t"] * cores / r, None) for r in args.realizations]
+        for realizations, threads, t, baselines in runs:
             line = benchmark(args.n, realizations, t, r0=args.r0, delta=scene["delta"], sigma=scene["sigma"],
                              seed=args.seed, engine="native", threads=threads,
                              warmup_t=scene["warmup_t"] or None)
+            base_per_realization = None if baselines is None else float(
+                np.mean([b["wall_seconds"] for b in baselines]))
             line.update(scene=name, over_c_4ary=line["collisions_per_second"] / base_wall,
                         per_cpu_second_over_c_4ary=line["collisions_per_cpu_second"] / base_cpu,
                         wall_seconds_per_realization=line["wall_seconds"] / realizations,
-                        c_4ary_wall_over_wall_per_realization=base["wall_seconds"] * realizations
-                        / line["wall_seconds"])
+                        c_4ary_wall_seconds_per_realization=base_per_realization,
+                        c_4ary_wall_over_wall_per_realization=None if baselines is None
+                        else base_per_realization * realizations / line["wall_seconds"])
             if scene["bar"] is not None and threads is None:
-                line["bar"] = scene["bar"]
-                line["bar_met"] = line["over_c_4ary"] >= scene["bar"]
+                line.update(bar=scene["bar"], bar_of=scene["bar_of"],
+                            bar_met=line[scene["bar_of"]] >= scene["bar"])
             print(json.dumps(line), flush=True)
             rows[f"native, {line['threads']} threads, R = {realizations}"] = dict(
                 wall=line["over_c_4ary"], per_cpu_second=line["per_cpu_second_over_c_4ary"])

@@ -234,10 +234,17 @@ def test_benchmark_script_prints_every_ratio_against_its_own_baseline():
                           capture_output=True, text=True, timeout=600, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert done.returncode == 0, done.stderr
     lines = [json.loads(line) for line in done.stdout.splitlines()]
-    codes = {(line["code"], line["heap_arity"]) for line in lines if "program" in line}
-    assert codes == {("baseline", 4), ("baseline", 2), ("kernel", 2)}
+    c_lines = [line for line in lines if "program" in line]
+    assert {(line["code"], line["heap_arity"]) for line in c_lines} == {("baseline", 4), ("baseline", 2), ("kernel", 2)}
+    assert all(line["sample"] == "file" for line in c_lines)
+    cores = native.default_threads()
+    assert sorted(line["realization"] for line in c_lines if line["code"] == "baseline" and line["heap_arity"] == 4) \
+        == list(range(cores))
     granjax_lines = [line for line in lines if line.get("benchmark") == "granular"]
-    assert [line["threads"] for line in granjax_lines] == [1, native.default_threads()]
-    assert all(line["over_c_4ary"] > 0 and "bar_met" in line for line in granjax_lines[1:])
-    summary = lines[-1]["summary"]["paper"]
-    assert summary["over_c_4ary"]["C baseline 4-ary, 1 core"] == 1.0
+    assert [line["threads"] for line in granjax_lines] == [1, cores]
+    # the C kernel loop on granjax's realization 0 is the native engine's own loop on one thread: same collisions
+    kernel = next(line for line in c_lines if line["code"] == "kernel")
+    assert kernel["collisions"] == granjax_lines[0]["collisions"]
+    assert granjax_lines[1]["bar_of"] == "over_c_4ary" and "bar_met" in granjax_lines[1]
+    assert all(line["c_4ary_wall_over_wall_per_realization"] > 0 for line in granjax_lines)
+    assert "C baseline 4-ary, 1 core" in lines[-1]["summary"]["paper"]["over_c_4ary"]

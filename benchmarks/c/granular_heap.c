@@ -9,11 +9,13 @@
  *
  * Initial condition as in the paper: N positions uniform on [0, L), sorted;
  * velocities standard normal minus their mean (own generator: splitmix64 and
- * Box-Muller, so the sample differs from granjax's, the statistics do not).
+ * Box-Muller, so the sample differs from granjax's, the statistics do not), or
+ * with --state FILE the N positions (sorted, in [0, L)) then the N velocities
+ * of one realization as raw native-endian float64 (granjax's own sample).
  *
  *   granular_heap [--n 20000] [--length L=N] [--seed 0] [--t 100] [--r0 0.5]
  *                 [--delta 0.001] [--sigma 3|inf] [--arity 2|4] [--warmup-t 0]
- *                 [--code baseline|kernel]
+ *                 [--code baseline|kernel] [--state FILE]
  *
  * Evolves to warmup_t untimed (a clustered state), then times [warmup_t,
  * warmup_t + t]. Prints one JSON line: collisions (in the timed interval),
@@ -134,6 +136,7 @@ int main(int argc, char **argv) {
     gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0, 1};
     gj_result result;
     double *x, *v;
+    const char *state = NULL;
 
     for (a = 1; a + 1 < argc; a += 2) {
         const char *key = argv[a], *value = argv[a + 1];
@@ -146,6 +149,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(key, "--sigma")) rest.sigma = strtod(value, NULL);
         else if (!strcmp(key, "--arity")) arity = atoi(value);
         else if (!strcmp(key, "--warmup-t")) warmup = atof(value);
+        else if (!strcmp(key, "--state")) state = value;
         else if (!strcmp(key, "--code") && (!strcmp(value, "baseline") || !strcmp(value, "kernel")))
             kernel = !strcmp(value, "kernel");
         else {
@@ -160,19 +164,29 @@ int main(int argc, char **argv) {
     if (length <= 0) length = (double)n;
     rest.step = isinf(rest.sigma);
 
-    stream = seed;
     x = (double *)malloc((size_t)n * sizeof(double));
     v = (double *)malloc((size_t)n * sizeof(double));
-    for (i = 0; i < n; ++i) x[i] = length * uniform(&stream);
-    qsort(x, (size_t)n, sizeof(double), by_value);
-    for (i = 0; i < n; i += 2) {
-        double radius = sqrt(-2.0 * log1p(-uniform(&stream))), angle = 2.0 * M_PI * uniform(&stream);
-        v[i] = radius * cos(angle);
-        if (i + 1 < n) v[i + 1] = radius * sin(angle);
+    if (state) {
+        FILE *file = fopen(state, "rb");
+        size_t got = file ? fread(x, sizeof(double), (size_t)n, file) + fread(v, sizeof(double), (size_t)n, file) : 0;
+        if (file) fclose(file);
+        if (got != 2 * (size_t)n) {
+            fprintf(stderr, "granular_heap: %s does not hold %lld positions and velocities\n", state, (long long)n);
+            return 2;
+        }
+    } else {
+        stream = seed;
+        for (i = 0; i < n; ++i) x[i] = length * uniform(&stream);
+        qsort(x, (size_t)n, sizeof(double), by_value);
+        for (i = 0; i < n; i += 2) {
+            double radius = sqrt(-2.0 * log1p(-uniform(&stream))), angle = 2.0 * M_PI * uniform(&stream);
+            v[i] = radius * cos(angle);
+            if (i + 1 < n) v[i + 1] = radius * sin(angle);
+        }
+        for (i = 0; i < n; ++i) mean += v[i];
+        mean /= (double)n;
+        for (i = 0; i < n; ++i) v[i] -= mean;
     }
-    for (i = 0; i < n; ++i) mean += v[i];
-    mean /= (double)n;
-    for (i = 0; i < n; ++i) v[i] -= mean;
 
     if (warmup > 0)
         result = kernel ? gj_evolve(arity, n, length, x, v, NULL, warmup, &rest, &guard)
@@ -184,10 +198,10 @@ int main(int argc, char **argv) {
     wall = now(CLOCK_MONOTONIC) - start;
     cpu = now(CLOCK_PROCESS_CPUTIME_ID) - cpu_start;
     printf("{\"program\": \"granular_heap\", \"code\": \"%s\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "
-           "\"seed\": %llu, \"warmup_t\": %.17g, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "
+           "\"seed\": %llu, \"sample\": \"%s\", \"warmup_t\": %.17g, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "
            "\"collisions\": %lld, \"contacts\": %lld, \"status\": %d, \"wall_seconds\": %.6f, "
            "\"cpu_seconds\": %.6f, \"collisions_per_second\": %.6g, \"collisions_per_cpu_second\": %.6g}\n",
-           kernel ? "kernel" : "baseline", arity, (long long)n, length, (unsigned long long)seed, warmup, t, rest.r0,
+           kernel ? "kernel" : "baseline", arity, (long long)n, length, (unsigned long long)seed, state ? "file" : "own", warmup, t, rest.r0,
            rest.delta, rest.step ? "\"" : "", rest.step ? INFINITY : rest.sigma, rest.step ? "\"" : "",
            (long long)result.collisions, (long long)result.contacts, result.status, wall, cpu,
            result.collisions / wall, result.collisions / cpu);

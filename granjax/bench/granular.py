@@ -50,7 +50,7 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         chosen = dataclasses.replace(chosen, threads=threads)
     gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, engine=chosen)
     used = gas.engine.name
-    state, start = _start(seed, n, realizations, gas, warmup_t)
+    state, start = start_state(n, realizations, r0, delta, sigma, seed, elastic_tolerance, warmup_t)
 
     began = time.perf_counter()
     _, collisions = gas.evolve(state, start + min(t, 1e-3))
@@ -88,14 +88,17 @@ def _threads(engine) -> int | None:
     return native.default_threads() if engine.threads is None else int(engine.threads)
 
 
-def _start(seed, n, realizations, gas: GranularGas, warmup_t) -> tuple[State, float]:
+def start_state(n: int, realizations: int, r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0,
+                seed: int = 0, elastic_tolerance: float | None = None,
+                warmup_t: float | None = None) -> tuple[State, float]:
+    """The state :func:`benchmark` times from, and its time (0 without
+    ``warmup_t``): for timing another program on the same realizations."""
+    require_x64()
     if warmup_t is None:
         return initial_state(seed, n, float(n), realizations), 0.0
     distinct = min(realizations, WARMUP_DISTINCT)
-    restitution = gas.restitution
-    x, v = _warm(seed, n, WARMUP_DISTINCT, float(restitution.r0), float(restitution.delta),
-                 math.inf if restitution.step else float(restitution.sigma),
-                 gas.elastic_tolerance, float(warmup_t))
+    x, v = _warm(seed, n, WARMUP_DISTINCT, float(r0), float(delta), float(sigma), elastic_tolerance,
+                 float(warmup_t))
     rows = np.arange(realizations) % distinct
     return (State(jnp.asarray(x[rows]), jnp.asarray(v[rows]), jnp.full(realizations, float(warmup_t)),
                   float(n)), float(warmup_t))
