@@ -205,6 +205,29 @@ def test_c_baseline_heaps_agree(tmp_path):
     assert runs[("kernel", 2, "3")]["collisions"] == pytest.approx(runs[("baseline", 2, "3")]["collisions"], rel=0.02)
 
 
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_island_probe_follows_the_kernel_and_islands_collide_only_elastically(tmp_path):
+    binaries = {}
+    for name in ("granular_heap", "island_probe"):
+        binaries[name] = tmp_path / name
+        subprocess.run(["cc", "-O2", "-o", str(binaries[name]), str(ROOT / f"benchmarks/c/{name}.c"), "-lm"],
+                       check=True)
+    lines = [json.loads(line) for line in subprocess.run(
+        [str(binaries["island_probe"]), "--n", "1000", "--times", "20", "200"],
+        check=True, capture_output=True, text=True).stdout.splitlines()]
+    kernel = [json.loads(subprocess.run(
+        [str(binaries["granular_heap"]), "--n", "1000", "--sigma", "inf", "--delta", "0.004", "--code", "kernel",
+         "--warmup-t", str(warmup), "--t", str(t)], check=True, capture_output=True, text=True).stdout)
+        for warmup, t in ((0, 20), (20, 180))]
+    assert [line["collisions"] for line in lines] == [run["collisions"] for run in kernel]
+    for line in lines:
+        # a run spanning less than delta keeps its velocity multiset: every collision inside is elastic
+        assert line["inside_inelastic"] == 0
+        assert line["inside"] + line["boundary"] == line["collisions"]
+        assert 0 < line["boundary_inelastic"] <= line["boundary"] and line["islands"] >= 1
+    assert lines[1]["inside"] > lines[1]["boundary"] and lines[1]["mean_island_size"] > lines[0]["mean_island_size"]
+
+
 def test_benchmark_counts_the_timed_interval():
     from granjax.bench.granular import benchmark
 

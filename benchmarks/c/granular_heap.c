@@ -7,11 +7,8 @@
  * native engine's own loop (`gj_evolve`) instead, on the same state, for
  * single-core comparisons without Python.
  *
- * Initial condition as in the paper: N positions uniform on [0, L), sorted;
- * velocities standard normal minus their mean (own generator: splitmix64 and
- * Box-Muller, so the sample differs from granjax's, the statistics do not), or
- * with --state FILE the N positions (sorted, in [0, L)) then the N velocities
- * of one realization as raw native-endian float64 (granjax's own sample).
+ * Initial condition as in the paper from an own generator, or with --state FILE
+ * one realization of granjax's (ring_state.h).
  *
  *   granular_heap [--n 20000] [--length L=N] [--seed 0] [--t 100] [--r0 0.5]
  *                 [--delta 0.001] [--sigma 3|inf] [--arity 2|4] [--warmup-t 0]
@@ -28,20 +25,7 @@
 #include <time.h>
 
 #include "../../granjax/granular/native/granular_core.h"
-
-static uint64_t splitmix64(uint64_t *s) {
-    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-}
-
-static double uniform(uint64_t *s) { return (double)(splitmix64(s) >> 11) * 0x1.0p-53; }
-
-static int by_value(const void *a, const void *b) {
-    double u = *(const double *)a, w = *(const double *)b;
-    return (u > w) - (u < w);
-}
+#include "ring_state.h"
 
 typedef struct {
     double f, v, t;
@@ -128,9 +112,9 @@ static double now(clockid_t clock) {
 }
 
 int main(int argc, char **argv) {
-    int64_t n = 20000, i;
-    double length = -1, t = 100, warmup = 0, mean = 0, start, cpu_start, wall, cpu;
-    uint64_t seed = 0, stream;
+    int64_t n = 20000;
+    double length = -1, t = 100, warmup = 0, start, cpu_start, wall, cpu;
+    uint64_t seed = 0;
     int arity = 4, a, kernel = 0;
     gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
     gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0, 1};
@@ -166,27 +150,10 @@ int main(int argc, char **argv) {
 
     x = (double *)malloc((size_t)n * sizeof(double));
     v = (double *)malloc((size_t)n * sizeof(double));
-    if (state) {
-        FILE *file = fopen(state, "rb");
-        size_t got = file ? fread(x, sizeof(double), (size_t)n, file) + fread(v, sizeof(double), (size_t)n, file) : 0;
-        if (file) fclose(file);
-        if (got != 2 * (size_t)n) {
-            fprintf(stderr, "granular_heap: %s does not hold %lld positions and velocities\n", state, (long long)n);
-            return 2;
-        }
-    } else {
-        stream = seed;
-        for (i = 0; i < n; ++i) x[i] = length * uniform(&stream);
-        qsort(x, (size_t)n, sizeof(double), by_value);
-        for (i = 0; i < n; i += 2) {
-            double radius = sqrt(-2.0 * log1p(-uniform(&stream))), angle = 2.0 * M_PI * uniform(&stream);
-            v[i] = radius * cos(angle);
-            if (i + 1 < n) v[i + 1] = radius * sin(angle);
-        }
-        for (i = 0; i < n; ++i) mean += v[i];
-        mean /= (double)n;
-        for (i = 0; i < n; ++i) v[i] -= mean;
-    }
+    if (!state)
+        paper_state(n, length, seed, x, v);
+    else if (read_state(state, n, x, v))
+        return 2;
 
     if (warmup > 0)
         result = kernel ? gj_evolve(arity, n, length, x, v, NULL, warmup, &rest, &guard)

@@ -91,6 +91,13 @@ typedef struct {
     double f, v, t, offset;
 } gj_particle;
 
+/* Called after every collision of gj_evolve with the pair's particles i and j, the
+ * coefficient r and the particle rows; nothing unless a program defines it
+ * before including this header (benchmarks/c/island_probe.c). */
+#ifndef GJ_AFTER_COLLISION
+#define GJ_AFTER_COLLISION(i, j, r, rows) ((void)0)
+#endif
+
 typedef struct {
     double key;
     int64_t id;
@@ -330,6 +337,7 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
         b->t = when;
         ++result.collisions;
         clock = when;
+        GJ_AFTER_COLLISION(k, j, r, p);
         /* pair k is receding (or comoving): it leaves; a neighbour pair not in
          * the heap reuses its slot */
         t_left = gj_predict(&p[left], a, &result.contacts);
