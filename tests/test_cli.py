@@ -162,3 +162,26 @@ def test_bad_tc_memory_in_an_input_file_is_refused(tmp_path, capsys, last, messa
     assert main(["evolve", "--model", "granular", "--tc-time", "0.05", "--t", "1", "--input", str(path),
                  "--output", str(out)]) == 2
     assert message in capsys.readouterr().err and not out.exists()
+
+
+def test_guard_flags_reach_the_dataset(tmp_path):
+    run = ["simulate", "--model", "granular", "--sigma", "inf", "--delta", "0.01", "--n", "40", "--times", "1"]
+    attributes = {}
+    for name, flags in (("default", []), ("set", ["--guard-window", "500", "--guard-patience", "7",
+                                                  "--guard-stall-patience", "inf"])):
+        out = tmp_path / f"{name}.nc"
+        assert main([*run, *flags, "--output", str(out)]) == 0
+        with gj.open_dataset(out) as data:
+            attributes[name] = {key: data.attrs[key] for key in ("guard_window", "guard_patience",
+                                                                  "guard_stall_patience")}
+    assert attributes["default"] == dict(guard_window=100_000, guard_patience=10_000, guard_stall_patience=1e4)
+    assert attributes["set"] == dict(guard_window=500, guard_patience=7, guard_stall_patience=np.inf)
+
+
+def test_bad_guard_flag_is_one_line(tmp_path, capsys):
+    out = tmp_path / "out.npz"
+    assert main(["evolve", "--model", "granular", "--n", "20", "--t", "1", "--guard-stall-patience", "1.5",
+                 "--output", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--guard-stall-patience" in err and "integer >= 1, or inf" in err and "\n" not in err
+    assert not out.exists()

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import resources
 from ..errors import InputError
-from ..granular import ENGINES, GranularGas, NativeEngine
+from ..granular import ENGINES, CollapseGuard, GranularGas, NativeEngine
 from ..restitution import velocity_dependent
 from ..state import State, initial_state, state_from_arrays
 from ..sticky import StickyGas
@@ -55,6 +55,14 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
         help="regularization (TC model): a collision of a particle that collided less than T ago is elastic "
              "(absent: the exact model)",
     )
+    guard = parser.add_argument_group("collapse guard (granular; docs/physics.md#collapse-guard)")
+    guard.add_argument("--guard-window", type=int, default=CollapseGuard.window, metavar="W",
+                       help=f"collisions per guard window (default {CollapseGuard.window})")
+    guard.add_argument("--guard-patience", type=int, default=None, metavar="P",
+                       help="stop at the P-th consecutive flagged window (absent: set by the gas)")
+    guard.add_argument("--guard-stall-patience", type=_float, default=None, metavar="S",
+                       help="stop at the S-th consecutive window without clock advance; inf switches the "
+                            "stall rule off (absent: set by the gas)")
 
 
 def model_from_args(args: argparse.Namespace):
@@ -66,8 +74,14 @@ def model_from_args(args: argparse.Namespace):
         raise InputError("--threads applies to the native engine only: add --engine native")
     engine = NativeEngine(args.threads) if args.engine == "native" else ENGINES[args.engine]()
     restitution = velocity_dependent(args.r0, args.delta, args.sigma)
+    stall = args.guard_stall_patience
+    try:
+        guard = CollapseGuard(window=args.guard_window, patience=args.guard_patience,
+                              stall_patience=int(stall) if stall is not None and stall.is_integer() else stall)
+    except InputError as error:
+        raise InputError(f"--guard-window, --guard-patience, --guard-stall-patience: {error}") from None
     return GranularGas(restitution, elastic_tolerance=args.elastic_tolerance, elastic_velocity=args.elastic_velocity,
-                       tc_time=args.tc_time, engine=engine)
+                       tc_time=args.tc_time, engine=engine, guard=guard)
 
 
 def add_initial_condition_arguments(parser: argparse.ArgumentParser) -> None:
