@@ -13,8 +13,10 @@
  *   delta or more splits off as an island of its own, and neighbouring islands
  *   whose union spans less than delta merge (greedily around the boundary).
  * It starts from the greedy partition of the ring and prints one JSON line per
- * interval: collisions, those inside islands, boundary collisions (of them
- * inelastic), merges, splits, the number of islands at the end with their
+ * interval: collisions, those inside islands (of them inelastic: none, and at
+ * an island's end particle: a change of its leading or trailing ghost), boundary
+ * collisions (of them inelastic), merges (with the particles on their smaller
+ * sides), splits, the number of islands at the end with their
  * particle-weighted mean size, and the particle rows this bookkeeping reads per
  * boundary collision when each island is a plain run (its O(size) cost).
  *
@@ -36,7 +38,8 @@ static void island_collision(int64_t i, int64_t j, double r, const void *rows);
 static struct {
     int64_t n, *island, *size;
     double delta;
-    int64_t inside, inside_inelastic, boundary, boundary_inelastic, merges, splits, reads;
+    int64_t inside, inside_inelastic, inside_at_ends, boundary, boundary_inelastic, merges, merged_smaller, splits,
+        reads;
 } g;
 
 static int64_t next_of(int64_t i) { return i + 1 == g.n ? 0 : i + 1; }
@@ -64,6 +67,7 @@ static void make_island(int64_t first, int64_t size) {
 static int merged(const gj_particle *rows, int64_t left) {
     int64_t right = g.island[(left + g.size[left]) % g.n], size = g.size[left] + g.size[right];
     if (right == left || span(rows, left, size) >= g.delta) return 0;
+    g.merged_smaller += g.size[left] < g.size[right] ? g.size[left] : g.size[right];
     make_island(left, size);
     ++g.merges;
     return 1;
@@ -75,6 +79,7 @@ static void island_collision(int64_t i, int64_t j, double r, const void *data) {
     if (left == right) {
         ++g.inside;
         g.inside_inelastic += r != 1.0;
+        g.inside_at_ends += i == left || j == (left + g.size[left] - 1) % g.n;
         return;
     }
     ++g.boundary;
@@ -149,7 +154,8 @@ int main(int argc, char **argv) {
         int64_t islands = 0;
         double weighted = 0;
         gj_result result;
-        g.inside = g.inside_inelastic = g.boundary = g.boundary_inelastic = g.merges = g.splits = g.reads = 0;
+        g.inside = g.inside_inelastic = g.inside_at_ends = g.boundary = g.boundary_inelastic = g.merges = 0;
+        g.merged_smaller = g.splits = g.reads = 0;
         result = gj_evolve(2, n, length, x, v, NULL, to - from, &rest, &guard);
         for (i = 0; i < n; ++i)
             if (g.island[i] == i) {
@@ -158,12 +164,12 @@ int main(int argc, char **argv) {
             }
         printf("{\"program\": \"island_probe\", \"n\": %lld, \"seed\": %llu, \"sample\": \"%s\", \"r0\": %.17g, "
                "\"delta\": %.17g, \"from\": %.17g, \"to\": %.17g, \"collisions\": %lld, \"inside\": %lld, "
-               "\"inside_inelastic\": %lld, \"boundary\": %lld, \"boundary_inelastic\": %lld, \"merges\": %lld, "
-               "\"splits\": %lld, \"islands\": %lld, \"mean_island_size\": %.1f, \"reads_per_boundary\": %.1f}\n",
+               "\"inside_inelastic\": %lld, \"inside_at_ends\": %lld, \"boundary\": %lld, \"boundary_inelastic\": %lld, "
+               "\"merges\": %lld, \"merged_smaller\": %lld, \"splits\": %lld, \"islands\": %lld, \"mean_island_size\": %.1f, \"reads_per_boundary\": %.1f}\n",
                (long long)n, (unsigned long long)seed, state ? "file" : "own", rest.r0, rest.delta, from, to,
                (long long)result.collisions, (long long)g.inside,
-               (long long)g.inside_inelastic, (long long)g.boundary, (long long)g.boundary_inelastic,
-               (long long)g.merges, (long long)g.splits, (long long)islands, weighted,
+               (long long)g.inside_inelastic, (long long)g.inside_at_ends, (long long)g.boundary,
+               (long long)g.boundary_inelastic, (long long)g.merges, (long long)g.merged_smaller, (long long)g.splits, (long long)islands, weighted,
                g.boundary ? (double)g.reads / (double)g.boundary : 0.0);
         from = to;
     }
