@@ -4,13 +4,13 @@
  * whose velocities span less than delta (an island) collides only elastically
  * inside, for ever: an elastic collision of equal masses swaps the velocities,
  * which is the same as two free "ghosts" passing through each other. So an
- * island is a set of free lines x_g + v_g (t - t_g); its particle at the right
- * end is its leading ghost (largest position), at the left end its trailing
- * ghost. Events:
+ * island is a set of free lines x0 + v s (s: time since the start of the call);
+ * its particle at the right end is its leading ghost (largest position), at the
+ * left end its trailing ghost. Events, in time order:
  * - boundary: the leading ghost of an island meets the trailing ghost of the
  *   next one (a collision of the ordered picture, elastic or not);
  * - lead / trail: another ghost of the island becomes its leading (trailing)
- *   one (an elastic collision at the island's end, counted with the others).
+ *   one (an elastic collision at the island's end).
  * After a boundary collision the ghost now at each end joins that island if
  * the span stays below delta, else it becomes an island of its own; then
  * neighbouring islands whose union spans less than delta merge.
@@ -25,7 +25,8 @@
  *
  * Positions are unwrapped in one frame from the first island to the last; the
  * ring's wrap lies at the right boundary of island `wrap`, across which the
- * next island's positions are compared with + L.
+ * next island's positions are compared with + L. Each island holds its ghosts
+ * as arrays (x0, v, rank), so that its scans are contiguous.
  */
 #ifndef GRANJAX_ISLAND_CORE_H
 #define GRANJAX_ISLAND_CORE_H
@@ -38,109 +39,107 @@
 #include "../../granjax/granular/native/granular_core.h"
 
 typedef struct {
-    double x, v, t; /* position x at time t */
-    int64_t rank, island;
-} ig_ghost;
-
-typedef struct {
-    int64_t *member, count, cap;
+    double *x0, *v;
+    int64_t *rank, count, cap;
     double vmin, vmax;
-    int64_t lead, trail, lead_by, trail_by; /* ghosts; *_by: the one that takes over next */
+    int64_t lead, trail, lead_by, trail_by; /* slots; *_by: the one that takes over next (-1: none) */
     double lead_until, trail_until, meet;   /* meet: boundary event with the next island */
     int64_t prev, next, minrank, maxrank;
     int alive;
 } ig_island;
 
 typedef struct {
-    int64_t n;
     double length, delta, r0;
-    ig_ghost *g;
     ig_island *is;
-    int64_t islands, wrap, *free_ids, free_count;
+    int64_t wrap, *free_ids, free_count;
     gj_node *heap;
     int64_t *where, size;
     int64_t collisions;
 } ig_world;
 
-static inline double ig_pos(const ig_world *w, int64_t k, double s) { return w->g[k].x + w->g[k].v * (s - w->g[k].t); }
+static inline double ig_at(const ig_island *I, int64_t c, double s) { return I->x0[c] + I->v[c] * s; }
 
-static void ig_leader_cert(ig_world *w, int64_t id, double s) {
-    ig_island *I = &w->is[id];
-    const int64_t L = I->lead;
-    const double xl = ig_pos(w, L, s), vl = w->g[L].v;
-    double best = INFINITY;
-    int64_t by = -1, c;
-    for (c = 0; c < I->count; ++c) {
-        const int64_t k = I->member[c];
-        const double dv = w->g[k].v - vl;
+/* When a member of I overtakes (faster, behind) ghost (x, v) at time s: the
+ * earliest, with its slot, over slots [from, to). */
+static void ig_overtake(const ig_island *I, int64_t from, int64_t to, double x, double v, double s, double *until,
+                        int64_t *by) {
+    double gap_best = 1.0, dv_best = 0.0; /* gap / dv = inf */
+    int64_t c, best = -1;
+    for (c = from; c < to; ++c) {
+        const double dv = I->v[c] - v;
         if (dv > 0) {
-            double gap = xl - ig_pos(w, k, s), when = s + (gap > 0 ? gap / dv : 0.0);
-            if (when < best) best = when, by = k;
+            const double gap = fmax(x - ig_at(I, c, s), 0.0);
+            if (gap * dv_best < gap_best * dv) gap_best = gap, dv_best = dv, best = c;
         }
     }
-    I->lead_until = best;
-    I->lead_by = by;
+    if (best >= 0 && s + gap_best / dv_best < *until) *until = s + gap_best / dv_best, *by = best;
 }
 
-static void ig_trailer_cert(ig_world *w, int64_t id, double s) {
-    ig_island *I = &w->is[id];
-    const int64_t T = I->trail;
-    const double xt = ig_pos(w, T, s), vt = w->g[T].v;
-    double best = INFINITY;
-    int64_t by = -1, c;
-    for (c = 0; c < I->count; ++c) {
-        const int64_t k = I->member[c];
-        const double dv = vt - w->g[k].v;
+/* When a member of I falls behind (slower, ahead) ghost (x, v). */
+static void ig_fall_behind(const ig_island *I, int64_t from, int64_t to, double x, double v, double s,
+                           double *until, int64_t *by) {
+    double gap_best = 1.0, dv_best = 0.0;
+    int64_t c, best = -1;
+    for (c = from; c < to; ++c) {
+        const double dv = v - I->v[c];
         if (dv > 0) {
-            double gap = ig_pos(w, k, s) - xt, when = s + (gap > 0 ? gap / dv : 0.0);
-            if (when < best) best = when, by = k;
+            const double gap = fmax(ig_at(I, c, s) - x, 0.0);
+            if (gap * dv_best < gap_best * dv) gap_best = gap, dv_best = dv, best = c;
         }
     }
-    I->trail_until = best;
-    I->trail_by = by;
+    if (best >= 0 && s + gap_best / dv_best < *until) *until = s + gap_best / dv_best, *by = best;
 }
 
-/* Leading and trailing ghost of island id at time s by a scan (ties: the faster
- * leads, the slower trails), and their certificates. */
-static void ig_ends(ig_world *w, int64_t id, double s) {
-    ig_island *I = &w->is[id];
-    int64_t c, lead = I->member[0], trail = I->member[0];
-    double xl = ig_pos(w, lead, s), xt = xl;
+static void ig_lead_cert(ig_island *I, double s) {
+    I->lead_until = INFINITY, I->lead_by = -1;
+    ig_overtake(I, 0, I->count, ig_at(I, I->lead, s), I->v[I->lead], s, &I->lead_until, &I->lead_by);
+}
+
+static void ig_trail_cert(ig_island *I, double s) {
+    I->trail_until = INFINITY, I->trail_by = -1;
+    ig_fall_behind(I, 0, I->count, ig_at(I, I->trail, s), I->v[I->trail], s, &I->trail_until, &I->trail_by);
+}
+
+/* The leading ghost at time s by a scan (ties: the faster leads). */
+static void ig_find_lead(ig_island *I, double s) {
+    int64_t c, lead = 0;
+    double xl = ig_at(I, 0, s);
     for (c = 1; c < I->count; ++c) {
-        const int64_t k = I->member[c];
-        const double x = ig_pos(w, k, s);
-        if (x > xl || (x == xl && w->g[k].v > w->g[lead].v)) xl = x, lead = k;
-        if (x < xt || (x == xt && w->g[k].v < w->g[trail].v)) xt = x, trail = k;
+        const double x = ig_at(I, c, s);
+        if (x > xl || (x == xl && I->v[c] > I->v[lead])) xl = x, lead = c;
     }
     I->lead = lead;
-    I->trail = trail;
-    ig_leader_cert(w, id, s);
-    ig_trailer_cert(w, id, s);
 }
 
-static void ig_span(ig_world *w, int64_t id) {
-    ig_island *I = &w->is[id];
-    int64_t c;
-    I->vmin = INFINITY, I->vmax = -INFINITY;
-    for (c = 0; c < I->count; ++c) {
-        const double v = w->g[I->member[c]].v;
-        if (v < I->vmin) I->vmin = v;
-        if (v > I->vmax) I->vmax = v;
+/* The trailing ghost at time s by a scan (ties: the slower trails). */
+static void ig_find_trail(ig_island *I, double s) {
+    int64_t c, trail = 0;
+    double xt = ig_at(I, 0, s);
+    for (c = 1; c < I->count; ++c) {
+        const double x = ig_at(I, c, s);
+        if (x < xt || (x == xt && I->v[c] < I->v[trail])) xt = x, trail = c;
     }
+    I->trail = trail;
+}
+
+static void ig_span(ig_island *I) {
+    int64_t c;
+    double lo = I->v[0], hi = I->v[0];
+    for (c = 1; c < I->count; ++c) lo = fmin(lo, I->v[c]), hi = fmax(hi, I->v[c]);
+    I->vmin = lo, I->vmax = hi;
 }
 
 static void ig_meet(ig_world *w, int64_t id, double s) {
     ig_island *I = &w->is[id];
     const ig_island *J = &w->is[I->next];
-    const int64_t a = I->lead, b = J->trail;
-    const double closing = w->g[a].v - w->g[b].v;
+    const double closing = I->v[I->lead] - J->v[J->trail];
     double gap;
     if (I->next == id && I->count == 1) { /* one ghost on the ring */
         I->meet = INFINITY;
         return;
     }
-    gap = ig_pos(w, b, s) + (id == w->wrap ? w->length : 0.0) - ig_pos(w, a, s);
-    I->meet = closing > 0 ? s + (gap > 0 ? gap / closing : 0.0) : INFINITY;
+    gap = ig_at(J, J->trail, s) + (id == w->wrap ? w->length : 0.0) - ig_at(I, I->lead, s);
+    I->meet = closing > 0 ? s + fmax(gap, 0.0) / closing : INFINITY;
 }
 
 static void ig_key(ig_world *w, int64_t id) {
@@ -151,125 +150,111 @@ static void ig_key(ig_world *w, int64_t id) {
     gj_update(w->heap, w->where, &w->size, id, key, 2);
 }
 
-static void ig_push(ig_world *w, int64_t id, int64_t k) {
-    ig_island *I = &w->is[id];
+static int64_t ig_push(ig_island *I, double x0, double v, int64_t rank) {
     if (I->count == I->cap) {
         I->cap = I->cap ? 2 * I->cap : 4;
-        I->member = (int64_t *)realloc(I->member, (size_t)I->cap * sizeof(int64_t));
+        I->x0 = (double *)realloc(I->x0, (size_t)I->cap * sizeof(double));
+        I->v = (double *)realloc(I->v, (size_t)I->cap * sizeof(double));
+        I->rank = (int64_t *)realloc(I->rank, (size_t)I->cap * sizeof(int64_t));
     }
-    I->member[I->count++] = k;
-    w->g[k].island = id;
+    I->x0[I->count] = x0, I->v[I->count] = v, I->rank[I->count] = rank;
+    return I->count++;
+}
+
+/* Slot c leaves: the last slot moves into it; slot fields that named the last follow it. */
+static void ig_remove(ig_island *I, int64_t c) {
+    const int64_t last = --I->count;
+    I->x0[c] = I->x0[last], I->v[c] = I->v[last], I->rank[c] = I->rank[last];
+    if (I->lead == last) I->lead = c;
+    if (I->trail == last) I->trail = c;
+    if (I->lead_by == last) I->lead_by = c;
+    if (I->trail_by == last) I->trail_by = c;
+}
+
+/* Members of I a ghost of rank r leaving from the right end (side > 0) or the
+ * left end crossed. */
+static int64_t ig_crossed(const ig_island *I, int64_t r, int side) {
+    int64_t c, crossed = 0;
+    if (side > 0)
+        for (c = 0; c < I->count; ++c) crossed += I->rank[c] > r;
+    else
+        for (c = 0; c < I->count; ++c) crossed += I->rank[c] < r;
+    return crossed;
 }
 
 static int64_t ig_new_island(ig_world *w) {
     const int64_t id = w->free_ids[--w->free_count];
     ig_island *I = &w->is[id];
-    I->count = 0;
-    I->alive = 1;
+    I->count = 0, I->alive = 1;
+    I->lead = I->trail = 0, I->lead_by = I->trail_by = -1;
     I->lead_until = I->trail_until = I->meet = INFINITY;
     return id;
 }
 
 static void ig_drop_island(ig_world *w, int64_t id) {
-    w->is[id].alive = 0;
-    w->is[id].count = 0;
+    w->is[id].count = 0, w->is[id].alive = 0;
     gj_update(w->heap, w->where, &w->size, id, INFINITY, 2);
     w->free_ids[w->free_count++] = id;
 }
 
-/* Ghost k leaves island id from its right (side > 0) or left end: count the
- * members it crossed, remove it. */
-static void ig_leave(ig_world *w, int64_t id, int64_t k, int side) {
-    ig_island *I = &w->is[id];
-    const int64_t rank = w->g[k].rank;
-    int64_t c, at = -1, crossed = 0;
-    for (c = 0; c < I->count; ++c) {
-        const int64_t m = I->member[c];
-        if (m == k) at = c;
-        else crossed += side > 0 ? w->g[m].rank > rank : w->g[m].rank < rank;
-    }
-    w->collisions += crossed;
-    I->member[at] = I->member[--I->count];
-}
-
-/* Ghost k joins island id at its right (side > 0) or left end. */
-static void ig_join(ig_world *w, int64_t id, int64_t k, int side) {
-    ig_island *I = &w->is[id];
-    const double v = w->g[k].v;
-    if (I->count == 0) {
-        I->minrank = I->maxrank = 0;
-        I->vmin = I->vmax = v;
-    } else if (side > 0) {
-        I->maxrank += 1;
-    } else {
-        I->minrank -= 1;
-    }
-    w->g[k].rank = side > 0 ? I->maxrank : I->minrank;
-    if (v < I->vmin) I->vmin = v;
-    if (v > I->vmax) I->vmax = v;
-    ig_push(w, id, k);
-}
-
-/* A new island right of `left` in the ring order; `in_left_frame`: its ghosts
- * are in left's frame (so if the wrap was at left's right boundary, it is now
- * at the new island's). */
+/* A new island right of `left`; in_left_frame: its ghosts are in left's frame
+ * (so a wrap at left's right boundary is now at the new island's). */
 static int64_t ig_insert_after(ig_world *w, int64_t left, int in_left_frame) {
     const int64_t id = ig_new_island(w), right = w->is[left].next;
-    w->is[id].prev = left;
-    w->is[id].next = right;
-    w->is[left].next = id;
-    w->is[right].prev = id;
+    w->is[id].prev = left, w->is[id].next = right;
+    w->is[left].next = id, w->is[right].prev = id;
     if (w->wrap == left && in_left_frame) w->wrap = id;
     return id;
 }
 
-/* Merge island b into its left neighbour a, or a into b (the smaller moves), if
- * their union spans less than delta; returns the merged island or -1. */
+/* Merge the adjacent islands a (left) and b if their union spans less than
+ * delta; the smaller moves into the larger. Returns the union, or -1. */
 static int64_t ig_merge(ig_world *w, int64_t a, int64_t b, double s) {
     ig_island *A = &w->is[a], *B = &w->is[b];
-    const double lo = A->vmin < B->vmin ? A->vmin : B->vmin, hi = A->vmax > B->vmax ? A->vmax : B->vmax;
-    int64_t keep, move, c, lead, trail;
+    const double lo = fmin(A->vmin, B->vmin), hi = fmax(A->vmax, B->vmax);
+    int64_t keep, move, c, base;
     double shift;
+    ig_island *K, *M;
     if (a == b || !(hi - lo < w->delta)) return -1;
-    lead = B->lead;
-    trail = A->trail;
     keep = A->count >= B->count ? a : b;
     move = keep == a ? b : a;
     shift = a == w->wrap ? (keep == a ? w->length : -w->length) : 0.0; /* across the wrap */
+    K = &w->is[keep], M = &w->is[move];
+    base = K->count;
     {
-        ig_island *K = &w->is[keep], *M = &w->is[move];
         const int64_t offset = keep == a ? K->maxrank + 1 - M->minrank : K->minrank - 1 - M->maxrank;
-        for (c = 0; c < M->count; ++c) {
-            const int64_t k = M->member[c];
-            w->g[k].x += shift;
-            w->g[k].rank += offset;
-            ig_push(w, keep, k);
-            K = &w->is[keep];
-        }
+        for (c = 0; c < M->count; ++c) ig_push(K, M->x0[c] + shift, M->v[c], M->rank[c] + offset);
         if (keep == a) K->maxrank = M->maxrank + offset;
         else K->minrank = M->minrank + offset;
-        K->vmin = lo;
-        K->vmax = hi;
-        K->lead = lead;
-        K->trail = trail;
-        /* unlink `move`; the wrap stays at the union's right boundary if it was at a's or b's */
-        if (keep == a) {
-            K->next = M->next;
-            w->is[M->next].prev = keep;
-        } else {
-            K->prev = M->prev;
-            w->is[M->prev].next = keep;
-        }
-        if (w->wrap == move) w->wrap = keep;
-        if (w->wrap == a && keep == b) w->wrap = w->is[b].prev; /* a's boundary moved left of the union */
-        ig_drop_island(w, move);
     }
-    ig_leader_cert(w, keep, s);
-    ig_trailer_cert(w, keep, s);
+    K->vmin = lo, K->vmax = hi;
+    /* the union leads with b's leading ghost and trails with a's trailing one;
+     * the certificates come from the island's own members and a scan of the other's */
+    if (keep == a) {
+        const int64_t lead = base + M->lead, lead_by = M->lead_by;
+        const double lead_until = M->lead_until;
+        K->lead = lead;
+        K->lead_until = lead_until, K->lead_by = lead_by >= 0 ? base + lead_by : -1;
+        ig_overtake(K, 0, base, ig_at(K, lead, s), K->v[lead], s, &K->lead_until, &K->lead_by);
+        ig_fall_behind(K, base, K->count, ig_at(K, K->trail, s), K->v[K->trail], s, &K->trail_until,
+                       &K->trail_by);
+        K->next = M->next, w->is[M->next].prev = keep;
+    } else {
+        const int64_t trail = base + M->trail, trail_by = M->trail_by;
+        const double trail_until = M->trail_until;
+        K->trail = trail;
+        K->trail_until = trail_until, K->trail_by = trail_by >= 0 ? base + trail_by : -1;
+        ig_fall_behind(K, 0, base, ig_at(K, trail, s), K->v[trail], s, &K->trail_until, &K->trail_by);
+        ig_overtake(K, base, K->count, ig_at(K, K->lead, s), K->v[K->lead], s, &K->lead_until, &K->lead_by);
+        K->prev = M->prev, w->is[M->prev].next = keep;
+    }
+    if (w->wrap == move) w->wrap = keep;
+    if (w->wrap == a && keep == b) w->wrap = K->prev; /* a's frame moved by -L */
+    ig_drop_island(w, move);
     return keep;
 }
 
-/* Greedy merges around island id (left and right neighbours). */
+/* Greedy merges of island id with its neighbours; returns the island holding it. */
 static int64_t ig_merge_around(ig_world *w, int64_t id, double s) {
     for (;;) {
         int64_t m = ig_merge(w, id, w->is[id].next, s);
@@ -279,52 +264,95 @@ static int64_t ig_merge_around(ig_world *w, int64_t id, double s) {
     }
 }
 
+/* Ghost (x0, v) arrives at the right end (side > 0) or the left end of island
+ * id, whose end ghost has just left (`left_v`: its velocity) at time s. Returns
+ * the island that holds it: id, or a new one next to id. */
+static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, double left_v, int side, double s) {
+    ig_island *I = &w->is[id];
+    int64_t slot, other;
+    if (I->count == 0) {
+        ig_push(I, x0, v, 0);
+        I->minrank = I->maxrank = 0, I->vmin = I->vmax = v;
+        I->lead = I->trail = 0, I->lead_by = I->trail_by = -1, I->lead_until = I->trail_until = INFINITY;
+        return id;
+    }
+    if (left_v <= I->vmin || left_v >= I->vmax) ig_span(I);
+    if (!(fmax(I->vmax, v) - fmin(I->vmin, v) < w->delta)) {
+        /* it starts an island of its own; id's end is found again */
+        const int64_t own = ig_insert_after(w, side > 0 ? id : w->is[id].prev, side > 0);
+        if (side > 0) {
+            ig_find_lead(&w->is[id], s);
+            ig_lead_cert(&w->is[id], s);
+        } else {
+            ig_find_trail(&w->is[id], s);
+            ig_trail_cert(&w->is[id], s);
+        }
+        I = &w->is[id];
+        if (side > 0 && I->trail_by < 0 && I->trail_until < INFINITY) ig_trail_cert(I, s);
+        if (side < 0 && I->lead_by < 0 && I->lead_until < INFINITY) ig_lead_cert(I, s);
+        return ig_arrive(w, own, x0, v, v, side, s);
+    }
+    I->vmin = fmin(I->vmin, v), I->vmax = fmax(I->vmax, v);
+    if (side > 0) {
+        slot = ig_push(I, x0, v, ++I->maxrank);
+        I->lead = slot;
+        ig_lead_cert(I, s);
+        other = I->trail;
+        if (I->trail_by < 0 && I->trail_until < INFINITY) ig_trail_cert(I, s);
+        else ig_fall_behind(I, slot, slot + 1, ig_at(I, other, s), I->v[other], s, &I->trail_until, &I->trail_by);
+    } else {
+        slot = ig_push(I, x0, v, --I->minrank);
+        I->trail = slot;
+        ig_trail_cert(I, s);
+        other = I->lead;
+        if (I->lead_by < 0 && I->lead_until < INFINITY) ig_lead_cert(I, s);
+        else ig_overtake(I, slot, slot + 1, ig_at(I, other, s), I->v[other], s, &I->lead_until, &I->lead_by);
+    }
+    return id;
+}
+
 static void ig_boundary(ig_world *w, int64_t a, double s) {
-    const int64_t b = w->is[a].next, ga = w->is[a].lead, hb = w->is[b].trail;
+    const int64_t b = w->is[a].next;
+    ig_island *A = &w->is[a], *B = &w->is[b];
+    const int64_t ga = A->lead, hb = B->trail;
     const double offset = a == w->wrap ? w->length : 0.0;
-    const double xa = ig_pos(w, ga, s), xb = ig_pos(w, hb, s) + offset;
-    const double va = w->g[ga].v, vb = w->g[hb].v;
+    const double xa = ig_at(A, ga, s), xb = ig_at(B, hb, s) + offset;
+    const double va = A->v[ga], vb = B->v[hb];
     const double r = fabs(va - vb) < w->delta ? 1.0 : w->r0;
-    int64_t in_a, in_b, ia, ib;
+    double in_a_x0, in_a_v, in_b_x0, in_b_v;
+    int64_t ia, ib;
     ++w->collisions;
-    ig_leave(w, a, ga, +1);
-    ig_leave(w, b, hb, -1);
     if (r == 1.0) { /* the ghosts pass: hb now ends a, ga starts b */
-        w->g[hb].x += offset;
-        w->g[ga].x -= offset;
-        in_a = hb, in_b = ga;
+        in_a_x0 = B->x0[hb] + offset, in_a_v = vb;
+        in_b_x0 = A->x0[ga] - offset, in_b_v = va;
     } else {
         const double mid = xa + (xb - xa) / 2, keep = (1.0 - r) / 2, give = (1.0 + r) / 2;
-        w->g[ga].x = mid, w->g[ga].t = s, w->g[ga].v = va * keep + vb * give;
-        w->g[hb].x = mid - offset, w->g[hb].t = s, w->g[hb].v = vb * keep + va * give;
-        in_a = ga, in_b = hb;
+        in_a_v = va * keep + vb * give, in_b_v = vb * keep + va * give;
+        in_a_x0 = mid - in_a_v * s, in_b_x0 = mid - offset - in_b_v * s;
     }
-    /* the ghost at a's right end */
-    ia = a;
-    if (w->is[a].count > 0) ig_span(w, a);
-    if (w->is[a].count > 0 &&
-        !(fmax(w->is[a].vmax, w->g[in_a].v) - fmin(w->is[a].vmin, w->g[in_a].v) < w->delta)) {
-        ig_ends(w, a, s);
-        ia = ig_insert_after(w, a, 1);
+    /* both leave; a certificate that named one of them is void */
+    if (a == b) {
+        const int64_t ra = A->rank[ga], rb = A->rank[hb];
+        w->collisions += ig_crossed(A, ra, +1) + ig_crossed(A, rb, -1) - (ra < rb); /* their own pair once */
+        ig_remove(A, ga > hb ? ga : hb);
+        ig_remove(A, ga > hb ? hb : ga);
+        A->lead_by = A->trail_by = -1;
+        A->lead_until = A->trail_until = INFINITY;
+    } else {
+        w->collisions += ig_crossed(A, A->rank[ga], +1) + ig_crossed(B, B->rank[hb], -1);
+        if (A->trail_by == ga) A->trail_by = -1;
+        if (B->lead_by == hb) B->lead_by = -1;
+        ig_remove(A, ga);
+        ig_remove(B, hb);
     }
-    ig_join(w, ia, in_a, +1);
-    /* the ghost at b's left end */
-    ib = b;
-    if (w->is[b].count > 0) ig_span(w, b);
-    if (w->is[b].count > 0 &&
-        !(fmax(w->is[b].vmax, w->g[in_b].v) - fmin(w->is[b].vmin, w->g[in_b].v) < w->delta)) {
-        ig_ends(w, b, s);
-        ib = ig_insert_after(w, w->is[b].prev, 0);
-    }
-    ig_join(w, ib, in_b, -1);
-    ig_ends(w, ia, s);
-    ig_ends(w, ib, s);
-    ig_merge_around(w, ia, s);
-    ig_merge_around(w, w->g[in_b].island, s);
+    ia = ig_arrive(w, a, in_a_x0, in_a_v, va, +1, s);
+    ib = ig_arrive(w, b, in_b_x0, in_b_v, vb, -1, s);
+    ia = ig_merge_around(w, ia, s);
+    ib = w->is[ib].alive ? ig_merge_around(w, ib, s) : ia;
     /* new boundary times and keys from the island left of in_a's to the one right of in_b's */
     {
-        const int64_t A = w->g[in_a].island, B = w->g[in_b].island;
-        const int64_t touched[4] = {w->is[A].prev, A, B, w->is[B].next};
+        const int64_t B2 = ib, A2 = w->is[B2].prev;
+        const int64_t touched[4] = {w->is[A2].prev, A2, B2, w->is[B2].next};
         int t;
         for (t = 0; t < 4; ++t) {
             ig_meet(w, touched[t], s);
@@ -337,54 +365,52 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
  * the interval `stop`; returns the collision count. */
 static int64_t ig_evolve(int64_t n, double length, double *x, double *v, double stop, double r0, double delta) {
     ig_world w;
-    int64_t i, id, *order, c, out;
+    int64_t i, id, first = -1, prev = -1, out = 0, *order;
     memset(&w, 0, sizeof w);
-    w.n = n, w.length = length, w.delta = delta, w.r0 = r0;
-    w.g = (ig_ghost *)malloc((size_t)n * sizeof(ig_ghost));
+    w.length = length, w.delta = delta, w.r0 = r0;
     w.is = (ig_island *)calloc((size_t)n, sizeof(ig_island));
     w.free_ids = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     w.heap = (gj_node *)malloc(((size_t)n + 1) * sizeof(gj_node));
     w.where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
-    for (i = 0; i < n; ++i) {
-        w.g[i].x = x[i], w.g[i].v = v[i], w.g[i].t = 0.0;
-        w.free_ids[i] = n - 1 - i;
-        w.where[i] = -1;
-    }
+    order = (int64_t *)malloc((size_t)n * sizeof(int64_t));
+    for (i = 0; i < n; ++i) w.free_ids[i] = n - 1 - i, w.where[i] = -1;
     w.free_count = n;
-    /* greedy islands in ring order */
-    {
-        int64_t first = -1, prev = -1;
-        for (i = 0; i < n;) {
-            id = ig_new_island(&w);
-            ig_join(&w, id, i, +1);
-            for (++i; i < n && fmax(w.is[id].vmax, v[i]) - fmin(w.is[id].vmin, v[i]) < delta; ++i)
-                ig_join(&w, id, i, +1);
-            if (first < 0) first = id;
-            else w.is[prev].next = id, w.is[id].prev = prev;
-            prev = id;
+    /* greedy islands in ring order, ranked by position */
+    for (i = 0; i < n;) {
+        ig_island *I;
+        id = ig_new_island(&w);
+        I = &w.is[id];
+        I->vmin = I->vmax = v[i];
+        for (; i < n && fmax(I->vmax, v[i]) - fmin(I->vmin, v[i]) < delta; ++i) {
+            ig_push(I, x[i], v[i], I->count);
+            I->vmin = fmin(I->vmin, v[i]), I->vmax = fmax(I->vmax, v[i]);
         }
-        w.is[prev].next = first, w.is[first].prev = prev;
-        w.wrap = prev;
+        I->minrank = 0, I->maxrank = I->count - 1;
+        ig_find_lead(I, 0.0), ig_find_trail(I, 0.0);
+        ig_lead_cert(I, 0.0), ig_trail_cert(I, 0.0);
+        if (first < 0) first = id;
+        else w.is[prev].next = id, I->prev = prev;
+        prev = id;
     }
-    for (id = 0; id < n; ++id)
-        if (w.is[id].alive) ig_ends(&w, id, 0.0);
-    for (id = 0; id < n; ++id)
-        if (w.is[id].alive) {
-            ig_meet(&w, id, 0.0);
-            ig_key(&w, id);
-        }
+    w.is[prev].next = first, w.is[first].prev = prev;
+    w.wrap = prev;
+    for (id = first;;) {
+        ig_meet(&w, id, 0.0);
+        ig_key(&w, id);
+        if ((id = w.is[id].next) == first) break;
+    }
     while (w.size > 0 && w.heap[0].key <= stop) {
         const double s = w.heap[0].key;
         const int64_t a = w.heap[0].id;
         ig_island *I = &w.is[a];
         if (I->lead_until == s) {
             I->lead = I->lead_by;
-            ig_leader_cert(&w, a, s);
+            ig_lead_cert(I, s);
             ig_meet(&w, a, s);
             ig_key(&w, a);
         } else if (I->trail_until == s) {
             I->trail = I->trail_by;
-            ig_trailer_cert(&w, a, s);
+            ig_trail_cert(I, s);
             ig_key(&w, a);
             ig_meet(&w, I->prev, s);
             ig_key(&w, I->prev);
@@ -394,38 +420,33 @@ static int64_t ig_evolve(int64_t n, double length, double *x, double *v, double 
     }
     /* positions at stop, island by island from the one after the wrap; the
      * crossings left inside each island are its rank inversions */
-    order = (int64_t *)malloc((size_t)n * sizeof(int64_t));
-    out = 0;
-    id = w.is[w.wrap].next;
-    do {
+    first = w.is[w.wrap].next;
+    for (id = first;;) {
         ig_island *I = &w.is[id];
         int64_t a, b;
-        for (c = 0; c < I->count; ++c) order[out + c] = I->member[c];
-        /* insertion sort by position at stop (ties: velocity); each swap of two
-         * ranks out of order is one remaining crossing */
-        for (a = 1; a < I->count; ++a) {
-            const int64_t k = order[out + a];
-            const double xk = ig_pos(&w, k, stop);
-            for (b = a; b > 0; --b) {
-                const int64_t m = order[out + b - 1];
-                const double xm = ig_pos(&w, m, stop);
-                if (xm < xk || (xm == xk && w.g[m].v <= w.g[k].v)) break;
-                order[out + b] = m;
+        for (a = 0; a < I->count; ++a) {
+            const double xa = ig_at(I, a, stop);
+            for (b = out + a; b > out; --b) {
+                const int64_t m = order[b - 1];
+                const double xm = ig_at(I, m, stop);
+                if (xm < xa || (xm == xa && I->v[m] <= I->v[a])) break;
+                order[b] = m;
             }
-            order[out + b] = k;
+            order[b] = a;
         }
         for (a = 0; a < I->count; ++a)
-            for (b = a + 1; b < I->count; ++b) w.collisions += w.g[order[out + a]].rank > w.g[order[out + b]].rank;
+            for (b = a + 1; b < I->count; ++b) w.collisions += I->rank[order[out + a]] > I->rank[order[out + b]];
+        for (a = 0; a < I->count; ++a) {
+            const double at = ig_at(I, order[out + a], stop);
+            const int64_t k = out + a;
+            x[k] = k > 0 && at < x[k - 1] ? x[k - 1] : at;
+            v[k] = I->v[order[out + a]];
+        }
         out += I->count;
-        id = I->next;
-    } while (id != w.is[w.wrap].next);
-    for (i = 0; i < n; ++i) {
-        const double at = ig_pos(&w, order[i], stop);
-        x[i] = i > 0 && at < x[i - 1] ? x[i - 1] : at;
-        v[i] = w.g[order[i]].v;
+        if ((id = I->next) == first) break;
     }
-    for (i = 0; i < n; ++i) free(w.is[i].member);
-    free(order), free(w.g), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
+    for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
+    free(order), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
     return w.collisions;
 }
 

@@ -5,7 +5,10 @@
  * sorted (x mod L, v) multisets.
  *
  *   island_engine [--n 20000] [--seed 0] [--r0 0.5] [--delta 0.004] [--state FILE]
- *                 [--warmup-t 0] [--t 100]
+ *                 [--warmup-t 0] [--t 100] [--switch-t 0]
+ *
+ * With --switch-t S the island run is the kernel's loop for [0, S] and the
+ * island engine for the rest of the interval.
  *
  * Build: cc -O2 -o island_engine island_engine.c -lm
  */
@@ -33,7 +36,7 @@ static double cpu_now(void) {
 
 int main(int argc, char **argv) {
     int64_t n = 20000, i;
-    double warmup = 0, t = 100, length, dx = 0, dv = 0, c0, c1, c2;
+    double warmup = 0, t = 100, switch_t = 0, length, dx = 0, dv = 0, c0, c1, c2;
     uint64_t seed = 0;
     const char *state = NULL;
     gj_restitution rest = {0.5, 0.004, INFINITY, 1, 0.0, 0.0, 0.0};
@@ -52,6 +55,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(key, "--state")) state = value;
         else if (!strcmp(key, "--warmup-t")) warmup = atof(value);
         else if (!strcmp(key, "--t")) t = atof(value);
+        else if (!strcmp(key, "--switch-t")) switch_t = atof(value);
         else {
             fprintf(stderr, "island_engine: unknown option %s\n", key);
             return 2;
@@ -68,7 +72,8 @@ int main(int argc, char **argv) {
     c0 = cpu_now();
     ordered = gj_evolve(2, n, length, x, v, NULL, t, &rest, &guard);
     c1 = cpu_now();
-    islands = ig_evolve(n, length, x2, v2, t, rest.r0, rest.delta);
+    islands = switch_t > 0 ? gj_evolve(2, n, length, x2, v2, NULL, switch_t, &rest, &guard).collisions : 0;
+    islands += ig_evolve(n, length, x2, v2, t - switch_t, rest.r0, rest.delta);
     c2 = cpu_now();
     p = (point *)malloc((size_t)n * sizeof(point)), q = (point *)malloc((size_t)n * sizeof(point));
     for (i = 0; i < n; ++i) {
@@ -84,9 +89,9 @@ int main(int argc, char **argv) {
         if (fabs(p[i].v - q[i].v) > dv) dv = fabs(p[i].v - q[i].v);
     }
     printf("{\"program\": \"island_engine\", \"n\": %lld, \"warmup_t\": %.17g, \"t\": %.17g, \"delta\": %.17g, "
-           "\"ordered_collisions\": %lld, \"island_collisions\": %lld, \"ordered_cpu_seconds\": %.4f, "
+           "\"switch_t\": %.17g, \"ordered_collisions\": %lld, \"island_collisions\": %lld, \"ordered_cpu_seconds\": %.4f, "
            "\"island_cpu_seconds\": %.4f, \"speedup\": %.3f, \"max_dx\": %.3g, \"max_dv\": %.3g}\n",
-           (long long)n, warmup, t, rest.delta, (long long)ordered.collisions, (long long)islands, c1 - c0, c2 - c1,
+           (long long)n, warmup, t, rest.delta, switch_t, (long long)ordered.collisions, (long long)islands, c1 - c0, c2 - c1,
            (c1 - c0) / (c2 - c1), dx, dv);
     return 0;
 }
