@@ -3,9 +3,10 @@
 Builds benchmarks/c/granular_heap.c with the system ``cc -O2`` into
 benchmarks/build/ and, for each scene, times on one core the plain C event
 loop (``--code baseline``, binary and 4-ary heap) and the native engine's own
-loop (``--code kernel``), then granjax's native engine on one thread (R = 1:
-the per-core figure) and on every core (R = 1 per core, then each
-``--realizations``), all on the same interval [warmup_t, warmup_t + t] of
+loop (``--code kernel``), then granjax's native engine (and at sigma = inf the
+ghost engine, which the auto engine runs there) on one thread (R = 1: the
+per-core figure) and on every core (R = 1 per core), then the auto engine's
+choice for each ``--realizations``, all on the same interval [warmup_t, warmup_t + t] of
 N = L = 20000, r0 0.5. It prints one JSON line per run, then per scene the
 ratios against the single-core 4-ary C baseline of this run: wall-clock
 collisions per second (fair only on an otherwise idle machine; each line has
@@ -110,11 +111,14 @@ def main(argv=None) -> int:
         same = [base] + [run_c("baseline", 4, scene, args, r) for r in range(1, cores)]
         for line in same[1:]:
             print(json.dumps(dict(line, scene=name)), flush=True)
-        runs = [(1, 1, scene["t"], [base]), (cores, None, scene["t"], same)]
-        runs += [(r, None, scene["t"] * cores / r, None) for r in args.realizations]
-        for realizations, threads, t, baselines in runs:
+        engines = ["native"] + (["ghost"] if math.isinf(scene["sigma"]) else [])
+        best = engines[-1]  # what the auto engine runs for this gas
+        runs = [(engine, 1, 1, scene["t"], [base]) for engine in engines]
+        runs += [(engine, cores, None, scene["t"], same) for engine in engines]
+        runs += [(best, r, None, scene["t"] * cores / r, None) for r in args.realizations]
+        for engine, realizations, threads, t, baselines in runs:
             line = benchmark(args.n, realizations, t, r0=args.r0, delta=scene["delta"], sigma=scene["sigma"],
-                             seed=args.seed, engine="native", threads=threads,
+                             seed=args.seed, engine=engine, threads=threads,
                              warmup_t=scene["warmup_t"] or None)
             base_per_realization = None if baselines is None else float(
                 np.mean([b["wall_seconds"] for b in baselines]))
@@ -124,11 +128,11 @@ def main(argv=None) -> int:
                         c_4ary_wall_seconds_per_realization=base_per_realization,
                         c_4ary_wall_over_wall_per_realization=None if baselines is None
                         else base_per_realization * realizations / line["wall_seconds"])
-            if scene["bar"] is not None and threads is None:
+            if scene["bar"] is not None and threads is None and engine == best:
                 line.update(bar=scene["bar"], bar_of=scene["bar_of"],
                             bar_met=line[scene["bar_of"]] >= scene["bar"])
             print(json.dumps(line), flush=True)
-            rows[f"native, {line['threads']} threads, R = {realizations}"] = dict(
+            rows[f"{engine}, {line['threads']} threads, R = {realizations}"] = dict(
                 wall=line["over_c_4ary"], per_cpu_second=line["per_cpu_second_over_c_4ary"])
         summary[name] = dict(c_4ary_collisions_per_second=base_wall, over_c_4ary=rows)
     print(json.dumps(dict(summary=summary)))

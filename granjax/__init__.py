@@ -3,7 +3,8 @@ and the sticky gas on a ring (Shinde, Das & Rajesh, Phys. Rev. E 79, 021303 (200
 
 Public API: models (:class:`StickyGas`; :class:`GranularGas` with a restitution
 from :func:`velocity_dependent`, :func:`constant` or :func:`elastic`, an engine
-strategy :class:`AutoEngine`, :class:`JaxEngine` or :class:`NativeEngine`, and a
+strategy :class:`AutoEngine`, :class:`JaxEngine`, :class:`NativeEngine` or
+:class:`GhostEngine`, and a
 :class:`CollapseGuard`), states (:func:`initial_state`, :func:`state_from_arrays`),
 :func:`evolve` to one time, :func:`simulate` to many output times with on-device
 observables (:class:`SaveAt` says what to save, :class:`Output` where the files
@@ -20,8 +21,8 @@ from .dataset import open_dataset, write_netcdf
 from .distributed import connect, merge_runs
 from .ensemble import ensemble_mean, local_slope, log_bin, power_law_fit
 from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
-from .granular import (AutoEngine, CollapseGuard, EngineResult, GranularGas, JaxEngine, NativeEngine,
-                       Status)
+from .granular import (AutoEngine, CollapseGuard, EngineResult, GhostEngine, GranularGas, JaxEngine,
+                       NativeEngine, Status)
 from .model import Model, evolve
 from .observables import measure
 from .restitution import constant, elastic, velocity_dependent
@@ -32,7 +33,7 @@ from .theory import collapse_quality, crossover_time, iia_correlation_laplace
 from .x64 import enable_x64, require_x64
 
 __all__ = [
-    "AutoEngine", "CollapseGuard", "EngineResult", "GranjaxError", "GranularGas", "InelasticCollapseError",
+    "AutoEngine", "CollapseGuard", "EngineResult", "GhostEngine", "GranjaxError", "GranularGas", "InelasticCollapseError",
     "InputError", "JaxEngine", "Model", "NativeEngine", "Output", "ResourceError", "SaveAt", "State", "Status",
     "StickyGas", "__version__", "analysis", "collapse_quality", "connect", "constant", "crossover_time", "elastic",
     "enable_x64", "ensemble", "ensemble_mean", "evolve", "granular", "iia_correlation_laplace", "initial_state",

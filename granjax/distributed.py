@@ -178,7 +178,7 @@ def _portable(model):
     """``model`` with an :class:`AutoEngine` resolved here, so that every worker
     runs the engine (and so the bits) of a single-process run on this machine."""
     if isinstance(model, GranularGas) and isinstance(model.engine, AutoEngine):
-        return dataclasses.replace(model, engine=resolve(model.engine))
+        return dataclasses.replace(model, engine=resolve(model.engine, model))
     return model
 
 

@@ -113,7 +113,7 @@ def describe_run(model, n: int, realizations: int, saveat=None, chunk: int | Non
     chunk = realizations if chunk is None else max(1, min(int(chunk), realizations))
     threads, devices, name = 1, len(local_devices()), getattr(model, "name", "model")
     if isinstance(model, GranularGas):
-        engine = resolve(model.engine)
+        engine = resolve(model.engine, model)
         if isinstance(engine, NativeEngine):
             name, threads, devices = "native", engine.threads or default_threads(), 1
         else:

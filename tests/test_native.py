@@ -247,7 +247,7 @@ def test_benchmark_reports_the_thread_count_it_ran_with():
 
     one = benchmark(100, 2, 1.0, engine="native", threads=1)
     assert one["engine"] == "native" and one["threads"] == 1 and one["collisions"] > 0
-    with pytest.raises(granjax.InputError, match="threads applies to the native engine only"):
+    with pytest.raises(granjax.InputError, match="threads applies to the native engines only"):
         benchmark(100, 1, 1.0, engine="jax", threads=1)
 
 

@@ -8,14 +8,15 @@
  *                 [--warmup-t 0] [--t 100] [--switch-t 0]
  *
  * With --switch-t S the island run is the kernel's loop for [0, S] and the
- * island engine for the rest of the interval.
+ * island engine for the rest of the interval; with S < 0 the engine's own
+ * switch (ig_evolve_switching).
  *
  * Build: cc -O2 -o island_engine island_engine.c -lm
  */
 #include <string.h>
 #include <time.h>
 
-#include "island_core.h"
+#include "../../granjax/granular/native/island_core.h"
 #include "ring_state.h"
 
 typedef struct {
@@ -45,6 +46,7 @@ int main(int argc, char **argv) {
     point *p, *q;
     gj_result ordered;
     int64_t islands;
+    double island_size;
     int a;
     for (a = 1; a + 1 < argc; a += 2) {
         const char *key = argv[a], *value = argv[a + 1];
@@ -67,13 +69,18 @@ int main(int argc, char **argv) {
     if (!state) paper_state(n, length, seed, x, v);
     else if (read_state(state, n, x, v)) return 2;
     if (warmup > 0) gj_evolve(2, n, length, x, v, NULL, warmup, &rest, &guard);
+    island_size = ig_mean_island_size(n, v, rest.delta);
     memcpy(x2, x, (size_t)n * sizeof(double));
     memcpy(v2, v, (size_t)n * sizeof(double));
     c0 = cpu_now();
     ordered = gj_evolve(2, n, length, x, v, NULL, t, &rest, &guard);
     c1 = cpu_now();
-    islands = switch_t > 0 ? gj_evolve(2, n, length, x2, v2, NULL, switch_t, &rest, &guard).collisions : 0;
-    islands += ig_evolve(n, length, x2, v2, t - switch_t, rest.r0, rest.delta);
+    if (switch_t < 0)
+        islands = ig_evolve_switching(n, length, x2, v2, t, &rest, &guard).collisions;
+    else {
+        islands = switch_t > 0 ? gj_evolve(2, n, length, x2, v2, NULL, switch_t, &rest, &guard).collisions : 0;
+        islands += ig_evolve(n, length, x2, v2, t - switch_t, rest.r0, rest.delta).collisions;
+    }
     c2 = cpu_now();
     p = (point *)malloc((size_t)n * sizeof(point)), q = (point *)malloc((size_t)n * sizeof(point));
     for (i = 0; i < n; ++i) {
@@ -89,9 +96,9 @@ int main(int argc, char **argv) {
         if (fabs(p[i].v - q[i].v) > dv) dv = fabs(p[i].v - q[i].v);
     }
     printf("{\"program\": \"island_engine\", \"n\": %lld, \"warmup_t\": %.17g, \"t\": %.17g, \"delta\": %.17g, "
-           "\"switch_t\": %.17g, \"ordered_collisions\": %lld, \"island_collisions\": %lld, \"ordered_cpu_seconds\": %.4f, "
+           "\"switch_t\": %.17g, \"island_size\": %.2f, \"ordered_collisions\": %lld, \"island_collisions\": %lld, \"ordered_cpu_seconds\": %.4f, "
            "\"island_cpu_seconds\": %.4f, \"speedup\": %.3f, \"max_dx\": %.3g, \"max_dv\": %.3g}\n",
-           (long long)n, warmup, t, rest.delta, switch_t, (long long)ordered.collisions, (long long)islands, c1 - c0, c2 - c1,
+           (long long)n, warmup, t, rest.delta, switch_t, island_size, (long long)ordered.collisions, (long long)islands, c1 - c0, c2 - c1,
            (c1 - c0) / (c2 - c1), dx, dv);
     return 0;
 }

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
-from ..granular import ENGINES, GranularGas, native, resolve
+from ..granular import ENGINES, GranularGas, NativeEngine, native, resolve
 from ..restitution import velocity_dependent
 from ..state import State, initial_state
 from ..x64 import require_x64
@@ -43,12 +43,13 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
     require_x64()
     if engine not in ENGINES:
         raise InputError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
-    chosen = resolve(ENGINES[engine]())
+    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance)
+    chosen = resolve(ENGINES[engine](), gas)
     if threads is not None:
-        if chosen.name != "native":
-            raise InputError(f"threads applies to the native engine only; engine {engine!r} runs {chosen.name!r}")
+        if not isinstance(chosen, NativeEngine):
+            raise InputError(f"threads applies to the native engines only; engine {engine!r} runs {chosen.name!r}")
         chosen = dataclasses.replace(chosen, threads=threads)
-    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, engine=chosen)
+    gas = dataclasses.replace(gas, engine=chosen)
     used = gas.engine.name
     state, start = start_state(n, realizations, r0, delta, sigma, seed, elastic_tolerance, warmup_t)
 
@@ -83,7 +84,7 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
 
 def _threads(engine) -> int | None:
     """Threads of the native engine (None for the JAX engine, which uses XLA's)."""
-    if engine.name != "native":
+    if not isinstance(engine, NativeEngine):
         return None
     return native.default_threads() if engine.threads is None else int(engine.threads)
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import resources
 from ..errors import InputError
-from ..granular import ENGINES, CollapseGuard, GranularGas, NativeEngine
+from ..granular import ENGINES, CollapseGuard, GranularGas
 from ..restitution import velocity_dependent
 from ..state import State, initial_state, state_from_arrays
 from ..sticky import StickyGas
@@ -39,7 +39,8 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     model.add_argument("--r0", type=_float, default=0.5, help="restitution at large v_rel (granular; default 0.5)")
     model.add_argument("--delta", type=_float, default=0.001, help="velocity scale of r(v_rel) (default 0.001)")
     model.add_argument("--sigma", type=_float, default=3.0, help="exponent of r(v_rel), 'inf' for the step (default 3)")
-    model.add_argument("--engine", default="auto", help="granular engine: auto (fastest exact), jax, native")
+    model.add_argument("--engine", default="auto",
+                       help="granular engine: auto (fastest exact), jax, native, ghost (islands; sigma = inf)")
     model.add_argument("--threads", type=int, default=None, metavar="K",
                        help="native engine: realizations run on K threads at once (default: every core)")
     model.add_argument(
@@ -70,9 +71,9 @@ def model_from_args(args: argparse.Namespace):
         return StickyGas()
     if args.engine not in ENGINES:
         raise InputError(f"--engine must be one of {', '.join(ENGINES)}; got {args.engine!r}")
-    if args.threads is not None and args.engine != "native":
-        raise InputError("--threads applies to the native engine only: add --engine native")
-    engine = NativeEngine(args.threads) if args.engine == "native" else ENGINES[args.engine]()
+    if args.threads is not None and args.engine not in ("native", "ghost"):
+        raise InputError("--threads applies to the native engines only: add --engine native (or ghost)")
+    engine = ENGINES[args.engine](args.threads) if args.engine in ("native", "ghost") else ENGINES[args.engine]()
     restitution = velocity_dependent(args.r0, args.delta, args.sigma)
     stall = args.guard_stall_patience
     try:

@@ -144,7 +144,8 @@ def command_line(args) -> str:
     with --input) left out."""
     skip = {"command", "handler"}
     if args.model == "sticky":
-        skip |= {"r0", "delta", "sigma", "engine", "threads", "elastic_tolerance", "elastic_velocity", "tc_time"}
+        skip |= {"r0", "delta", "sigma", "engine", "threads", "elastic_tolerance", "elastic_velocity", "tc_time",
+                 "guard_window", "guard_patience", "guard_stall_patience"}
     if args.input is not None:
         skip |= {"realizations", "seed"}
     words = ["granjax", "simulate"]

@@ -25,32 +25,37 @@ from . import native
 from ._jax import JaxEngine
 from ._shared import (CASCADE_PATIENCE, COLLAPSE_PATIENCE, CollapseGuard, EngineResult, GuardValues, Status,
                       checked_end_time)
-from .native import NativeEngine
+from .native import GhostEngine, NativeEngine, ghost_unsupported
 
 
 @dataclasses.dataclass(frozen=True)
 class AutoEngine:
-    """The fastest exact engine available: :class:`NativeEngine` where it can be
-    built and JAX runs on the CPU, else :class:`JaxEngine` (e.g. on a GPU), each
-    with its default options."""
+    """The fastest exact engine available: where the native kernel can be built
+    and JAX runs on the CPU, :class:`GhostEngine` (which switches from the
+    ordered loop to islands where they pay) for the gases it runs and
+    :class:`NativeEngine` for the others; else :class:`JaxEngine` (e.g. on a
+    GPU); each with its default options."""
 
     name = "auto"
 
     def describe(self) -> dict:
         return dict(engine=self.name)
 
-    def resolve(self) -> Union[JaxEngine, NativeEngine]:
-        """The engine this stands for here (building the native kernel if needed)."""
-        return NativeEngine() if native.available() else JaxEngine()
+    def resolve(self, gas=None) -> Union[JaxEngine, NativeEngine]:
+        """The engine this stands for here (building the native kernel if
+        needed), for ``gas`` (None: any gas, so never the ghost engine)."""
+        if not native.available():
+            return JaxEngine()
+        return GhostEngine() if gas is not None and ghost_unsupported(gas) is None else NativeEngine()
 
 
 Engine = Union[AutoEngine, JaxEngine, NativeEngine]
-ENGINES = {"auto": AutoEngine, "jax": JaxEngine, "native": NativeEngine}
+ENGINES = {"auto": AutoEngine, "jax": JaxEngine, "native": NativeEngine, "ghost": GhostEngine}
 
 
-def resolve(engine: Engine) -> Union[JaxEngine, NativeEngine]:
-    """The concrete engine that runs for ``engine``."""
-    return engine.resolve() if isinstance(engine, AutoEngine) else engine
+def resolve(engine: Engine, gas=None) -> Union[JaxEngine, NativeEngine]:
+    """The concrete engine that runs for ``engine`` and ``gas``."""
+    return engine.resolve(gas) if isinstance(engine, AutoEngine) else engine
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,7 +99,7 @@ class GranularGas:
             if value is not None and not 0 < validate.number(name, value) < math.inf:
                 raise InputError(f"{name} must be None or a finite number > 0; got {value!r}")
         if not isinstance(self.engine, (AutoEngine, JaxEngine, NativeEngine)):
-            raise InputError(f"engine must be AutoEngine(), JaxEngine(...) or NativeEngine(...); "
+            raise InputError(f"engine must be AutoEngine(), JaxEngine(...), NativeEngine(...) or GhostEngine(...); "
                              f"got {self.engine!r}")
         if not isinstance(self.guard, CollapseGuard):
             raise InputError(f"guard must be a CollapseGuard; got {type(self.guard).__name__}")
@@ -133,7 +138,7 @@ class GranularGas:
 
     def provenance(self) -> dict:
         """Run-time facts: the engine that runs here (``engine_used``) and its options."""
-        used = resolve(self.engine).describe()
+        used = resolve(self.engine, self).describe()
         return dict(engine_used=used.pop("engine"), **used)
 
     def evolve(self, state: State, t: float) -> tuple[State, jax.Array]:
@@ -154,9 +159,9 @@ def advance(gas: GranularGas, state: State, t: float) -> EngineResult:
     last collision (``time_reached``), the others at t."""
     if not isinstance(state, State):
         raise InputError(f"state must be a granjax State; got {type(state).__name__}")
-    return resolve(gas.engine).advance(state, t, gas)
+    return resolve(gas.engine, gas).advance(state, t, gas)
 
 
-__all__ = ["AutoEngine", "CASCADE_PATIENCE", "COLLAPSE_PATIENCE", "CollapseGuard", "ENGINES", "EngineResult",
+__all__ = ["AutoEngine", "CASCADE_PATIENCE", "COLLAPSE_PATIENCE", "CollapseGuard", "ENGINES", "EngineResult", "GhostEngine",
            "GranularGas", "GuardValues", "JaxEngine", "NativeEngine", "Status", "advance", "checked_end_time",
            "resolve"]

@@ -75,6 +75,9 @@ class NativeEngine:
         """Advance every realization of ``gas`` (a :class:`granjax.GranularGas`)
         exactly to absolute time ``t``; realizations stopped by the guard come
         back at the time of their last collision."""
+        return self._advance(state, t, gas, mode=0)
+
+    def _advance(self, state: State, t: float, gas, mode: int) -> EngineResult:
         require_x64()
         reason = unavailable_reason()
         if reason is not None:
@@ -92,10 +95,62 @@ class NativeEngine:
         x, v, time, last, collisions, contacts, status, correction = ffi_evolve(
             put(state.position), put(state.velocity), put(state.time), put(jnp.full(state.time.shape, t)),
             put(model), put(guard_buffer(gas.active_guard)), put(last), length=float(state.length),
-            step=bool(restitution.step), threads=int(threads))
+            step=bool(restitution.step), threads=int(threads), mode=mode)
         last = state.time[:, None] + last if memory else None
         return EngineResult(State(x, v, time, state.length, last), collisions, contacts, status, time, self.name,
                             correction)
+
+
+@dataclasses.dataclass(frozen=True)
+class GhostEngine(NativeEngine):
+    """The island ("ghost") engine for the step restitution (sigma = inf), in
+    the same C++ kernel. A contiguous run of particles whose velocities span
+    less than delta (an island) collides only elastically inside, for ever
+    (equal masses swap velocities: free ghosts passing through each other), so
+    only collisions across island boundaries and changes of an island's end
+    ghost are processed; collisions inside islands are counted exactly as ghost
+    crossings. The sorted (x, v) multiset, hence every observable, and the
+    collision counts are those of the ordered loop, to rounding; contact
+    predictions are not counted, and no guard is needed (r = 1 below delta:
+    no collapse). switch: run the ordered loop until the state's islands pay
+    (particle-weighted mean size 24, measured), then islands; False: islands
+    from the start of every call. threads as :class:`NativeEngine`."""
+
+    switch: bool = True
+
+    name = "ghost"
+
+    def __post_init__(self):
+        super().__post_init__()
+        validate.flag("switch", self.switch)
+
+    def describe(self) -> dict:
+        return dict(super().describe(), ghost_switch=int(self.switch))
+
+    def advance(self, state: State, t: float, gas) -> EngineResult:
+        """As :meth:`NativeEngine.advance`, for a gas :func:`ghost_unsupported` accepts."""
+        reason = ghost_unsupported(gas)
+        if reason is not None:
+            raise InputError(f"the ghost engine cannot run this gas: {reason}; use NativeEngine() (engine native)")
+        return self._advance(state, t, gas, mode=2 if self.switch else 1)
+
+
+def ghost_unsupported(gas) -> str | None:
+    """Why :class:`GhostEngine` cannot run ``gas``, or None: it needs the step
+    restitution (sigma = inf) with delta > 0, the exact model (no elastic
+    tolerance, no TC time) and an elastic velocity, if any, at most delta."""
+    restitution = gas.restitution
+    if not restitution.step:
+        return f"it needs sigma = inf (the step restitution); sigma is {float(restitution.sigma)!r}"
+    if not float(restitution.delta) > 0:
+        return "it needs delta > 0"
+    if gas.elastic_tolerance is not None:
+        return "it runs the exact model: elastic_tolerance must be None"
+    if gas.tc_time is not None:
+        return "it has no collision memory: tc_time must be None"
+    if gas.velocity_floor > float(restitution.delta):
+        return "an elastic velocity above delta changes the step restitution"
+    return None
 
 
 def guard_buffer(guard: CollapseGuard) -> jax.Array:
@@ -106,14 +161,15 @@ def guard_buffer(guard: CollapseGuard) -> jax.Array:
                       values.max_collision_rate, values.contact_rate_floor, jnp.float64(values.stall_patience)])
 
 
-@functools.partial(jax.jit, static_argnames=("length", "step", "threads"))
-def ffi_evolve(x, v, time, t_end, model, guard, last, *, length, step, threads):
+@functools.partial(jax.jit, static_argnames=("length", "step", "threads", "mode"))
+def ffi_evolve(x, v, time, t_end, model, guard, last, *, length, step, threads, mode=0):
     """The FFI call itself, jit-compatible, no checks: (R, N) float64 positions
     (unwrapped, as :class:`State`) and velocities, (R,) start and end times,
     model = [r0, delta, sigma, elastic tolerance, elastic velocity, tc time] (0, 0, 0:
     exact), guard (:func:`guard_buffer`), last: (R, N) last collision times
     relative to the start (the TC model) or (1,) (no memory), static ring length,
-    step (sigma = inf) and thread count. Returns x, v, time reached, last,
+    step (sigma = inf), thread count and mode (0 the ordered loop, 1 islands, 2
+    the ordered loop until islands pay: :class:`GhostEngine`). Returns x, v, time reached, last,
     collisions, contact predictions, status and the order correction
     (:class:`granjax.EngineResult`)."""
     reason = unavailable_reason()
@@ -128,4 +184,4 @@ def ffi_evolve(x, v, time, t_end, model, guard, last, *, length, step, threads):
     call = jax.ffi.ffi_call(_build.TARGET, shapes, vmap_method="sequential",
                             input_output_aliases={0: 0, 1: 1, 6: 3})
     return call(x, v, time, t_end, model, guard, last, length=np.float64(length), step=np.int64(step),
-                threads=np.int64(threads))
+                threads=np.int64(threads), mode=np.int64(mode))

@@ -27,7 +27,7 @@ import jaxlib
 TARGET = "granjax_granular_evolve"
 _SYMBOL = "GranjaxGranularEvolve"
 _HERE = Path(__file__).resolve().parent
-_SOURCES = ("granular_ffi.cc", "granular_core.h")
+_SOURCES = ("granular_ffi.cc", "granular_core.h", "island_core.h")
 _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-DNDEBUG", "-pthread")
 
 

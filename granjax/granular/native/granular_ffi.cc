@@ -12,7 +12,10 @@
 // Outputs: position, velocity, time, last (as above), collisions (R,) s64,
 //          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*),
 //          order correction (R,) f64 (largest move of the final order clamp).
-// Attributes: length f64, step s64 (sigma = inf), threads s64.
+// Attributes: length f64, step s64 (sigma = inf), threads s64, mode s64: 0 the
+// ordered loop (granular_core.h), 1 the island engine, 2 the ordered loop until
+// islands pay, then the island engine (island_core.h; the step restitution's
+// exact model only, without collision memory).
 // A realization stopped by the guard comes back at the time of its last
 // collision, with its status set; one whose work space cannot be allocated
 // comes back unchanged with GJ_NO_MEMORY. When fewer threads can be started
@@ -26,6 +29,7 @@
 #include <vector>
 
 #include "granular_core.h"
+#include "island_core.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -36,13 +40,14 @@ static ffi::Error GranularEvolveImpl(
     ffi::Buffer<ffi::F64> last, ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
     ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::F64> last_out, ffi::ResultBuffer<ffi::S64> collisions,
     ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status,
-    ffi::ResultBuffer<ffi::F64> order_correction, double length, int64_t step, int64_t threads) {
+    ffi::ResultBuffer<ffi::F64> order_correction, double length, int64_t step, int64_t threads, int64_t mode) {
   auto dims = position.dimensions();
   if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
       time.element_count() != static_cast<size_t>(dims[0]) ||
       t_end.element_count() != static_cast<size_t>(dims[0]) || model.element_count() != 6 ||
       guard_values.element_count() != 6 ||
-      (last.element_count() != 1 && last.element_count() != position.element_count())) {
+      (last.element_count() != 1 && last.element_count() != position.element_count()) || mode < 0 || mode > 2 ||
+      (mode != 0 && (step == 0 || last.element_count() != 1))) {
     return ffi::Error::InvalidArgument("granjax_granular_evolve: inconsistent shapes");
   }
   const int64_t realizations = dims[0], n = dims[1];
@@ -63,8 +68,11 @@ static ffi::Error GranularEvolveImpl(
   auto work = [&]() {
     for (int64_t r; (r = next.fetch_add(1)) < realizations;) {
       const double start = time.typed_data()[r], end = t_end.typed_data()[r];
-      gj_result result = gj_evolve(2, n, length, x + r * n, v + r * n, memory ? remembered + r * n : nullptr,
-                                   end - start, &rest, &guard);
+      gj_result result =
+          mode == 1   ? ig_evolve(n, length, x + r * n, v + r * n, end - start, rest.r0, rest.delta)
+          : mode == 2 ? ig_evolve_switching(n, length, x + r * n, v + r * n, end - start, &rest, &guard)
+                      : gj_evolve(2, n, length, x + r * n, v + r * n, memory ? remembered + r * n : nullptr,
+                                  end - start, &rest, &guard);
       time_out->typed_data()[r] = result.status == GJ_OK ? end : start + result.reached;
       collisions->typed_data()[r] = result.collisions;
       contacts->typed_data()[r] = result.contacts;
@@ -105,4 +113,5 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GranjaxGranularEvolve, GranularEvolveImpl,
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Attr<double>("length")
                                   .Attr<int64_t>("step")
-                                  .Attr<int64_t>("threads"));
+                                  .Attr<int64_t>("threads")
+                                  .Attr<int64_t>("mode"));

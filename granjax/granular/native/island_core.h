@@ -36,7 +36,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "../../granjax/granular/native/granular_core.h"
+#include "granular_core.h"
 
 typedef struct {
     double *x0, *v;
@@ -248,8 +248,8 @@ static int64_t ig_merge(ig_world *w, int64_t a, int64_t b, double s) {
         ig_overtake(K, base, K->count, ig_at(K, K->lead, s), K->v[K->lead], s, &K->lead_until, &K->lead_by);
         K->prev = M->prev, w->is[M->prev].next = keep;
     }
-    if (w->wrap == move) w->wrap = keep;
-    if (w->wrap == a && keep == b) w->wrap = K->prev; /* a's frame moved by -L */
+    if (w->wrap == a) w->wrap = keep == a ? a : K->prev; /* merged across the wrap */
+    else if (w->wrap == b) w->wrap = keep;                /* the wrap is at the union's right */
     ig_drop_island(w, move);
     return keep;
 }
@@ -361,9 +361,28 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
     }
 }
 
+/* Particle-weighted mean size of the greedy islands of velocities v (ring
+ * order): the measure the engine's switch reads. */
+static double ig_mean_island_size(int64_t n, const double *v, double delta) {
+    double weighted = 0.0;
+    int64_t i = 0;
+    while (i < n) {
+        double lo = v[i], hi = v[i];
+        int64_t end = i + 1;
+        for (; end < n && fmax(hi, v[end]) - fmin(lo, v[end]) < delta; ++end) lo = fmin(lo, v[end]), hi = fmax(hi, v[end]);
+        weighted += (double)(end - i) * (double)(end - i);
+        i = end;
+    }
+    return weighted / (double)n;
+}
+
 /* Evolve one realization (x non-decreasing, x[n-1] <= x[0] + L; v) in place by
- * the interval `stop`; returns the collision count. */
-static int64_t ig_evolve(int64_t n, double length, double *x, double *v, double stop, double r0, double delta) {
+ * the interval `stop`, islands from the start. The island engine counts
+ * collisions, not contact predictions (contacts 0), and has no guard: the step
+ * restitution cannot collapse (r = 1 below delta). Work space that cannot be
+ * allocated ends the call with GJ_NO_MEMORY before x and v are read. */
+static gj_result ig_evolve(int64_t n, double length, double *x, double *v, double stop, double r0, double delta) {
+    gj_result result = {0, 0, GJ_OK, stop, 0.0};
     ig_world w;
     int64_t i, id, first = -1, prev = -1, out = 0, *order;
     memset(&w, 0, sizeof w);
@@ -373,6 +392,11 @@ static int64_t ig_evolve(int64_t n, double length, double *x, double *v, double 
     w.heap = (gj_node *)malloc(((size_t)n + 1) * sizeof(gj_node));
     w.where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     order = (int64_t *)malloc((size_t)n * sizeof(int64_t));
+    if (!w.is || !w.free_ids || !w.heap || !w.where || !order) {
+        free(w.is), free(w.free_ids), free(w.heap), free(w.where), free(order);
+        result.status = GJ_NO_MEMORY, result.reached = 0.0;
+        return result;
+    }
     for (i = 0; i < n; ++i) w.free_ids[i] = n - 1 - i, w.where[i] = -1;
     w.free_count = n;
     /* greedy islands in ring order, ranked by position */
@@ -440,14 +464,52 @@ static int64_t ig_evolve(int64_t n, double length, double *x, double *v, double 
             const double at = ig_at(I, order[out + a], stop);
             const int64_t k = out + a;
             x[k] = k > 0 && at < x[k - 1] ? x[k - 1] : at;
+            if (x[k] - at > result.order_correction) result.order_correction = x[k] - at;
             v[k] = I->v[order[out + a]];
         }
         out += I->count;
         if ((id = I->next) == first) break;
     }
+    for (i = 0; i < n; ++i)
+        if (x[i] > x[0] + length) {
+            if (x[i] - (x[0] + length) > result.order_correction) result.order_correction = x[i] - (x[0] + length);
+            x[i] = x[0] + length;
+        }
     for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
     free(order), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
-    return w.collisions;
+    result.collisions = w.collisions;
+    return result;
+}
+
+/* Islands pay once the particle-weighted mean size of the greedy islands
+ * reaches this (measured at N = L = 20000, r0 0.5, delta 0.004: the island
+ * engine runs 0.88x the ordered loop at size 17, 1.10x at 29, 1.3x at 48). */
+#define IG_SWITCH_SIZE 24.0
+
+/* The ordered loop (gj_evolve) in intervals of 1, 2, 4, ... until the state's
+ * islands pay (IG_SWITCH_SIZE), then the island engine for the rest of `stop`. */
+static gj_result ig_evolve_switching(int64_t n, double length, double *x, double *v, double stop,
+                                     const gj_restitution *rest, const gj_guard *guard) {
+    gj_result total = {0, 0, GJ_OK, stop, 0.0}, part;
+    double done = 0.0, step = 1.0;
+    while (done < stop && ig_mean_island_size(n, v, rest->delta) < IG_SWITCH_SIZE) {
+        const double interval = fmin(step, stop - done);
+        part = gj_evolve(2, n, length, x, v, NULL, interval, rest, guard);
+        total.collisions += part.collisions, total.contacts += part.contacts;
+        total.order_correction = fmax(total.order_correction, part.order_correction);
+        if (part.status != GJ_OK) {
+            total.status = part.status, total.reached = done + part.reached;
+            return total;
+        }
+        done += interval, step *= 2;
+    }
+    if (done < stop) {
+        part = ig_evolve(n, length, x, v, stop - done, rest->r0, rest->delta);
+        total.collisions += part.collisions;
+        total.order_correction = fmax(total.order_correction, part.order_correction);
+        if (part.status != GJ_OK) total.status = part.status, total.reached = done;
+    }
+    return total;
 }
 
 #endif
