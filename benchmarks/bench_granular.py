@@ -24,7 +24,13 @@ t = 0 -> 100), ``inf-late`` (sigma inf, delta 0.004, t = 2000 -> 2300) and
 scenes; bar: wall time per realization on every core at most 1/3.5 of the
 baseline's).
 
+With ``--statistics R`` every sigma = inf scene also runs R realizations of
+the native (ordered) and the ghost engine from the scene's start to its end and
+prints <rho^2> (boxes of unit length) at the end with its standard error for
+each: the bar's "same <rho^2> within 3 standard errors".
+
     python benchmarks/bench_granular.py [--scenes paper inf-early inf-late] [--realizations 16]
+                                        [--statistics R]
 """
 
 from __future__ import annotations
@@ -79,6 +85,24 @@ def run_c(code: str, arity: int, scene: dict, args, realization: int = 0) -> dic
     return dict(line, warmup_t=scene["warmup_t"], realization=realization, load_average=os.getloadavg()[0])
 
 
+def statistics(scene: dict, args, realizations: int) -> dict:
+    """<rho^2> at the scene's end over ``realizations``, native against ghost."""
+    import granjax
+    from granjax.bench.granular import start_state
+
+    start, _ = start_state(args.n, realizations, args.r0, scene["delta"], scene["sigma"], args.seed,
+                           warmup_t=scene["warmup_t"] or None)
+    line = dict(statistics="rho2", t=scene["warmup_t"] + scene["t"], realizations=realizations)
+    for engine in (granjax.NativeEngine(), granjax.GhostEngine()):
+        gas = granjax.GranularGas(granjax.velocity_dependent(args.r0, scene["delta"], scene["sigma"]), engine=engine)
+        final, _ = gas.evolve(start, line["t"])
+        rho2 = np.asarray(granjax.measure(final, ("rho2",), args.n)["rho2"]).ravel()
+        line[engine.name] = dict(mean=float(rho2.mean()), standard_error=float(rho2.std(ddof=1) / math.sqrt(len(rho2))))
+    line["difference_in_standard_errors"] = abs(line["ghost"]["mean"] - line["native"]["mean"]) / math.hypot(
+        line["ghost"]["standard_error"], line["native"]["standard_error"])
+    return line
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", nargs="+", default=["paper", "inf-early", "inf-late"], choices=sorted(SCENES))
@@ -87,6 +111,8 @@ def main(argv=None) -> int:
                         help="more realization counts on every core (timed interval scaled by cores / R)")
     parser.add_argument("--r0", type=float, default=0.5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--statistics", type=int, default=0, metavar="R",
+                        help="sigma = inf scenes: <rho^2> at the end over R realizations, native against ghost")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(ROOT.parent))
@@ -135,6 +161,9 @@ def main(argv=None) -> int:
             rows[f"{engine}, {line['threads']} threads, R = {realizations}"] = dict(
                 wall=line["over_c_4ary"], per_cpu_second=line["per_cpu_second_over_c_4ary"])
         summary[name] = dict(c_4ary_collisions_per_second=base_wall, over_c_4ary=rows)
+        if args.statistics > 1 and math.isinf(scene["sigma"]):
+            summary[name]["statistics"] = statistics(scene, args, args.statistics)
+            print(json.dumps(dict(summary[name]["statistics"], scene=name)), flush=True)
     print(json.dumps(dict(summary=summary)))
     return 0
 

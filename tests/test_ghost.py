@@ -4,6 +4,9 @@ native ordered engine and the reference; the same statistics over long runs;
 the engine auto picks; the gases it refuses."""
 
 import math
+import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,6 +68,10 @@ def test_clustered_state_with_large_islands():
     np.testing.assert_array_equal(ghost_collisions, ordered_collisions)
     assert int(np.sum(ghost_collisions)) > 5_000
     assert_same_multiset(ghost, ordered)
+    # so every observable is the same
+    ours, theirs = granjax.measure(ghost, "all", 500), granjax.measure(ordered, "all", 500)
+    for name in ours:
+        np.testing.assert_allclose(ours[name], theirs[name], rtol=1e-7, atol=1e-9, err_msg=name)
     # ring order is kept: unwrapped positions non-decreasing, within one length
     x = np.asarray(ghost.position)
     assert np.all(np.diff(x, axis=1) >= 0) and np.all(x[:, -1] <= x[:, 0] + ghost.length)
@@ -131,3 +138,32 @@ def test_gases_it_cannot_run_are_refused(gas, message):
         GranularGas(gas.restitution, gas.elastic_tolerance, GhostEngine(), elastic_velocity=gas.elastic_velocity,
                     tc_time=gas.tc_time).evolve(state, 1.0)
     assert granular.resolve(granjax.AutoEngine(), gas) == NativeEngine()
+
+
+C_NO_MEMORY = r"""
+#include <stdio.h>
+#include "island_core.h"
+int main(void) {
+    double x[2] = {0.0, 1.0}, v[2] = {1.0, -1.0};
+    /* islands for 2^46 particles exceed any address space; 2^62 overflows size_t */
+    gj_result huge = ig_evolve((int64_t)1 << 46, 10.0, x, v, 1.0, 0.5, 0.004);
+    gj_result overflow = ig_evolve((int64_t)1 << 62, 10.0, x, v, 1.0, 0.5, 0.004);
+    gj_result fine = ig_evolve(2, 10.0, x, v, 1.0, 0.5, 0.004);
+    printf("%d %d %d %lld %.17g\n", huge.status, overflow.status, fine.status, (long long)fine.collisions, x[0]);
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_islands_that_cannot_be_allocated_are_no_memory_not_a_crash(tmp_path):
+    source = tmp_path / "no_memory.c"
+    source.write_text(C_NO_MEMORY)
+    binary = tmp_path / "no_memory"
+    subprocess.run(["cc", "-O2", "-I", str(Path(native.__file__).parent), "-o", str(binary), str(source), "-lm"],
+                   check=True)
+    done = subprocess.run([str(binary)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    huge, overflow, fine, collisions, x0 = done.stdout.split()
+    assert int(huge) == int(overflow) == granjax.Status.NO_MEMORY and int(fine) == granjax.Status.OK
+    assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone

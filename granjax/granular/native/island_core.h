@@ -32,6 +32,7 @@
 #define GRANJAX_ISLAND_CORE_H
 
 #include <math.h>
+#include <setjmp.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -55,6 +56,7 @@ typedef struct {
     gj_node *heap;
     int64_t *where, size;
     int64_t collisions;
+    jmp_buf out_of_memory; /* an island that cannot grow ends the call */
 } ig_world;
 
 static inline double ig_at(const ig_island *I, int64_t c, double s) { return I->x0[c] + I->v[c] * s; }
@@ -150,12 +152,16 @@ static void ig_key(ig_world *w, int64_t id) {
     gj_update(w->heap, w->where, &w->size, id, key, 2);
 }
 
-static int64_t ig_push(ig_island *I, double x0, double v, int64_t rank) {
+static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t rank) {
     if (I->count == I->cap) {
-        I->cap = I->cap ? 2 * I->cap : 4;
-        I->x0 = (double *)realloc(I->x0, (size_t)I->cap * sizeof(double));
-        I->v = (double *)realloc(I->v, (size_t)I->cap * sizeof(double));
-        I->rank = (int64_t *)realloc(I->rank, (size_t)I->cap * sizeof(int64_t));
+        const int64_t cap = I->cap ? 2 * I->cap : 4;
+        double *x0s = (double *)realloc(I->x0, (size_t)cap * sizeof(double));
+        double *vs = x0s ? (double *)realloc(I->v, (size_t)cap * sizeof(double)) : NULL;
+        int64_t *ranks = vs ? (int64_t *)realloc(I->rank, (size_t)cap * sizeof(int64_t)) : NULL;
+        if (x0s) I->x0 = x0s;
+        if (vs) I->v = vs;
+        if (!ranks) longjmp(w->out_of_memory, 1);
+        I->rank = ranks, I->cap = cap;
     }
     I->x0[I->count] = x0, I->v[I->count] = v, I->rank[I->count] = rank;
     return I->count++;
@@ -223,7 +229,7 @@ static int64_t ig_merge(ig_world *w, int64_t a, int64_t b, double s) {
     base = K->count;
     {
         const int64_t offset = keep == a ? K->maxrank + 1 - M->minrank : K->minrank - 1 - M->maxrank;
-        for (c = 0; c < M->count; ++c) ig_push(K, M->x0[c] + shift, M->v[c], M->rank[c] + offset);
+        for (c = 0; c < M->count; ++c) ig_push(w, K, M->x0[c] + shift, M->v[c], M->rank[c] + offset);
         if (keep == a) K->maxrank = M->maxrank + offset;
         else K->minrank = M->minrank + offset;
     }
@@ -271,7 +277,7 @@ static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, double le
     ig_island *I = &w->is[id];
     int64_t slot, other;
     if (I->count == 0) {
-        ig_push(I, x0, v, 0);
+        ig_push(w, I, x0, v, 0);
         I->minrank = I->maxrank = 0, I->vmin = I->vmax = v;
         I->lead = I->trail = 0, I->lead_by = I->trail_by = -1, I->lead_until = I->trail_until = INFINITY;
         return id;
@@ -294,14 +300,14 @@ static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, double le
     }
     I->vmin = fmin(I->vmin, v), I->vmax = fmax(I->vmax, v);
     if (side > 0) {
-        slot = ig_push(I, x0, v, ++I->maxrank);
+        slot = ig_push(w, I, x0, v, ++I->maxrank);
         I->lead = slot;
         ig_lead_cert(I, s);
         other = I->trail;
         if (I->trail_by < 0 && I->trail_until < INFINITY) ig_trail_cert(I, s);
         else ig_fall_behind(I, slot, slot + 1, ig_at(I, other, s), I->v[other], s, &I->trail_until, &I->trail_by);
     } else {
-        slot = ig_push(I, x0, v, --I->minrank);
+        slot = ig_push(w, I, x0, v, --I->minrank);
         I->trail = slot;
         ig_trail_cert(I, s);
         other = I->lead;
@@ -386,6 +392,10 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     ig_world w;
     int64_t i, id, first = -1, prev = -1, out = 0, *order;
     memset(&w, 0, sizeof w);
+    if (n < 1 || (uint64_t)n > SIZE_MAX / (2 * sizeof(ig_island))) { /* sizes that overflow size_t */
+        result.status = GJ_NO_MEMORY, result.reached = 0.0;
+        return result;
+    }
     w.length = length, w.delta = delta, w.r0 = r0;
     w.is = (ig_island *)calloc((size_t)n, sizeof(ig_island));
     w.free_ids = (int64_t *)malloc((size_t)n * sizeof(int64_t));
@@ -394,6 +404,12 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     order = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     if (!w.is || !w.free_ids || !w.heap || !w.where || !order) {
         free(w.is), free(w.free_ids), free(w.heap), free(w.where), free(order);
+        result.status = GJ_NO_MEMORY, result.reached = 0.0;
+        return result;
+    }
+    if (setjmp(w.out_of_memory)) { /* x and v are written only at the end */
+        for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
+        free(order), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
         return result;
     }
@@ -406,7 +422,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         I = &w.is[id];
         I->vmin = I->vmax = v[i];
         for (; i < n && fmax(I->vmax, v[i]) - fmin(I->vmin, v[i]) < delta; ++i) {
-            ig_push(I, x[i], v[i], I->count);
+            ig_push(&w, I, x[i], v[i], I->count);
             I->vmin = fmin(I->vmin, v[i]), I->vmax = fmax(I->vmax, v[i]);
         }
         I->minrank = 0, I->maxrank = I->count - 1;
