@@ -33,8 +33,9 @@ from .theory import collapse_quality, crossover_time, iia_correlation_laplace
 from .x64 import enable_x64, require_x64
 
 __all__ = [
-    "AutoEngine", "CollapseGuard", "EngineResult", "GhostEngine", "GranjaxError", "GranularGas", "InelasticCollapseError",
-    "InputError", "JaxEngine", "Model", "NativeEngine", "Output", "ResourceError", "SaveAt", "State", "Status",
+    "AutoEngine", "CollapseGuard", "EngineResult", "GhostEngine", "GranjaxError", "GranularGas",
+    "InelasticCollapseError", "InputError", "JaxEngine", "Model", "NativeEngine", "Output", "ResourceError", "SaveAt",
+    "State", "Status",
     "StickyGas", "__version__", "analysis", "collapse_quality", "connect", "constant", "crossover_time", "elastic",
     "enable_x64", "ensemble", "ensemble_mean", "evolve", "granular", "iia_correlation_laplace", "initial_state",
     "local_slope", "log_bin", "measure", "merge_runs", "observables", "open_dataset", "power_law_fit",

@@ -28,6 +28,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 CORE = "granjax/granular/native/granular_core.h"
 GRANULAR_TESTS = ("tests/test_granular.py", "tests/test_native.py", "tests/test_stress.py")
+ISLANDS = "granjax/granular/native/island_core.h"
+GHOST_TESTS = ("tests/test_ghost.py",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,6 +107,18 @@ BUGS = [
     Bug("native-order-clamp", CORE, "x[i] = i > 0 && at < x[i - 1] ? x[i - 1] : at;",
         "x[i] = at;", GRANULAR_TESTS + ("tests/test_properties.py",),
         "native: the final positions are not kept in order"),
+    Bug("ghost-wrap-merge", ISLANDS, "    if (w->wrap == a) w->wrap = keep == a ? a : K->prev; /* merged across the wrap */",
+        "    if (w->wrap == a) w->wrap = keep;", GHOST_TESTS,
+        "ghost: after a merge across the ring's wrap the wrap stays with the union even when a moved into b"),
+    Bug("ghost-crossings", ISLANDS, "for (c = 0; c < I->count; ++c) crossed += I->rank[c] > r;",
+        "for (c = 0; c < I->count; ++c) crossed += I->rank[c] >= r;", GHOST_TESTS,
+        "ghost: a ghost leaving from the right end counts a crossing with itself"),
+    Bug("ghost-span", ISLANDS, "    I->vmin = fmin(I->vmin, v), I->vmax = fmax(I->vmax, v);\n    if (side > 0) {",
+        "    if (side > 0) {", GHOST_TESTS,
+        "ghost: an island's velocity span ignores the ghosts that join it, so islands can span delta or more"),
+    Bug("ghost-trail-certificate", ISLANDS,
+        "        else ig_fall_behind(I, slot, slot + 1, ig_at(I, other, s), I->v[other], s, &I->trail_until, &I->trail_by);",
+        "", GHOST_TESTS, "ghost: a ghost that joins at the right end is not checked against the trailing ghost"),
     Bug("checkpoint-checksum", "granjax/checkpoint.py",
         'if "sha256" in meta and meta["sha256"] != digest(arrays):',
         'if "sha256" in meta and meta["sha256"] != digest(arrays) and False:', ("tests/test_reliability.py",),

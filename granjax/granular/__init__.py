@@ -162,6 +162,6 @@ def advance(gas: GranularGas, state: State, t: float) -> EngineResult:
     return resolve(gas.engine, gas).advance(state, t, gas)
 
 
-__all__ = ["AutoEngine", "CASCADE_PATIENCE", "COLLAPSE_PATIENCE", "CollapseGuard", "ENGINES", "EngineResult", "GhostEngine",
-           "GranularGas", "GuardValues", "JaxEngine", "NativeEngine", "Status", "advance", "checked_end_time",
-           "resolve"]
+__all__ = ["AutoEngine", "CASCADE_PATIENCE", "COLLAPSE_PATIENCE", "CollapseGuard", "ENGINES", "EngineResult",
+           "GhostEngine", "GranularGas", "GuardValues", "JaxEngine", "NativeEngine", "Status", "advance",
+           "checked_end_time", "resolve"]
