@@ -31,6 +31,11 @@ RUNTIME_BYTES = 256 << 20
 NATIVE_BYTES_PER_PARTICLE = 32 + 2 * 8 + 16
 """Native work space per particle and thread (``gj_work_bytes``: a particle row
 of f, v, t, its origin, offset and heap position, one heap node)."""
+GHOST_BYTES_PER_PARTICLE = 152 + 96 + 56
+"""Ghost engine work space per particle and thread (``island_core.h``, at most:
+an island record, member arrays (x0, v, rank) of capacity 4 for a lone ghost,
+the island heap and its index, and the final sort's three arrays). It exceeds
+the ordered loop's, which the switch runs first and frees."""
 JAX_ENGINE_BYTES_PER_PARTICLE = 80
 """JAX engine temporaries per particle and realization (XLA's analysis: 56 at
 N = 1e6, 74 at N = 1e3, from the particle rows, the pair-time tree and the
@@ -59,7 +64,7 @@ def format_bytes(count: float) -> str:
 @dataclasses.dataclass(frozen=True)
 class Run:
     """What a run holds: N particles, R realizations of which ``chunk`` run at
-    once on ``engine`` ("native", "jax", "sticky" or another model's name), with
+    once on ``engine`` ("native", "ghost", "jax", "sticky" or another model's name), with
     ``threads`` native threads or ``devices`` JAX devices; M ``boxes`` and
     ``times`` output times; per realization and output time ``fixed_values``
     stored numbers that do not depend on M (scalars, P_rho, the velocity
@@ -115,7 +120,7 @@ def describe_run(model, n: int, realizations: int, saveat=None, chunk: int | Non
     if isinstance(model, GranularGas):
         engine = resolve(model.engine, model)
         if isinstance(engine, NativeEngine):
-            name, threads, devices = "native", engine.threads or default_threads(), 1
+            name, threads, devices = engine.name, engine.threads or default_threads(), 1
         else:
             name = "jax"
     memory = getattr(model, "tc_time", None) is not None
@@ -143,8 +148,9 @@ def estimate(run: Run) -> dict[str, int]:
         parts["initial state"] = 16 * run.realizations * n + 8 * run.realizations
     if not run.remote:
         parts["chunk state"] = 2 * run.state_bytes * c * n  # the chunk before and after a step
-        if run.engine == "native":
-            parts["engine work space"] = min(run.threads, c) * (NATIVE_BYTES_PER_PARTICLE * n + 128)
+        if run.engine in ("native", "ghost"):
+            per_particle = GHOST_BYTES_PER_PARTICLE if run.engine == "ghost" else NATIVE_BYTES_PER_PARTICLE
+            parts["engine work space"] = min(run.threads, c) * (per_particle * n + 128)
         elif run.engine == "jax":
             parts["engine work space"] = JAX_ENGINE_BYTES_PER_PARTICLE * rows * n
         else:
@@ -253,7 +259,7 @@ def check_memory(run: Run) -> dict[str, int]:
     available (the host's, and a GPU's own for the parts on it), naming the
     parts and the changes that would fit; return the parts."""
     parts = estimate(run)
-    device = None if run.engine == "native" or os.environ.get(ENVIRONMENT) else available_device_memory()
+    device = None if run.engine in ("native", "ghost") or os.environ.get(ENVIRONMENT) else available_device_memory()
     if device is not None:
         _refuse_if_short(run, {k: v for k, v in parts.items() if k in DEVICE_PARTS}, device,
                          "the device's free memory", DEVICE_PARTS)

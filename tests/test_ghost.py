@@ -149,7 +149,8 @@ int main(void) {
     gj_result huge = ig_evolve((int64_t)1 << 46, 10.0, x, v, 1.0, 0.5, 0.004);
     gj_result overflow = ig_evolve((int64_t)1 << 62, 10.0, x, v, 1.0, 0.5, 0.004);
     gj_result fine = ig_evolve(2, 10.0, x, v, 1.0, 0.5, 0.004);
-    printf("%d %d %d %lld %.17g\n", huge.status, overflow.status, fine.status, (long long)fine.collisions, x[0]);
+    printf("%d %d %d %lld %.17g %zu\n", huge.status, overflow.status, fine.status, (long long)fine.collisions, x[0],
+           sizeof(ig_island));
     return 0;
 }
 """
@@ -164,6 +165,12 @@ def test_islands_that_cannot_be_allocated_are_no_memory_not_a_crash(tmp_path):
                    check=True)
     done = subprocess.run([str(binary)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    huge, overflow, fine, collisions, x0 = done.stdout.split()
+    huge, overflow, fine, collisions, x0, island_bytes = done.stdout.split()
     assert int(huge) == int(overflow) == granjax.Status.NO_MEMORY and int(fine) == granjax.Status.OK
     assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone
+    # the memory estimate counts the island record the kernel allocates per particle
+    from granjax import resources
+    assert resources.GHOST_BYTES_PER_PARTICLE == int(island_bytes) + 96 + 56
+    run = resources.describe_run(GranularGas(step(), engine=GhostEngine(threads=2)), 1000, 4)
+    assert run.engine == "ghost"
+    assert resources.estimate(run)["engine work space"] == 2 * (resources.GHOST_BYTES_PER_PARTICLE * 1000 + 128)

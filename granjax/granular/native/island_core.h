@@ -367,6 +367,43 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
     }
 }
 
+/* Stable bottom-up merge sort of idx[0, m) by (at[idx], v[idx]); tmp: m slots. */
+static void ig_sort(int64_t *idx, int64_t *tmp, int64_t m, const double *at, const double *v) {
+    int64_t width, i;
+    for (width = 1; width < m; width *= 2) {
+        for (i = 0; i < m; i += 2 * width) {
+            const int64_t mid = i + width < m ? i + width : m, hi = i + 2 * width < m ? i + 2 * width : m;
+            int64_t a = i, b = mid, k = i;
+            while (a < mid && b < hi) {
+                const int64_t p = idx[a], q = idx[b];
+                tmp[k++] = at[q] < at[p] || (at[q] == at[p] && v[q] < v[p]) ? idx[b++] : idx[a++];
+            }
+            while (a < mid) tmp[k++] = idx[a++];
+            while (b < hi) tmp[k++] = idx[b++];
+        }
+        memcpy(idx, tmp, (size_t)m * sizeof *idx);
+    }
+}
+
+/* The pairs i < j with r[i] > r[j], counted by merge sort (r ends sorted); tmp: m slots. */
+static int64_t ig_inversions(int64_t *r, int64_t *tmp, int64_t m) {
+    int64_t width, i, count = 0;
+    for (width = 1; width < m; width *= 2) {
+        for (i = 0; i < m; i += 2 * width) {
+            const int64_t mid = i + width < m ? i + width : m, hi = i + 2 * width < m ? i + 2 * width : m;
+            int64_t a = i, b = mid, k = i;
+            while (a < mid && b < hi) {
+                if (r[b] < r[a]) count += mid - a, tmp[k++] = r[b++];
+                else tmp[k++] = r[a++];
+            }
+            while (a < mid) tmp[k++] = r[a++];
+            while (b < hi) tmp[k++] = r[b++];
+        }
+        memcpy(r, tmp, (size_t)m * sizeof *r);
+    }
+    return count;
+}
+
 /* Particle-weighted mean size of the greedy islands of velocities v (ring
  * order): the measure the engine's switch reads. */
 static double ig_mean_island_size(int64_t n, const double *v, double delta) {
@@ -390,7 +427,8 @@ static double ig_mean_island_size(int64_t n, const double *v, double delta) {
 static gj_result ig_evolve(int64_t n, double length, double *x, double *v, double stop, double r0, double delta) {
     gj_result result = {0, 0, GJ_OK, stop, 0.0};
     ig_world w;
-    int64_t i, id, first = -1, prev = -1, out = 0, *order;
+    int64_t i, id, first = -1, prev = -1, out = 0, *order, *scratch;
+    double *at;
     memset(&w, 0, sizeof w);
     if (n < 1 || (uint64_t)n > SIZE_MAX / (2 * sizeof(ig_island))) { /* sizes that overflow size_t */
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
@@ -402,14 +440,16 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     w.heap = (gj_node *)malloc(((size_t)n + 1) * sizeof(gj_node));
     w.where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     order = (int64_t *)malloc((size_t)n * sizeof(int64_t));
-    if (!w.is || !w.free_ids || !w.heap || !w.where || !order) {
-        free(w.is), free(w.free_ids), free(w.heap), free(w.where), free(order);
+    scratch = (int64_t *)malloc((size_t)n * sizeof(int64_t));
+    at = (double *)malloc((size_t)n * sizeof(double));
+    if (!w.is || !w.free_ids || !w.heap || !w.where || !order || !scratch || !at) {
+        free(w.is), free(w.free_ids), free(w.heap), free(w.where), free(order), free(scratch), free(at);
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
         return result;
     }
     if (setjmp(w.out_of_memory)) { /* x and v are written only at the end */
         for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
-        free(order), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
+        free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
         return result;
     }
@@ -463,26 +503,17 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     first = w.is[w.wrap].next;
     for (id = first;;) {
         ig_island *I = &w.is[id];
-        int64_t a, b;
+        int64_t *slots = order + out, a;
+        for (a = 0; a < I->count; ++a) slots[a] = a, at[a] = ig_at(I, a, stop);
+        ig_sort(slots, scratch, I->count, at, I->v);
         for (a = 0; a < I->count; ++a) {
-            const double xa = ig_at(I, a, stop);
-            for (b = out + a; b > out; --b) {
-                const int64_t m = order[b - 1];
-                const double xm = ig_at(I, m, stop);
-                if (xm < xa || (xm == xa && I->v[m] <= I->v[a])) break;
-                order[b] = m;
-            }
-            order[b] = a;
-        }
-        for (a = 0; a < I->count; ++a)
-            for (b = a + 1; b < I->count; ++b) w.collisions += I->rank[order[out + a]] > I->rank[order[out + b]];
-        for (a = 0; a < I->count; ++a) {
-            const double at = ig_at(I, order[out + a], stop);
             const int64_t k = out + a;
-            x[k] = k > 0 && at < x[k - 1] ? x[k - 1] : at;
-            if (x[k] - at > result.order_correction) result.order_correction = x[k] - at;
-            v[k] = I->v[order[out + a]];
+            x[k] = k > 0 && at[slots[a]] < x[k - 1] ? x[k - 1] : at[slots[a]];
+            if (x[k] - at[slots[a]] > result.order_correction) result.order_correction = x[k] - at[slots[a]];
+            v[k] = I->v[slots[a]];
         }
+        for (a = 0; a < I->count; ++a) slots[a] = I->rank[slots[a]];
+        w.collisions += ig_inversions(slots, scratch, I->count);
         out += I->count;
         if ((id = I->next) == first) break;
     }
@@ -492,7 +523,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
             x[i] = x[0] + length;
         }
     for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
-    free(order), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
+    free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
     result.collisions = w.collisions;
     return result;
 }
