@@ -76,9 +76,10 @@ def run_c(code: str, arity: int, scene: dict, args, realization: int = 0) -> dic
 
     state, _ = start_state(args.n, realization + 1, args.r0, scene["delta"], scene["sigma"], args.seed,
                            warmup_t=scene["warmup_t"] or None)
-    file = BINARY.parent / "state.f64"
+    binary = build_c()
+    file = binary.parent / "state.f64"
     np.concatenate([np.asarray(state.position[realization]), np.asarray(state.velocity[realization])]).tofile(file)
-    command = [str(build_c()), "--n", str(args.n), "--state", str(file), "--t", str(scene["t"]),
+    command = [str(binary), "--n", str(args.n), "--state", str(file), "--t", str(scene["t"]),
                "--r0", str(args.r0), "--delta", str(scene["delta"]), "--sigma", str(scene["sigma"]),
                "--arity", str(arity), "--code", code]
     line = json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout)

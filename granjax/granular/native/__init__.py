@@ -7,6 +7,8 @@ bit only where XLA fuses a multiply-add or evaluates ``exp``/``pow``
 differently from the C library, which chaos later amplifies. Each realization
 runs the sequential algorithm with a binary heap; realizations are split over
 ``threads`` std::threads, and the result does not depend on the thread count.
+:class:`GhostEngine` runs the island engine of ``island_core.h`` (sigma = inf)
+in the same kernel.
 
 The kernel is a ``jax.ffi.ffi_call`` (it works under ``jax.jit``: see
 :func:`ffi_evolve`) registered for the CPU platform only: inputs are placed on
