@@ -5,8 +5,6 @@ the engine auto picks; the gases it refuses."""
 
 import math
 import shutil
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +13,7 @@ import granjax
 from granjax import GhostEngine, GranularGas, InputError, NativeEngine, granular
 from granjax.granular import native
 from granjax.reference import granular as reference
+from test_native import run_c_program
 
 pytestmark = pytest.mark.skipif(not native.available(),
                                 reason=f"native engine unavailable: {native.unavailable_reason()}")
@@ -158,14 +157,7 @@ int main(void) {
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_islands_that_cannot_be_allocated_are_no_memory_not_a_crash(tmp_path):
-    source = tmp_path / "no_memory.c"
-    source.write_text(C_NO_MEMORY)
-    binary = tmp_path / "no_memory"
-    subprocess.run(["cc", "-O2", "-I", str(Path(native.__file__).parent), "-o", str(binary), str(source), "-lm"],
-                   check=True)
-    done = subprocess.run([str(binary)], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
-    huge, overflow, fine, collisions, x0, island_bytes = done.stdout.split()
+    huge, overflow, fine, collisions, x0, island_bytes = run_c_program(tmp_path, C_NO_MEMORY)
     assert int(huge) == int(overflow) == granjax.Status.NO_MEMORY and int(fine) == granjax.Status.OK
     assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone
     # the memory estimate counts the island record the kernel allocates per particle

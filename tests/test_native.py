@@ -141,16 +141,22 @@ int main(void) {
 """
 
 
-@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
-def test_work_space_that_cannot_be_allocated_is_no_memory_not_a_crash(tmp_path):
-    source = tmp_path / "no_memory.c"
-    source.write_text(C_NO_MEMORY)
-    binary = tmp_path / "no_memory"
+def run_c_program(tmp_path, text: str) -> list[str]:
+    """Build the C program ``text`` against the kernel's headers, run it, and
+    return the words it prints."""
+    source = tmp_path / "program.c"
+    source.write_text(text)
+    binary = tmp_path / "program"
     subprocess.run(["cc", "-O2", "-I", str(Path(native.__file__).parent), "-o", str(binary), str(source), "-lm"],
                    check=True)
     done = subprocess.run([str(binary)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    huge, overflow, fine, collisions, x0, per_1000, too_many, negative = done.stdout.split()
+    return done.stdout.split()
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_work_space_that_cannot_be_allocated_is_no_memory_not_a_crash(tmp_path):
+    huge, overflow, fine, collisions, x0, per_1000, too_many, negative = run_c_program(tmp_path, C_NO_MEMORY)
     assert int(huge) == int(overflow) == Status.NO_MEMORY and int(fine) == Status.OK
     assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone
     from granjax.resources import NATIVE_BYTES_PER_PARTICLE
