@@ -336,7 +336,8 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
         in_a_v = va * keep + vb * give, in_b_v = vb * keep + va * give;
         in_a_x0 = mid - in_a_v * s, in_b_x0 = mid - offset - in_b_v * s;
     }
-    /* both leave; a certificate that named one of them is void */
+    /* both leave; a certificate that named one of them is void (on a ring of one
+     * island the second arrival below sets its trailing ghost again) */
     if (a == b) {
         const int64_t ra = A->rank[ga], rb = A->rank[hb];
         w->collisions += ig_crossed(A, ra, +1) + ig_crossed(A, rb, -1) - (ra < rb); /* their own pair once */
