@@ -24,7 +24,7 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=20, times=(2000.0, 4000.0, 8
 expected_cost = (
     "sigma inf, delta 0.004: N = 20000 to t = 32000, ~3.3e8 collisions per realization (1.66e8 to t = 8000, "
     "counted with a sequential C heap code; ~t^0.5 after), 20 realizations ~6.6e9; N = 1e5, 4 realizations "
-    "~6.6e9: ~15 min at 1.5e7 collisions/s"
+    "~6.6e9: 355 s for both with the ghost engine (auto; 2 cores, 2026-12-18)"
 )
 INTERVAL_FIT_FROM = 2.0  # boxes; E and O are fitted on 2 <= x <= L(t), log-binned
 CORRELATION_WINDOW = (1.0, 0.5)  # x from 1 box to 0.5 L(t)
