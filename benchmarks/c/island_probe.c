@@ -31,7 +31,7 @@
 
 static void island_collision(int64_t i, int64_t j, double r, const void *rows);
 #define GJ_AFTER_COLLISION(i, j, r, rows) island_collision((i), (j), (r), (rows))
-#include "../../granjax/granular/native/granular_core.h"
+#include "../../granjax/granular/native/island_core.h"
 
 /* An island is the run of `size` particles from `first` (ring indices, may wrap);
  * its id is its first particle, so island[i] names particle i's run. */
@@ -138,17 +138,7 @@ int main(int argc, char **argv) {
         paper_state(n, length, seed, x, v);
     else if (read_state(state, n, x, v))
         return 2;
-    for (i = 0; i < n;) {
-        double low = v[i], high = v[i];
-        int64_t end = i + 1;
-        while (end < n && fmax(high, v[end]) - fmin(low, v[end]) < rest.delta) {
-            low = fmin(low, v[end]);
-            high = fmax(high, v[end]);
-            ++end;
-        }
-        make_island(i, end - i);
-        i = end;
-    }
+    for (i = 0; i < n; i += g.size[i]) make_island(i, ig_run_end(n, v, i, rest.delta) - i);
     for (a = argc - times; a < argc; ++a) {
         const double to = atof(argv[a]);
         int64_t islands = 0;

@@ -405,17 +405,23 @@ static int64_t ig_inversions(int64_t *r, int64_t *tmp, int64_t m) {
     return count;
 }
 
+/* End of the greedy island from particle i (ring order): the first j > i such
+ * that v[i..j] spans delta or more, or n. */
+static int64_t ig_run_end(int64_t n, const double *v, int64_t i, double delta) {
+    double lo = v[i], hi = v[i];
+    int64_t end = i + 1;
+    for (; end < n && fmax(hi, v[end]) - fmin(lo, v[end]) < delta; ++end) lo = fmin(lo, v[end]), hi = fmax(hi, v[end]);
+    return end;
+}
+
 /* Particle-weighted mean size of the greedy islands of velocities v (ring
  * order): the measure the engine's switch reads. */
 static double ig_mean_island_size(int64_t n, const double *v, double delta) {
     double weighted = 0.0;
-    int64_t i = 0;
-    while (i < n) {
-        double lo = v[i], hi = v[i];
-        int64_t end = i + 1;
-        for (; end < n && fmax(hi, v[end]) - fmin(lo, v[end]) < delta; ++end) lo = fmin(lo, v[end]), hi = fmax(hi, v[end]);
+    int64_t i, end;
+    for (i = 0; i < n; i = end) {
+        end = ig_run_end(n, v, i, delta);
         weighted += (double)(end - i) * (double)(end - i);
-        i = end;
     }
     return weighted / (double)n;
 }
@@ -458,14 +464,12 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     w.free_count = n;
     /* greedy islands in ring order, ranked by position */
     for (i = 0; i < n;) {
+        const int64_t end = ig_run_end(n, v, i, delta);
         ig_island *I;
         id = ig_new_island(&w);
         I = &w.is[id];
-        I->vmin = I->vmax = v[i];
-        for (; i < n && fmax(I->vmax, v[i]) - fmin(I->vmin, v[i]) < delta; ++i) {
-            ig_push(&w, I, x[i], v[i], I->count);
-            I->vmin = fmin(I->vmin, v[i]), I->vmax = fmax(I->vmax, v[i]);
-        }
+        for (; i < end; ++i) ig_push(&w, I, x[i], v[i], I->count);
+        ig_span(I);
         I->minrank = 0, I->maxrank = I->count - 1;
         ig_find_lead(I, 0.0), ig_find_trail(I, 0.0);
         ig_lead_cert(I, 0.0), ig_trail_cert(I, 0.0);
