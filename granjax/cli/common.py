@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import resources
 from ..errors import InputError
-from ..granular import ENGINES, CollapseGuard, GranularGas
+from ..granular import ENGINES, CollapseGuard, GranularGas, NativeEngine
 from ..restitution import velocity_dependent
 from ..state import State, initial_state, state_from_arrays
 from ..sticky import StickyGas
@@ -71,9 +71,10 @@ def model_from_args(args: argparse.Namespace):
         return StickyGas()
     if args.engine not in ENGINES:
         raise InputError(f"--engine must be one of {', '.join(ENGINES)}; got {args.engine!r}")
-    if args.threads is not None and args.engine not in ("native", "ghost"):
+    kind = ENGINES[args.engine]
+    if args.threads is not None and not issubclass(kind, NativeEngine):
         raise InputError("--threads applies to the native engines only: add --engine native (or ghost)")
-    engine = ENGINES[args.engine](args.threads) if args.engine in ("native", "ghost") else ENGINES[args.engine]()
+    engine = kind(args.threads) if issubclass(kind, NativeEngine) else kind()
     restitution = velocity_dependent(args.r0, args.delta, args.sigma)
     stall = args.guard_stall_patience
     try:
