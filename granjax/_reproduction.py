@@ -257,25 +257,30 @@ def _iia(data: Path) -> Finding:
                    "within 5% on average over 0.1 <= sL <= 100")
 
 
-def _late_runs(data: Path) -> list[tuple[str, dict]]:
-    """The late-time datasets: the paper's ring, and the 5x longer one where it was run."""
-    return [(name, _attrs(data, name)) for name in ("latetime", "latetime_large") if (data / f"{name}.nc").exists()]
+def _late_runs(data: Path) -> list[tuple[dict, str]]:
+    """(attributes, output times) of the late-time datasets: the paper's ring, and
+    the 5x longer one where it was run."""
+    runs = []
+    for name in ("latetime", "latetime_large"):
+        if (data / f"{name}.nc").exists():
+            ds = open_dataset(data / f"{name}.nc")
+            runs.append((ds.attrs, ", ".join(f"{t:g}" for t in ds["time"].values)))
+    return runs
 
 
 def _late_intervals(data: Path) -> Finding:
     parts, verdicts, sizes = [], [], []
-    for name, late in _late_runs(data):
+    runs = _late_runs(data)
+    for late, times in runs:
         found = []
         for variable in ("E", "O"):
             values = np.asarray(late[f"{variable}_exponent_per_time"], float)
             errors = np.asarray(late[f"{variable}_exponent_stderr_per_time"], float)
             found.append(f"{variable}: " + ", ".join(format_fit(v, e) for v, e in zip(values, errors)))
             verdicts.append(_agrees(values[-1], errors[-1], -2.2, 0.2))
-        times = ", ".join(f"{t:g}" for t in open_dataset(data / f"{name}.nc")["time"].values)
         parts.append(f"{_size(late)}: " + "; ".join(found) + f" (t = {times})")
         sizes.append(_size(late))
-    late = _attrs(data, "latetime")
-    return Finding(" / ".join(parts), f"{late['fit_windows'].split(';')[0]}; jackknife; {' and '.join(sizes)}",
+    return Finding(" / ".join(parts), f"{runs[0][0]['fit_windows'].split(';')[0]}; jackknife; {' and '.join(sizes)}",
                    REPRODUCED if all(verdicts) else NOT_REPRODUCED,
                    "exponent at the last time within 2 errors + 0.2 of -2.2 for both E and O, at every size")
 
@@ -283,7 +288,8 @@ def _late_intervals(data: Path) -> Finding:
 def _late_theta(data: Path) -> Finding:
     names = ("theta_density", "theta_velocity", "theta_occupation", "theta_occupation_correlation")
     parts, verdicts, sizes = [], [], []
-    for _, late in _late_runs(data):
+    runs = _late_runs(data)
+    for late, _ in runs:
         found = []
         for name in names:
             value, error = (float(np.asarray(late[f"{name}{suffix}_per_time"], float)[-1])
@@ -293,8 +299,7 @@ def _late_theta(data: Path) -> Finding:
                 verdicts.append(_agrees(value, error, 0.8, 0.1))
         parts.append(f"{_size(late)}: " + "; ".join(found))
         sizes.append(_size(late))
-    late = _attrs(data, "latetime")
-    return Finding(" / ".join(parts) + " (last output time)", f"{late['theta_definitions']}; jackknife; "
+    return Finding(" / ".join(parts) + " (last output time)", f"{runs[0][0]['theta_definitions']}; jackknife; "
                    f"{' and '.join(sizes)}", REPRODUCED if all(verdicts) else NOT_REPRODUCED,
                    "density and velocity theta within 2 errors + 0.1 of 0.8, at every size")
 
