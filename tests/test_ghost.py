@@ -92,10 +92,28 @@ def test_one_or_few_islands_around_the_whole_ring(spread):
     assert_same_multiset(ghost, ordered)
 
 
+def mean_island_size(velocity, delta=0.004):
+    """Particle-weighted mean size of the greedy islands of each row (the switch's measure)."""
+    sizes = []
+    for row in np.asarray(velocity):
+        weighted, start = 0, 0
+        while start < len(row):
+            end = start + 1
+            while end < len(row) and np.ptp(row[start:end + 1]) < delta:
+                end += 1
+            weighted, start = weighted + (end - start) ** 2, end
+        sizes.append(weighted / len(row))
+    return np.array(sizes)
+
+
 def test_the_switch_runs_the_ordered_loop_first_and_islands_later():
-    state = granjax.initial_state(2, 400, 400.0, 2)
-    switching, switching_collisions = evolve(GhostEngine(), state, 60.0, step())
-    ordered, ordered_collisions = evolve(NativeEngine(), state, 60.0, step())
+    """From t = 40 (islands too small) the switch checks at 41, 43, 47, 55, 71, ...;
+    realization 1 passes the switch size by t = 71, so that call runs both."""
+    state, _ = evolve(NativeEngine(), granjax.initial_state(2, 400, 400.0, 2), 40.0, step())
+    at_71, _ = evolve(NativeEngine(), state, 71.0, step())
+    assert np.all(mean_island_size(state.velocity) < 24) and mean_island_size(at_71.velocity)[1] >= 24
+    switching, switching_collisions = evolve(GhostEngine(), state, 200.0, step())
+    ordered, ordered_collisions = evolve(NativeEngine(), state, 200.0, step())
     np.testing.assert_array_equal(switching_collisions, ordered_collisions)
     assert_same_multiset(switching, ordered)
 
