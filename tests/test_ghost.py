@@ -8,12 +8,15 @@ import shutil
 
 import numpy as np
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 
 import granjax
 from granjax import GhostEngine, GranularGas, InputError, NativeEngine, granular
 from granjax.granular import native
 from granjax.reference import granular as reference
 from test_native import run_c_program
+from test_properties import rotated
 
 pytestmark = pytest.mark.skipif(not native.available(),
                                 reason=f"native engine unavailable: {native.unavailable_reason()}")
@@ -184,3 +187,114 @@ def test_islands_that_cannot_be_allocated_are_no_memory_not_a_crash(tmp_path):
     run = resources.describe_run(GranularGas(step(), engine=GhostEngine(threads=2)), 1000, 4)
     assert run.engine == "ghost"
     assert resources.estimate(run)["engine work space"] == 2 * (resources.GHOST_BYTES_PER_PARTICLE * 1000 + 128)
+
+
+# ------------------------------------------------------------ ties between co-members
+
+
+def well_posed_reference(x, v, length, t, restitution):
+    """The reference's (x, v, collisions) at t, or the example is skipped where
+    the sequential picture itself does not fix the result: collisions due at
+    one instant whose order changes it (the reference under other tie
+    priorities disagrees), a contact of four or more particles at one instant
+    (the order of its inelastic collisions is no physics), or where rounding
+    decides (two pairs arriving within rounding of each other, or a collision
+    within rounding of t; a count that changes when the ring's origin moves)."""
+    n, rng = len(x), np.random.default_rng(0)
+    found = reference.evolve(x, v, length, t, restitution, events=(events := []))
+    for ties in (np.arange(n)[::-1], rng.permutation(n), rng.permutation(n)):
+        other = reference.evolve(x, v, length, t, restitution, ties=ties)
+        assume(other[2] == found[2] and same_points(other[0], other[1], found[0], found[1], length))
+    for near in (t * (1 - 1e-12), t * (1 + 1e-12)):  # a collision due within rounding of t
+        assume(reference.evolve(x, v, length, near, restitution)[2] == found[2])
+    moved = reference.evolve(*rotated(x, v, length, 0.3819660112501051 * length), length, t, restitution)
+    assume(moved[2] == found[2])  # a near tie that the rounding of absolute positions decides
+    instants = np.array([when for when, _, _ in events])
+    for when in np.unique(instants):
+        group = [(pair, contact) for at, pair, contact in events if abs(at - when) <= 1e-9 * max(1.0, when)]
+        pairs = {pair for pair, _ in group}
+        assume(len(pairs | {(pair + 1) % n for pair in pairs}) < 4)
+        # two arrivals (not contacts that a collision just made) within rounding: rounding orders them
+        assume(sum(not contact for _, contact in group) < 2)
+    return found
+
+
+def same_points(x, v, other_x, other_v, length, atol=1e-9):
+    """Whether the (x mod L, v) multisets agree to ``atol`` (times L for x),
+    matched one by one: coincident particles may come in either order and
+    a particle at 0 is one just below L."""
+    unmatched = list(zip(np.asarray(other_x, float), np.asarray(other_v, float)))
+    for position, velocity in zip(np.asarray(x, float), np.asarray(v, float)):
+        distance = [max(abs((position - y + length / 2) % length - length / 2) / length, abs(velocity - u))
+                    for y, u in unmatched]
+        if not distance or min(distance) > atol:
+            return False
+        unmatched.pop(int(np.argmin(distance)))
+    return not unmatched
+
+
+@st.composite
+def tied_step_systems(draw):
+    """(x, v, L, t, restitution) at sigma = inf with ties between co-members:
+    exact copies (coincident comoving particles), bundles at one point whose
+    velocities differ by less than delta (elastic crossings at t = 0),
+    particles at 0 and just below L (the wrap), velocities on a grid of
+    delta / 4 (boundary collisions at |v_rel| = delta exactly); r0 = 0,
+    where inelastic collisions make comoving pairs, and r0 in [0.01, 1)."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n, length = draw(st.integers(2, 9)), draw(st.sampled_from([1.0, 10.0, 1e3]))
+    delta = draw(st.sampled_from([0.1, 0.5, 1.0]))
+    x = rng.uniform(0.0, length, n)
+    v = rng.integers(-8, 9, n) * (delta / 4) if draw(st.booleans()) else rng.standard_normal(n)
+    if draw(st.booleans()):
+        x[0], x[-1] = 0.0, length * (1 - 1e-6)  # closer, rounding would decide the first collision
+    copies = rng.random(n) < draw(st.sampled_from([0.2, 0.5, 1.0]))
+    bundle = rng.uniform(-0.4, 0.4, n) * delta * draw(st.sampled_from([0.0, 1.0]))
+    x, v = np.concatenate([x, x[copies]]), np.concatenate([v, v[copies] + bundle[copies]])
+    order = np.argsort(x, kind="stable")
+    # 0 < r0 << 1 leaves pairs whose velocities differ by rounding: whether they cross is rounding's call
+    r0 = draw(st.sampled_from([0.0, 0.25, 0.5]) | st.floats(0.01, 0.999))
+    t = draw(st.sampled_from([0.5, 2.0, 5.0])) * (length / len(x)) / float(np.abs(v).max() or 1.0)
+    return x[order], v[order], length, t, granjax.velocity_dependent(r0, delta, INF)
+
+
+@given(system=tied_step_systems())
+def test_ties_between_co_members_are_ordered_as_the_ordered_engine_orders_them(system):
+    """Islands from the start against the reference wherever the sequential
+    picture fixes the result: the same collisions, (x mod L, v) multisets to
+    rounding, and the ordered engine's counts."""
+    x, v, length, t, restitution = system
+    x_ref, v_ref, count = well_posed_reference(x, v, length, t, restitution)
+    start = granjax.state_from_arrays(x, v, length)
+    ghost = granular.advance(GranularGas(restitution, engine=GhostEngine(switch=False, threads=1)), start, t)
+    assert int(ghost.collisions[0]) == count
+    assert same_points(ghost.state.position[0], ghost.state.velocity[0], x_ref, v_ref, length)
+
+
+def test_coincident_comoving_particles_do_not_cross():
+    """x = (0, 0, 2), v = (1, 1, 0), delta 0.5: the front one of the comoving
+    pair hits the third at t = 2 (r0: v -> 0.25, 0.75), the one behind it then
+    hits it at once (|v_rel| 0.75: 0.4375, 0.8125), and those two part:
+    3 collisions to t = 3, none between the comoving pair before t = 2."""
+    start = granjax.state_from_arrays([0.0, 0.0, 2.0], [1.0, 1.0, 0.0], 100.0)
+    for t, collisions, velocities in ((1.5, 0, [0.0, 1.0, 1.0]), (3.0, 3, [0.4375, 0.75, 0.8125])):
+        end, count = evolve(GhostEngine(switch=False), start, t, step(0.5))
+        assert int(count[0]) == collisions
+        np.testing.assert_array_equal(np.sort(np.asarray(end.velocity[0])), velocities)
+
+
+@pytest.mark.parametrize("x, v", [([0.0, 0.0, 0.1, 2.0], [1.0, 1.0, 0.8, 0.0]),
+                                  ([0.0, 0.0, 98.0, 99.9], [-1.0, -1.0, 0.0, -0.8])], ids=["lead", "trail"])
+def test_copies_that_overtake_together_hand_the_end_to_the_outer_one(x, v):
+    """Two copies (x 0, v 1) overtake the island's slower lead (x 0.1, v 0.8) at
+    t = 0.5 at one instant; the front copy (the higher rank) is the lead that
+    then hits the slow particle at x = 2 (inelastic). Were the copy behind it
+    the lead, leaving it would count a crossing of the two copies. The mirror
+    image hands over the trailing end, across the wrap."""
+    start = granjax.state_from_arrays(x, v, 100.0)
+    x, v, count = reference.evolve(np.asarray(start.position[0]), np.asarray(start.velocity[0]), 100.0, 3.0,
+                                   step(0.5))
+    assert count > 2  # the two crossings at t = 0.5, then the cascade at x = 2
+    end, collisions = evolve(GhostEngine(switch=False), start, 3.0, step(0.5))
+    assert int(collisions[0]) == count
+    assert same_points(end.position[0], end.velocity[0], x, v, 100.0)

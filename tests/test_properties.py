@@ -9,19 +9,17 @@ per unit time); L from 1e-3 to 1e6; restitution: elastic, constant r0 (r0 = 0
 included), the paper's r(v_rel) with finite sigma, sigma = 1e12 and the step.
 The compiled kernels are specialised to N and L, so both come from short lists.
 
-``GRANJAX_HYPOTHESIS=thorough`` runs 10 times the examples with a fresh seed
-(docs/reliability.md); the default profile is derandomized and sized for CI.
+The hypothesis profiles are in conftest.py.
 """
 
 from __future__ import annotations
 
 import math
-import os
 
 import jax
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from granjax import GranularGas, JaxEngine, NativeEngine, Status, granular, observables, sticky
@@ -32,12 +30,6 @@ from granjax.state import kinetic_energy, momentum, state_from_arrays
 from test_granular import assert_ordered_by_the_engine
 from test_observables import reference as brute_force_observables
 from test_sticky import assert_matches_reference
-
-settings.register_profile("ci", max_examples=50, deadline=None, derandomize=True, database=None,
-                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-settings.register_profile("thorough", max_examples=500, deadline=None, database=None,
-                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-settings.load_profile(os.environ.get("GRANJAX_HYPOTHESIS", "ci"))
 
 SIZES = (2, 3, 33, 64)
 LENGTHS = (1e-3, 1.0, 1e6)

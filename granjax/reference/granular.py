@@ -18,7 +18,8 @@ import numpy as np
 from ..restitution import power_steps, raise_to
 
 
-def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elastic_velocity=0.0, tc_time=0.0):
+def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elastic_velocity=0.0, tc_time=0.0,
+           ties=None):
     """Advance one realization from time 0 to ``t``.
 
     x: (N,) sorted positions in [0, length); v: (N,) velocities;
@@ -29,7 +30,11 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elas
     elastic (0: the exact model; no particle has collided before time 0);
     events: None, or a list that
     gets (time, pair, contact) for each collision in order, contact: the pair
-    was predicted at gap <= 0 (in contact to rounding).
+    was predicted at gap <= 0 (in contact to rounding); ties: which of the
+    collisions due at one time comes first: None, the lower pair index (the
+    engines' rule), or a sequence of N distinct numbers, the lowest first (a
+    system whose result changes with them has simultaneous collisions whose
+    outcome depends on their order).
     Returns (x, v, collisions) at t, x unwrapped (non-decreasing, as State).
     """
     x = np.array(x, np.float64)
@@ -41,6 +46,9 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elas
     due = np.full(n, math.inf)
     touching = np.zeros(n, bool)
     heap = []
+    priority = np.arange(n) if ties is None else np.asarray(ties)
+    if priority.shape != (n,) or len(set(priority.tolist())) != n:
+        raise ValueError(f"ties must be None or {n} distinct numbers, one per pair; got {ties!r}")
 
     def position(k, time):
         return x[k] + v[k] * (time - last[k])
@@ -53,13 +61,13 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elas
         touching[p] = gap <= 0
         due[p] = math.inf if closing <= 0 else (t0 if gap <= 0 else t0 + gap / closing)
         if due[p] < math.inf:
-            heapq.heappush(heap, (due[p], p))
+            heapq.heappush(heap, (due[p], priority[p], p))
 
     for p in range(n):
         schedule(p)
     collisions = 0
     while heap and heap[0][0] <= t:
-        when, p = heapq.heappop(heap)
+        when, _, p = heapq.heappop(heap)
         if when != due[p]:
             continue
         if collisions == max_collisions:

@@ -61,65 +61,84 @@ typedef struct {
 
 static inline double ig_at(const ig_island *I, int64_t c, double s) { return I->x0[c] + I->v[c] * s; }
 
-/* When a member of I overtakes (faster, behind) ghost (x, v) at time s: the
- * earliest, with its slot, over slots [from, to). */
-static void ig_overtake(const ig_island *I, int64_t from, int64_t to, double x, double v, double s, double *until,
-                        int64_t *by) {
+/* Ghost a is ahead of ghost b of island I at time s, in the order of the ring
+ * just after s. Comoving co-members never cross, so their order is the one
+ * they had when they became co-members: their ranks (positions that agree in
+ * exact arithmetic can differ by rounding, e.g. after a shift by L across the
+ * wrap). Others by position, then velocity (at one point the faster one is
+ * ahead once they part). ig_ahead_at: the same with the positions xa, xb at s. */
+static inline int ig_ahead_at(const ig_island *I, int64_t a, double xa, int64_t b, double xb) {
+    const int comoving = I->v[a] == I->v[b];
+    if (xa < xb) return comoving && I->rank[a] > I->rank[b];
+    if (xa > xb) return !comoving || I->rank[a] > I->rank[b];
+    return comoving ? I->rank[a] > I->rank[b] : I->v[a] > I->v[b];
+}
+
+static inline int ig_ahead(const ig_island *I, int64_t a, int64_t b, double s) {
+    return ig_ahead_at(I, a, ig_at(I, a, s), b, ig_at(I, b, s));
+}
+
+/* The member of I, over slots [from, to), that first passes its end ghost g
+ * after time s, if earlier than *until (then *until, *by): one that overtakes
+ * g from behind (side > 0, g leading: faster) or falls behind it (side < 0,
+ * g trailing: slower). Of several at one instant the first slot is named; the
+ * faster of two at one point takes over at gap 0 at that instant, and a
+ * comoving one beyond by rank when the end is handed over (ig_beyond_twin).
+ * Times compare as gap / closing by cross-multiplication. */
+static void ig_passing(const ig_island *I, int64_t from, int64_t to, int64_t g, double s, int side, double *until,
+                       int64_t *by) {
+    const double x = ig_at(I, g, s), v = I->v[g];
     double gap_best = 1.0, dv_best = 0.0; /* gap / dv = inf */
     int64_t c, best = -1;
     for (c = from; c < to; ++c) {
-        const double dv = I->v[c] - v;
+        const double dv = side > 0 ? I->v[c] - v : v - I->v[c];
         if (dv > 0) {
-            const double gap = fmax(x - ig_at(I, c, s), 0.0);
+            const double gap = fmax(side > 0 ? x - ig_at(I, c, s) : ig_at(I, c, s) - x, 0.0);
             if (gap * dv_best < gap_best * dv) gap_best = gap, dv_best = dv, best = c;
         }
     }
     if (best >= 0 && s + gap_best / dv_best < *until) *until = s + gap_best / dv_best, *by = best;
 }
 
-/* When a member of I falls behind (slower, ahead) ghost (x, v). */
-static void ig_fall_behind(const ig_island *I, int64_t from, int64_t to, double x, double v, double s,
-                           double *until, int64_t *by) {
-    double gap_best = 1.0, dv_best = 0.0;
-    int64_t c, best = -1;
-    for (c = from; c < to; ++c) {
-        const double dv = v - I->v[c];
-        if (dv > 0) {
-            const double gap = fmax(ig_at(I, c, s) - x, 0.0);
-            if (gap * dv_best < gap_best * dv) gap_best = gap, dv_best = dv, best = c;
-        }
-    }
-    if (best >= 0 && s + gap_best / dv_best < *until) *until = s + gap_best / dv_best, *by = best;
+/* The end ghost (side > 0: leading) that slot g hands over to: the member
+ * comoving with g that ig_ahead puts at that end, by rank (g itself, unless a
+ * copy of g, or a comoving ghost whose position differs by rounding, is
+ * beyond it). */
+static int64_t ig_beyond_twin(const ig_island *I, int64_t g, int side) {
+    int64_t c, end = g;
+    for (c = 0; c < I->count; ++c)
+        if (I->v[c] == I->v[g] && (side > 0 ? I->rank[c] > I->rank[end] : I->rank[c] < I->rank[end])) end = c;
+    return end;
 }
 
 static void ig_lead_cert(ig_island *I, double s) {
     I->lead_until = INFINITY, I->lead_by = -1;
-    ig_overtake(I, 0, I->count, ig_at(I, I->lead, s), I->v[I->lead], s, &I->lead_until, &I->lead_by);
+    ig_passing(I, 0, I->count, I->lead, s, +1, &I->lead_until, &I->lead_by);
 }
 
 static void ig_trail_cert(ig_island *I, double s) {
     I->trail_until = INFINITY, I->trail_by = -1;
-    ig_fall_behind(I, 0, I->count, ig_at(I, I->trail, s), I->v[I->trail], s, &I->trail_until, &I->trail_by);
+    ig_passing(I, 0, I->count, I->trail, s, -1, &I->trail_until, &I->trail_by);
 }
 
-/* The leading ghost at time s by a scan (ties: the faster leads). */
+/* The leading ghost at time s by a scan (ig_ahead). */
 static void ig_find_lead(ig_island *I, double s) {
     int64_t c, lead = 0;
     double xl = ig_at(I, 0, s);
     for (c = 1; c < I->count; ++c) {
         const double x = ig_at(I, c, s);
-        if (x > xl || (x == xl && I->v[c] > I->v[lead])) xl = x, lead = c;
+        if (ig_ahead_at(I, c, x, lead, xl)) xl = x, lead = c;
     }
     I->lead = lead;
 }
 
-/* The trailing ghost at time s by a scan (ties: the slower trails). */
+/* The trailing ghost at time s by a scan. */
 static void ig_find_trail(ig_island *I, double s) {
     int64_t c, trail = 0;
     double xt = ig_at(I, 0, s);
     for (c = 1; c < I->count; ++c) {
         const double x = ig_at(I, c, s);
-        if (x < xt || (x == xt && I->v[c] < I->v[trail])) xt = x, trail = c;
+        if (ig_ahead_at(I, trail, xt, c, x)) xt = x, trail = c;
     }
     I->trail = trail;
 }
@@ -241,17 +260,16 @@ static int64_t ig_merge(ig_world *w, int64_t a, int64_t b, double s) {
         const double lead_until = M->lead_until;
         K->lead = lead;
         K->lead_until = lead_until, K->lead_by = lead_by >= 0 ? base + lead_by : -1;
-        ig_overtake(K, 0, base, ig_at(K, lead, s), K->v[lead], s, &K->lead_until, &K->lead_by);
-        ig_fall_behind(K, base, K->count, ig_at(K, K->trail, s), K->v[K->trail], s, &K->trail_until,
-                       &K->trail_by);
+        ig_passing(K, 0, base, lead, s, +1, &K->lead_until, &K->lead_by);
+        ig_passing(K, base, K->count, K->trail, s, -1, &K->trail_until, &K->trail_by);
         K->next = M->next, w->is[M->next].prev = keep;
     } else {
         const int64_t trail = base + M->trail, trail_by = M->trail_by;
         const double trail_until = M->trail_until;
         K->trail = trail;
         K->trail_until = trail_until, K->trail_by = trail_by >= 0 ? base + trail_by : -1;
-        ig_fall_behind(K, 0, base, ig_at(K, trail, s), K->v[trail], s, &K->trail_until, &K->trail_by);
-        ig_overtake(K, base, K->count, ig_at(K, K->lead, s), K->v[K->lead], s, &K->lead_until, &K->lead_by);
+        ig_passing(K, 0, base, trail, s, -1, &K->trail_until, &K->trail_by);
+        ig_passing(K, base, K->count, K->lead, s, +1, &K->lead_until, &K->lead_by);
         K->prev = M->prev, w->is[M->prev].next = keep;
     }
     if (w->wrap == a) w->wrap = keep == a ? a : K->prev; /* merged across the wrap */
@@ -305,14 +323,14 @@ static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, double le
         ig_lead_cert(I, s);
         other = I->trail;
         if (I->trail_by < 0 && I->trail_until < INFINITY) ig_trail_cert(I, s);
-        else ig_fall_behind(I, slot, slot + 1, ig_at(I, other, s), I->v[other], s, &I->trail_until, &I->trail_by);
+        else ig_passing(I, slot, slot + 1, other, s, -1, &I->trail_until, &I->trail_by);
     } else {
         slot = ig_push(w, I, x0, v, --I->minrank);
         I->trail = slot;
         ig_trail_cert(I, s);
         other = I->lead;
         if (I->lead_by < 0 && I->lead_until < INFINITY) ig_lead_cert(I, s);
-        else ig_overtake(I, slot, slot + 1, ig_at(I, other, s), I->v[other], s, &I->lead_until, &I->lead_by);
+        else ig_passing(I, slot, slot + 1, other, s, +1, &I->lead_until, &I->lead_by);
     }
     return id;
 }
@@ -368,16 +386,16 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
     }
 }
 
-/* Stable bottom-up merge sort of idx[0, m) by (at[idx], v[idx]); tmp: m slots. */
-static void ig_sort(int64_t *idx, int64_t *tmp, int64_t m, const double *at, const double *v) {
+/* Bottom-up merge sort of the slots idx[0, m) of I into ring order at time s
+ * (ig_ahead, trailing first); tmp: m slots. */
+static void ig_sort(const ig_island *I, int64_t *idx, int64_t *tmp, int64_t m, double s) {
     int64_t width, i;
     for (width = 1; width < m; width *= 2) {
         for (i = 0; i < m; i += 2 * width) {
             const int64_t mid = i + width < m ? i + width : m, hi = i + 2 * width < m ? i + 2 * width : m;
             int64_t a = i, b = mid, k = i;
             while (a < mid && b < hi) {
-                const int64_t p = idx[a], q = idx[b];
-                tmp[k++] = at[q] < at[p] || (at[q] == at[p] && v[q] < v[p]) ? idx[b++] : idx[a++];
+                tmp[k++] = ig_ahead(I, idx[a], idx[b], s) ? idx[b++] : idx[a++];
             }
             while (a < mid) tmp[k++] = idx[a++];
             while (b < hi) tmp[k++] = idx[b++];
@@ -489,12 +507,12 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         const int64_t a = w.heap[0].id;
         ig_island *I = &w.is[a];
         if (I->lead_until == s) {
-            I->lead = I->lead_by;
+            I->lead = ig_beyond_twin(I, I->lead_by, +1);
             ig_lead_cert(I, s);
             ig_meet(&w, a, s);
             ig_key(&w, a);
         } else if (I->trail_until == s) {
-            I->trail = I->trail_by;
+            I->trail = ig_beyond_twin(I, I->trail_by, -1);
             ig_trail_cert(I, s);
             ig_key(&w, a);
             ig_meet(&w, I->prev, s);
@@ -510,7 +528,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         ig_island *I = &w.is[id];
         int64_t *slots = order + out, a;
         for (a = 0; a < I->count; ++a) slots[a] = a, at[a] = ig_at(I, a, stop);
-        ig_sort(slots, scratch, I->count, at, I->v);
+        ig_sort(I, slots, scratch, I->count, stop);
         for (a = 0; a < I->count; ++a) {
             const int64_t k = out + a;
             x[k] = k > 0 && at[slots[a]] < x[k - 1] ? x[k - 1] : at[slots[a]];
