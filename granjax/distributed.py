@@ -44,7 +44,7 @@ import xarray as xr
 from . import checkpoint as _checkpoint
 from . import validate
 from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
-from .granular import AutoEngine, GranularGas, NativeEngine, resolve
+from .granular import AutoEngine, GranularGas, resolve
 from .granular.native import default_threads
 from ._progress import progress_bar
 from .state import State
@@ -194,10 +194,12 @@ def _host_share() -> int:
 
 
 def _on_this_worker(model, threads: int | None):
-    """``model`` with a native engine of unspecified threads given ``threads``
-    (None: this worker's share of its host, :func:`_host_share`)."""
-    if isinstance(model, GranularGas) and isinstance(model.engine, NativeEngine) and model.engine.threads is None:
-        return dataclasses.replace(model, engine=NativeEngine(_host_share() if threads is None else threads))
+    """``model`` with its engine on ``threads`` threads where it leaves them to
+    the machine (None: this worker's share of its host, :func:`_host_share`);
+    the engine adapts itself (``with_threads``), so it stays the same engine."""
+    if isinstance(model, GranularGas):
+        return dataclasses.replace(model, engine=model.engine.with_threads(_host_share() if threads is None
+                                                                             else threads))
     return model
 
 

@@ -77,6 +77,31 @@ def test_cluster_run_is_the_single_process_run_bit_for_bit(tmp_path, address, mo
     assert clustered.attrs["cluster"].startswith("dask.distributed scheduler")
 
 
+def test_cluster_runs_the_island_engine_where_one_process_does(tmp_path, address):
+    """sigma = inf under the default engine: one process runs the island engine,
+    and so does every worker (with its share of the cores), bit for bit; the
+    ordered engine rounds otherwise, so a worker that ran it would differ."""
+    args = ("--model", "granular", "--r0", "0.5", "--delta", "0.01", "--sigma", "inf", "--n", "2000",
+            "--length", "2000", "--realizations", "4", "--seed", "3", "--times", "5,80", "--observables", "rho2,E",
+            "--realization-chunk", "2", "--save-state")
+    single = simulate_cli(tmp_path, "single.nc", *args)
+    ordered = simulate_cli(tmp_path, "ordered.nc", *args, "--engine", "native")
+    clustered = simulate_cli(tmp_path, "cluster.nc", *args, "--cluster", address)
+    assert single.attrs["engine_used"] == "ghost" and ordered.attrs["engine_used"] == "native"
+    assert np.asarray(single["position"]).tobytes() != np.asarray(ordered["position"]).tobytes()
+    assert_same_run(single, clustered)
+
+
+def test_a_worker_keeps_the_engine_and_its_options():
+    """Only the threads a model leaves to the machine are set on a worker."""
+    gas = gj.GranularGas(gj.velocity_dependent(0.5, 0.01, float("inf")), engine=gj.GhostEngine(switch=False))
+    assert distributed._on_this_worker(gas, 3).engine == gj.GhostEngine(threads=3, switch=False)
+    pinned = gj.GranularGas(gas.restitution, engine=gj.GhostEngine(threads=1))
+    assert distributed._on_this_worker(pinned, 3).engine == gj.GhostEngine(threads=1)
+    jax = gj.GranularGas(gas.restitution, engine=gj.JaxEngine(events_per_turn=2))
+    assert distributed._on_this_worker(jax, 3).engine == gj.JaxEngine(events_per_turn=2)
+
+
 def test_local_cluster_from_the_command_line(tmp_path, capsys):
     single = simulate_cli(tmp_path, "single.nc", *GRANULAR, *SMALL)
     capsys.readouterr()

@@ -41,6 +41,11 @@ class AutoEngine:
     def describe(self) -> dict:
         return dict(engine=self.name)
 
+    def with_threads(self, threads: int) -> AutoEngine:
+        """This engine: what it stands for is chosen where it runs, with its
+        default options (resolve it first to fix the threads)."""
+        return self
+
     def resolve(self, gas=None) -> Union[JaxEngine, NativeEngine]:
         """The engine this stands for here (building the native kernel if
         needed), for ``gas`` (None: any gas, so never the ghost engine)."""

@@ -86,6 +86,10 @@ class JaxEngine:
         return dict(engine=self.name, events_per_turn=int(self.events_per_turn),
                     portable_math=int(self.portable_math))
 
+    def with_threads(self, threads: int) -> JaxEngine:
+        """This engine: XLA, not the engine, sets the threads of a CPU device."""
+        return self
+
     def advance(self, state: State, t: float, gas) -> EngineResult:
         """Advance every realization of ``gas`` (a :class:`granjax.GranularGas`)
         exactly to absolute time ``t``; realizations stopped by the guard come

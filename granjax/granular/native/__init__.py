@@ -73,6 +73,12 @@ class NativeEngine:
         """``threads`` 0 stands for "every core"."""
         return dict(engine=self.name, threads=0 if self.threads is None else int(self.threads))
 
+    def with_threads(self, threads: int) -> NativeEngine:
+        """This engine, with every option kept, on ``threads`` threads where it
+        leaves them to the machine (None), as on a worker that owns a share of
+        its host's cores; the thread count never changes a result."""
+        return dataclasses.replace(self, threads=threads) if self.threads is None else self
+
     def advance(self, state: State, t: float, gas) -> EngineResult:
         """Advance every realization of ``gas`` (a :class:`granjax.GranularGas`)
         exactly to absolute time ``t``; realizations stopped by the guard come
