@@ -298,3 +298,15 @@ def test_copies_that_overtake_together_hand_the_end_to_the_outer_one(x, v):
     end, collisions = evolve(GhostEngine(switch=False), start, 3.0, step(0.5))
     assert int(collisions[0]) == count
     assert same_points(end.position[0], end.velocity[0], x, v, 100.0)
+
+
+def test_a_pair_stuck_across_the_wrap_never_crosses():
+    """Two particles meet across the wrap at r0 = 0 and move on together: one
+    collision. Their ghosts join one island with one of them shifted by L,
+    which splits the pair by rounding here; the pair is comoving, so its order
+    is its ranks', and the final sort counts no crossing."""
+    x, v, length, t = [0.5677739835398896, 2.8624803553910176], [-1.2528835532097835, 1.316329268797793], 3.1, 4.25
+    start = granjax.state_from_arrays(x, v, length)
+    end, collisions = evolve(GhostEngine(switch=False), start, t, step(0.1, r0=0.0))
+    assert int(collisions[0]) == 1 == reference.evolve(np.array(x), np.array(v), length, t, step(0.1, r0=0.0))[2]
+    np.testing.assert_array_equal(np.asarray(end.velocity[0]), [(v[0] + v[1]) / 2] * 2)
