@@ -292,12 +292,11 @@ def test_copies_that_overtake_together_hand_the_end_to_the_outer_one(x, v):
     the lead, leaving it would count a crossing of the two copies. The mirror
     image hands over the trailing end, across the wrap."""
     start = granjax.state_from_arrays(x, v, 100.0)
-    x, v, count = reference.evolve(np.asarray(start.position[0]), np.asarray(start.velocity[0]), 100.0, 3.0,
-                                   step(0.5))
+    x_ref, v_ref, count = reference.evolve(np.array(x), np.array(v), 100.0, 3.0, step(0.5))
     assert count > 2  # the two crossings at t = 0.5, then the cascade at x = 2
     end, collisions = evolve(GhostEngine(switch=False), start, 3.0, step(0.5))
     assert int(collisions[0]) == count
-    assert same_points(end.position[0], end.velocity[0], x, v, 100.0)
+    assert same_points(end.position[0], end.velocity[0], x_ref, v_ref, 100.0)
 
 
 def test_a_pair_stuck_across_the_wrap_never_crosses():

@@ -66,16 +66,12 @@ static inline double ig_at(const ig_island *I, int64_t c, double s) { return I->
  * they had when they became co-members: their ranks (positions that agree in
  * exact arithmetic can differ by rounding, e.g. after a shift by L across the
  * wrap). Others by position, then velocity (at one point the faster one is
- * ahead once they part). ig_ahead_at: the same with the positions xa, xb at s. */
-static inline int ig_ahead_at(const ig_island *I, int64_t a, double xa, int64_t b, double xb) {
+ * ahead once they part). xa, xb: their positions at s. */
+static inline int ig_ahead(const ig_island *I, int64_t a, double xa, int64_t b, double xb) {
     const int comoving = I->v[a] == I->v[b];
     if (xa < xb) return comoving && I->rank[a] > I->rank[b];
     if (xa > xb) return !comoving || I->rank[a] > I->rank[b];
     return comoving ? I->rank[a] > I->rank[b] : I->v[a] > I->v[b];
-}
-
-static inline int ig_ahead(const ig_island *I, int64_t a, int64_t b, double s) {
-    return ig_ahead_at(I, a, ig_at(I, a, s), b, ig_at(I, b, s));
 }
 
 /* The member of I, over slots [from, to), that first passes its end ghost g
@@ -127,7 +123,7 @@ static void ig_find_lead(ig_island *I, double s) {
     double xl = ig_at(I, 0, s);
     for (c = 1; c < I->count; ++c) {
         const double x = ig_at(I, c, s);
-        if (ig_ahead_at(I, c, x, lead, xl)) xl = x, lead = c;
+        if (ig_ahead(I, c, x, lead, xl)) xl = x, lead = c;
     }
     I->lead = lead;
 }
@@ -138,7 +134,7 @@ static void ig_find_trail(ig_island *I, double s) {
     double xt = ig_at(I, 0, s);
     for (c = 1; c < I->count; ++c) {
         const double x = ig_at(I, c, s);
-        if (ig_ahead_at(I, trail, xt, c, x)) xt = x, trail = c;
+        if (ig_ahead(I, trail, xt, c, x)) xt = x, trail = c;
     }
     I->trail = trail;
 }
@@ -386,16 +382,16 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
     }
 }
 
-/* Bottom-up merge sort of the slots idx[0, m) of I into ring order at time s
- * (ig_ahead, trailing first); tmp: m slots. */
-static void ig_sort(const ig_island *I, int64_t *idx, int64_t *tmp, int64_t m, double s) {
+/* Bottom-up merge sort of the slots idx[0, m) of I into ring order
+ * (ig_ahead, trailing first), at[slot]: the slot's position; tmp: m slots. */
+static void ig_sort(const ig_island *I, int64_t *idx, int64_t *tmp, int64_t m, const double *at) {
     int64_t width, i;
     for (width = 1; width < m; width *= 2) {
         for (i = 0; i < m; i += 2 * width) {
             const int64_t mid = i + width < m ? i + width : m, hi = i + 2 * width < m ? i + 2 * width : m;
             int64_t a = i, b = mid, k = i;
             while (a < mid && b < hi) {
-                tmp[k++] = ig_ahead(I, idx[a], idx[b], s) ? idx[b++] : idx[a++];
+                tmp[k++] = ig_ahead(I, idx[a], at[idx[a]], idx[b], at[idx[b]]) ? idx[b++] : idx[a++];
             }
             while (a < mid) tmp[k++] = idx[a++];
             while (b < hi) tmp[k++] = idx[b++];
@@ -528,7 +524,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         ig_island *I = &w.is[id];
         int64_t *slots = order + out, a;
         for (a = 0; a < I->count; ++a) slots[a] = a, at[a] = ig_at(I, a, stop);
-        ig_sort(I, slots, scratch, I->count, stop);
+        ig_sort(I, slots, scratch, I->count, at);
         for (a = 0; a < I->count; ++a) {
             const int64_t k = out + a;
             x[k] = k > 0 && at[slots[a]] < x[k - 1] ? x[k - 1] : at[slots[a]];
