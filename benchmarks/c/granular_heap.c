@@ -50,8 +50,8 @@ static gj_result baseline_evolve(int arity, int64_t n, double length, double *x,
     double *offset = (double *)malloc((size_t)n * sizeof(double));
     int64_t *where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     gj_node *block = (gj_node *)aligned_alloc(64, (((size_t)n + 3) * sizeof(gj_node) + 63) / 64 * 64);
-    gj_node *heap = block + 3;
-    int64_t i, k, size = 0;
+    gj_heap heap = {block + 3, where, 0, arity};
+    int64_t i, k;
     for (i = 0; i < n; ++i) {
         origin[i] = floor(x[i]);
         p[i].f = x[i] - origin[i];
@@ -61,13 +61,13 @@ static gj_result baseline_evolve(int arity, int64_t n, double length, double *x,
     for (k = 0; k + 1 < n; ++k) offset[k] = origin[k + 1] - origin[k];
     offset[n - 1] = (origin[0] - origin[n - 1]) + length;
     for (k = 0; k < n; ++k)
-        gj_append(heap, where, &size, k, baseline_predict(p[k], p[k + 1 == n ? 0 : k + 1], offset[k], &result.contacts));
-    gj_heapify(heap, where, size, arity);
-    while (size > 0 && heap[0].key <= stop) {
-        const double when = heap[0].key;
+        gj_append(&heap, k, baseline_predict(p[k], p[k + 1 == n ? 0 : k + 1], offset[k], &result.contacts));
+    gj_heapify(&heap);
+    while (heap.size > 0 && heap.node[0].key <= stop) {
+        const double when = heap.node[0].key;
         int64_t j, left;
         double at_i, at_j, half_gap, vi, vj, u, r;
-        k = heap[0].id;
+        k = heap.node[0].id;
         j = k + 1 == n ? 0 : k + 1;
         left = k == 0 ? n - 1 : k - 1;
         at_i = p[k].f + p[k].v * (when - p[k].t);
@@ -89,18 +89,15 @@ static gj_result baseline_evolve(int arity, int64_t n, double length, double *x,
         p[j].v = vj * (1.0 - r) / 2 + vi * (1.0 + r) / 2;
         p[j].t = when;
         ++result.collisions;
-        gj_update(heap, where, &size, k, INFINITY, arity);
-        gj_update(heap, where, &size, left, baseline_predict(p[left], p[k], offset[left], &result.contacts), arity);
-        gj_update(heap, where, &size, j, baseline_predict(p[j], p[j + 1 == n ? 0 : j + 1], offset[j],
-                                                          &result.contacts), arity);
+        gj_update(&heap, k, INFINITY);
+        gj_update(&heap, left, baseline_predict(p[left], p[k], offset[left], &result.contacts));
+        gj_update(&heap, j, baseline_predict(p[j], p[j + 1 == n ? 0 : j + 1], offset[j], &result.contacts));
     }
     for (i = 0; i < n; ++i) {
-        double at = origin[i] + (p[i].f + p[i].v * (stop - p[i].t));
-        x[i] = i > 0 && at < x[i - 1] ? x[i - 1] : at;
+        x[i] = origin[i] + (p[i].f + p[i].v * (stop - p[i].t));
         v[i] = p[i].v;
     }
-    for (i = 0; i < n; ++i)
-        if (x[i] > x[0] + length) x[i] = x[0] + length;
+    result.order_correction = gj_order_clamp(n, length, x);
     free(p), free(origin), free(offset), free(where), free(block);
     return result;
 }

@@ -79,6 +79,13 @@ typedef struct {
     int64_t stall_patience;
 } gj_guard;
 
+/* The guard's count of the open window (collisions, contacts, start time) and of
+ * the flagged (strikes) and stalled windows in a row. */
+typedef struct {
+    int64_t collisions, contacts, strikes, stalls;
+    double start;
+} gj_window;
+
 typedef struct {
     int64_t collisions;
     int64_t contacts;         /* predictions that found gap <= 0 */
@@ -91,9 +98,7 @@ typedef struct {
     double f, v, t, offset;
 } gj_particle;
 
-/* Called after every collision of gj_evolve with the pair's particles i and j, the
- * coefficient r and the particle rows; nothing unless a program defines it
- * before including this header (benchmarks/c/island_probe.c). */
+/* A no-op in the production build; benchmarks/c/island_probe.c defines it to see each collision (i, j, r, rows). */
 #ifndef GJ_AFTER_COLLISION
 #define GJ_AFTER_COLLISION(i, j, r, rows) ((void)0)
 #endif
@@ -154,11 +159,23 @@ GJ_INLINE double gj_coefficient(const gj_restitution *rest, double saturation, i
     return 1.0 - r < rest->elastic_tolerance ? 1.0 : r;
 }
 
+/* A d-ary min-heap of (time, pair) nodes: node[0, size) in heap order,
+ * where[id] the slot of pair id (-1: not in the heap). */
+typedef struct {
+    gj_node *node;
+    int64_t *where;
+    int64_t size;
+    int arity;
+} gj_heap;
+
 GJ_INLINE int gj_less(gj_node a, gj_node b) {
     return a.key < b.key || (a.key == b.key && a.id < b.id);
 }
 
-GJ_INLINE void gj_sift_up(gj_node *heap, int64_t *where, int64_t i, int arity) {
+GJ_INLINE void gj_sift_up(gj_heap *h, int64_t i) {
+    gj_node *heap = h->node;
+    int64_t *where = h->where;
+    const int arity = h->arity;
     gj_node node = heap[i];
     while (i > 0) {
         int64_t parent = (i - 1) / arity;
@@ -171,7 +188,11 @@ GJ_INLINE void gj_sift_up(gj_node *heap, int64_t *where, int64_t i, int arity) {
     where[node.id] = i;
 }
 
-GJ_INLINE void gj_sift_down(gj_node *heap, int64_t *where, int64_t size, int64_t i, int arity) {
+GJ_INLINE void gj_sift_down(gj_heap *h, int64_t i) {
+    gj_node *heap = h->node;
+    int64_t *where = h->where;
+    const int64_t size = h->size;
+    const int arity = h->arity;
     gj_node node = heap[i];
     for (;;) {
         int64_t first = arity * i + 1, end = first + arity, best = first, c;
@@ -188,65 +209,64 @@ GJ_INLINE void gj_sift_down(gj_node *heap, int64_t *where, int64_t size, int64_t
     where[node.id] = i;
 }
 
-/* Set the time of pair id (where[id] < 0: not in the heap); inf leaves the heap. */
-GJ_INLINE void gj_update(gj_node *heap, int64_t *where, int64_t *size, int64_t id, double key,
-                         int arity) {
-    int64_t i = where[id];
+/* Set the time of pair id; inf leaves the heap. */
+GJ_INLINE void gj_update(gj_heap *h, int64_t id, double key) {
+    int64_t i = h->where[id];
     if (i < 0) {
         if (key == INFINITY) return;
-        i = (*size)++;
-        heap[i].key = key;
-        heap[i].id = id;
-        gj_sift_up(heap, where, i, arity);
+        i = h->size++;
+        h->node[i].key = key;
+        h->node[i].id = id;
+        gj_sift_up(h, i);
     } else if (key == INFINITY) {
-        gj_node last = heap[--*size];
-        where[id] = -1;
-        if (i == *size) return;
-        heap[i] = last;
-        where[last.id] = i;
-        gj_sift_up(heap, where, i, arity);
-        gj_sift_down(heap, where, *size, where[last.id], arity);
+        gj_node last = h->node[--h->size];
+        h->where[id] = -1;
+        if (i == h->size) return;
+        h->node[i] = last;
+        h->where[last.id] = i;
+        gj_sift_up(h, i);
+        gj_sift_down(h, h->where[last.id]);
     } else {
-        double old = heap[i].key;
-        heap[i].key = key;
+        double old = h->node[i].key;
+        h->node[i].key = key;
         if (key < old)
-            gj_sift_up(heap, where, i, arity);
+            gj_sift_up(h, i);
         else if (key > old)
-            gj_sift_down(heap, where, *size, i, arity);
+            gj_sift_down(h, i);
     }
 }
 
 /* Pair id enters the unordered array of nodes with time key (pairs that never meet stay out). */
-GJ_INLINE void gj_append(gj_node *heap, int64_t *where, int64_t *size, int64_t id, double key) {
-    where[id] = -1;
+GJ_INLINE void gj_append(gj_heap *h, int64_t id, double key) {
+    h->where[id] = -1;
     if (key < INFINITY) {
-        heap[*size].key = key;
-        heap[*size].id = id;
-        where[id] = (*size)++;
+        h->node[h->size].key = key;
+        h->node[h->size].id = id;
+        h->where[id] = h->size++;
     }
 }
 
-/* Order `size` appended nodes into a heap. */
-GJ_INLINE void gj_heapify(gj_node *heap, int64_t *where, int64_t size, int arity) {
+/* Order the appended nodes into a heap. */
+GJ_INLINE void gj_heapify(gj_heap *h) {
     int64_t k;
     /* size 0 (no pair closing) must not sift: (0 - 2) / arity rounds to 0 */
-    for (k = size > 1 ? (size - 2) / arity : -1; k >= 0; --k) gj_sift_down(heap, where, size, k, arity);
+    for (k = h->size > 1 ? (h->size - 2) / h->arity : -1; k >= 0; --k) gj_sift_down(h, k);
 }
 
 /* The root leaves the heap. */
-GJ_INLINE void gj_pop(gj_node *heap, int64_t *where, int64_t *size, int arity) {
-    where[heap[0].id] = -1;
-    if (--*size == 0) return;
-    heap[0] = heap[*size];
-    gj_sift_down(heap, where, *size, 0, arity);
+GJ_INLINE void gj_pop(gj_heap *h) {
+    h->where[h->node[0].id] = -1;
+    if (--h->size == 0) return;
+    h->node[0] = h->node[h->size];
+    gj_sift_down(h, 0);
 }
 
 /* The root leaves the heap and pair id (not in it) enters with time key < inf. */
-GJ_INLINE void gj_replace_root(gj_node *heap, int64_t *where, int64_t size, int64_t id, double key, int arity) {
-    where[heap[0].id] = -1;
-    heap[0].key = key;
-    heap[0].id = id;
-    gj_sift_down(heap, where, size, 0, arity);
+GJ_INLINE void gj_replace_root(gj_heap *h, int64_t id, double key) {
+    h->where[h->node[0].id] = -1;
+    h->node[0].key = key;
+    h->node[0].id = id;
+    gj_sift_down(h, 0);
 }
 
 /* Next collision time of a and b (b to the right; a.offset = origin_b - origin_a,
@@ -258,6 +278,46 @@ GJ_INLINE double gj_predict(const gj_particle *a, const gj_particle *b, int64_t 
     if (gap <= 0) ++*contacts;
     if (!(closing > 0)) return INFINITY;
     return gap <= 0 ? t0 : t0 + gap / closing;
+}
+
+/* The guard after one collision at `clock` that made `contacts` contact
+ * predictions, n particles: GJ_OK to go on, else the status the run stops with. */
+GJ_INLINE int gj_guard_collision(const gj_guard *guard, gj_window *w, int64_t n, double clock, int64_t contacts) {
+    double elapsed;
+    int contact, fast;
+    w->contacts += contacts;
+    if (!(guard->window > 0 && ++w->collisions >= guard->window)) return GJ_OK;
+    elapsed = (double)n * (clock - w->start);
+    contact = (double)w->contacts > guard->max_contact_share * (double)w->collisions &&
+              (double)w->collisions > guard->contact_rate_floor * elapsed;
+    fast = (double)w->collisions > guard->max_collision_rate * elapsed;
+    w->strikes = contact || fast ? w->strikes + 1 : 0;
+    w->stalls = elapsed == 0.0 ? w->stalls + 1 : 0;
+    if (w->stalls > 0 && w->stalls >= guard->stall_patience) return GJ_RATE_COLLAPSE;
+    if ((contact || fast) && w->strikes >= guard->patience) return contact ? GJ_CONTACT_COLLAPSE : GJ_RATE_COLLAPSE;
+    w->collisions = w->contacts = 0;
+    w->start = clock;
+    return GJ_OK;
+}
+
+/* The end-of-call order clamp: x holds the n particles streamed to the end, in
+ * ring order; rounding is kept from breaking the order (running max, then
+ * x <= x_0 + L). Returns the largest distance it moves a particle. */
+GJ_INLINE double gj_order_clamp(int64_t n, double length, double *x) {
+    const double end = x[0] + length;
+    double run = x[0], correction = 0.0;
+    int64_t i;
+    for (i = 1; i < n; ++i) {
+        const double at = x[i];
+        run = at < run ? run : at;
+        if (run - at > correction) correction = run - at;
+        x[i] = run;
+        if (run > end) {
+            x[i] = end;
+            if (fabs(end - at) > correction) correction = fabs(end - at);
+        }
+    }
+    return correction;
 }
 
 /* Bytes of work space gj_evolve allocates for n particles (0: more than size_t holds). */
@@ -285,9 +345,10 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
     /* Node groups of 64 bytes: the children 4i+1..4i+4 of node i share a cache line. */
     gj_node *block =
         fits ? (gj_node *)aligned_alloc(64, (((size_t)n + 3) * sizeof(gj_node) + 63) / 64 * 64) : NULL;
-    gj_node *heap = block ? block + 3 : NULL;
-    int64_t i, k, size = 0, window_collisions = 0, window_contacts = 0, strikes = 0, stalls = 0;
-    double window_start = 0.0, clock = 0.0;
+    gj_heap heap = {block ? block + 3 : NULL, where, 0, arity};
+    gj_window window = {0, 0, 0, 0, 0.0};
+    int64_t i, k;
+    double clock = 0.0;
     if (!p || !origin || !where || !block) {
         free(p), free(origin), free(where), free(block);
         result.status = GJ_NO_MEMORY;
@@ -303,16 +364,16 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
     for (k = 0; k + 1 < n; ++k) p[k].offset = origin[k + 1] - origin[k];
     p[n - 1].offset = (origin[0] - origin[n - 1]) + length;
     for (k = 0; k < n; ++k)
-        gj_append(heap, where, &size, k, gj_predict(&p[k], &p[k + 1 == n ? 0 : k + 1], &result.contacts));
-    gj_heapify(heap, where, size, arity);
+        gj_append(&heap, k, gj_predict(&p[k], &p[k + 1 == n ? 0 : k + 1], &result.contacts));
+    gj_heapify(&heap);
 
-    while (size > 0 && heap[0].key <= stop) {
-        const double when = heap[0].key;
+    while (heap.size > 0 && heap.node[0].key <= stop) {
+        const double when = heap.node[0].key;
         const int64_t before = result.contacts;
         int64_t j, left;
         double at_i, at_j, half_gap, vi, vj, r, keep, give, t_left, t_right;
         gj_particle *a, *b;
-        k = heap[0].id;
+        k = heap.node[0].id;
         j = k + 1 == n ? 0 : k + 1;
         left = k == 0 ? n - 1 : k - 1;
         a = &p[k];
@@ -343,49 +404,25 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
         t_left = gj_predict(&p[left], a, &result.contacts);
         t_right = gj_predict(b, &p[j + 1 == n ? 0 : j + 1], &result.contacts);
         if (where[left] < 0 && t_left < INFINITY) {
-            gj_replace_root(heap, where, size, left, t_left, arity);
-            gj_update(heap, where, &size, j, t_right, arity);
+            gj_replace_root(&heap, left, t_left);
+            gj_update(&heap, j, t_right);
         } else if (where[j] < 0 && t_right < INFINITY) {
-            gj_replace_root(heap, where, size, j, t_right, arity);
-            gj_update(heap, where, &size, left, t_left, arity);
+            gj_replace_root(&heap, j, t_right);
+            gj_update(&heap, left, t_left);
         } else {
-            gj_pop(heap, where, &size, arity);
-            gj_update(heap, where, &size, left, t_left, arity);
-            gj_update(heap, where, &size, j, t_right, arity);
+            gj_pop(&heap);
+            gj_update(&heap, left, t_left);
+            gj_update(&heap, j, t_right);
         }
-        window_contacts += result.contacts - before;
-        if (guard->window > 0 && ++window_collisions >= guard->window) {
-            const double elapsed = (double)n * (clock - window_start);
-            const int contact = (double)window_contacts > guard->max_contact_share * (double)window_collisions &&
-                                (double)window_collisions > guard->contact_rate_floor * elapsed;
-            const int fast = (double)window_collisions > guard->max_collision_rate * elapsed;
-            strikes = contact || fast ? strikes + 1 : 0;
-            stalls = elapsed == 0.0 ? stalls + 1 : 0;
-            if (stalls > 0 && stalls >= guard->stall_patience) {
-                result.status = GJ_RATE_COLLAPSE;
-                break;
-            }
-            if ((contact || fast) && strikes >= guard->patience) {
-                result.status = contact ? GJ_CONTACT_COLLAPSE : GJ_RATE_COLLAPSE;
-                break;
-            }
-            window_collisions = window_contacts = 0;
-            window_start = clock;
-        }
+        result.status = gj_guard_collision(guard, &window, n, clock, result.contacts - before);
+        if (result.status != GJ_OK) break;
     }
     if (result.status != GJ_OK) result.reached = clock;
     for (i = 0; i < n; ++i) {
-        double at = origin[i] + (p[i].f + p[i].v * (result.reached - p[i].t));
-        x[i] = i > 0 && at < x[i - 1] ? x[i - 1] : at;
-        if (x[i] - at > result.order_correction) result.order_correction = x[i] - at;
+        x[i] = origin[i] + (p[i].f + p[i].v * (result.reached - p[i].t));
         v[i] = p[i].v;
     }
-    for (i = 0; i < n; ++i)
-        if (x[i] > x[0] + length) {
-            double at = origin[i] + (p[i].f + p[i].v * (result.reached - p[i].t));
-            x[i] = x[0] + length;
-            if (fabs(x[i] - at) > result.order_correction) result.order_correction = fabs(x[i] - at);
-        }
+    result.order_correction = gj_order_clamp(n, length, x);
     free(p), free(origin), free(where), free(block);
     return result;
 }

@@ -53,8 +53,7 @@ typedef struct {
     double length, delta, r0;
     ig_island *is;
     int64_t wrap, *free_ids, free_count;
-    gj_node *heap;
-    int64_t *where, size;
+    gj_heap heap; /* islands by their next event time */
     int64_t collisions;
     jmp_buf out_of_memory; /* an island that cannot grow ends the call */
 } ig_world;
@@ -164,7 +163,7 @@ static void ig_key(ig_world *w, int64_t id) {
     double key = I->meet;
     if (I->lead_until < key) key = I->lead_until;
     if (I->trail_until < key) key = I->trail_until;
-    gj_update(w->heap, w->where, &w->size, id, key, 2);
+    gj_update(&w->heap, id, key);
 }
 
 static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t rank) {
@@ -214,7 +213,7 @@ static int64_t ig_new_island(ig_world *w) {
 
 static void ig_drop_island(ig_world *w, int64_t id) {
     w->is[id].count = 0, w->is[id].alive = 0;
-    gj_update(w->heap, w->where, &w->size, id, INFINITY, 2);
+    gj_update(&w->heap, id, INFINITY);
     w->free_ids[w->free_count++] = id;
 }
 
@@ -458,23 +457,24 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     w.length = length, w.delta = delta, w.r0 = r0;
     w.is = (ig_island *)calloc((size_t)n, sizeof(ig_island));
     w.free_ids = (int64_t *)malloc((size_t)n * sizeof(int64_t));
-    w.heap = (gj_node *)malloc(((size_t)n + 1) * sizeof(gj_node));
-    w.where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
+    w.heap.node = (gj_node *)malloc(((size_t)n + 1) * sizeof(gj_node));
+    w.heap.where = (int64_t *)malloc((size_t)n * sizeof(int64_t));
+    w.heap.arity = 2;
     order = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     scratch = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     at = (double *)malloc((size_t)n * sizeof(double));
-    if (!w.is || !w.free_ids || !w.heap || !w.where || !order || !scratch || !at) {
-        free(w.is), free(w.free_ids), free(w.heap), free(w.where), free(order), free(scratch), free(at);
+    if (!w.is || !w.free_ids || !w.heap.node || !w.heap.where || !order || !scratch || !at) {
+        free(w.is), free(w.free_ids), free(w.heap.node), free(w.heap.where), free(order), free(scratch), free(at);
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
         return result;
     }
     if (setjmp(w.out_of_memory)) { /* x and v are written only at the end */
         for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
-        free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
+        free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap.node), free(w.heap.where);
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
         return result;
     }
-    for (i = 0; i < n; ++i) w.free_ids[i] = n - 1 - i, w.where[i] = -1;
+    for (i = 0; i < n; ++i) w.free_ids[i] = n - 1 - i, w.heap.where[i] = -1;
     w.free_count = n;
     /* greedy islands in ring order, ranked by position */
     for (i = 0; i < n;) {
@@ -498,9 +498,9 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         ig_key(&w, id);
         if ((id = w.is[id].next) == first) break;
     }
-    while (w.size > 0 && w.heap[0].key <= stop) {
-        const double s = w.heap[0].key;
-        const int64_t a = w.heap[0].id;
+    while (w.heap.size > 0 && w.heap.node[0].key <= stop) {
+        const double s = w.heap.node[0].key;
+        const int64_t a = w.heap.node[0].id;
         ig_island *I = &w.is[a];
         if (I->lead_until == s) {
             I->lead = ig_beyond_twin(I, I->lead_by, +1);
@@ -525,24 +525,15 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         int64_t *slots = order + out, a;
         for (a = 0; a < I->count; ++a) slots[a] = a, at[a] = ig_at(I, a, stop);
         ig_sort(I, slots, scratch, I->count, at);
-        for (a = 0; a < I->count; ++a) {
-            const int64_t k = out + a;
-            x[k] = k > 0 && at[slots[a]] < x[k - 1] ? x[k - 1] : at[slots[a]];
-            if (x[k] - at[slots[a]] > result.order_correction) result.order_correction = x[k] - at[slots[a]];
-            v[k] = I->v[slots[a]];
-        }
+        for (a = 0; a < I->count; ++a) x[out + a] = at[slots[a]], v[out + a] = I->v[slots[a]];
         for (a = 0; a < I->count; ++a) slots[a] = I->rank[slots[a]];
         w.collisions += ig_inversions(slots, scratch, I->count);
         out += I->count;
         if ((id = I->next) == first) break;
     }
-    for (i = 0; i < n; ++i)
-        if (x[i] > x[0] + length) {
-            if (x[i] - (x[0] + length) > result.order_correction) result.order_correction = x[i] - (x[0] + length);
-            x[i] = x[0] + length;
-        }
+    result.order_correction = gj_order_clamp(n, length, x);
     for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
-    free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap), free(w.where);
+    free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap.node), free(w.heap.where);
     result.collisions = w.collisions;
     return result;
 }
