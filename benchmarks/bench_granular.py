@@ -119,10 +119,10 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT.parent))
     import granjax
     from granjax.bench.granular import benchmark
-    from granjax.granular import native
+    from granjax.resources import available_cores
 
     granjax.enable_x64()
-    cores = native.default_threads()
+    cores = available_cores()
     summary = {}
     for name in args.scenes:
         scene = SCENES[name]

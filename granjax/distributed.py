@@ -44,9 +44,8 @@ import xarray as xr
 from . import checkpoint as _checkpoint
 from . import validate
 from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
-from .granular import AutoEngine, GranularGas, resolve
-from .granular.native import default_threads
 from ._progress import progress_bar
+from .resources import available_cores
 from .state import State
 from .x64 import enable_x64
 
@@ -82,7 +81,7 @@ class Cluster:
     def engine_threads(self) -> int | None:
         """Native-engine threads per unit: a local worker's share of this machine's
         cores; None: each worker's share of its host (:func:`_host_share`)."""
-        return None if self.workers is None else max(1, default_threads() // self.workers)
+        return None if self.workers is None else max(1, available_cores() // self.workers)
 
     @property
     def default_chunk(self) -> int:
@@ -104,7 +103,7 @@ def parse_cluster(cluster) -> Cluster:
                          f"dask.distributed.Client; got {type(cluster).__name__}")
     text = cluster.strip()
     if text == "local":
-        return Cluster(text, workers=default_threads())
+        return Cluster(text, workers=available_cores())
     if text.startswith("local:"):
         count = text.split(":", 1)[1]
         if not count.isdigit():
@@ -174,14 +173,6 @@ def _announce_dashboard(client, spec: Cluster) -> None:
 # -- what runs on a worker ---------------------------------------------------------------------------------------
 
 
-def _portable(model):
-    """``model`` with an :class:`AutoEngine` resolved here, so that every worker
-    runs the engine (and so the bits) of a single-process run on this machine."""
-    if isinstance(model, GranularGas) and isinstance(model.engine, AutoEngine):
-        return dataclasses.replace(model, engine=resolve(model.engine, model))
-    return model
-
-
 def _host_share() -> int:
     """Native-engine threads for one task slot of this worker: its host's cores
     over the task slots of all workers on the host (dask-jobqueue, for one,
@@ -190,17 +181,16 @@ def _host_share() -> int:
     worker = dask_distributed.get_worker()
     workers = dask_distributed.get_client().scheduler_info()["workers"].values()
     slots = sum(int(info["nthreads"]) for info in workers if info["host"] == worker.ip)
-    return max(1, default_threads() // max(1, slots, worker.state.nthreads))
+    return max(1, available_cores() // max(1, slots, worker.state.nthreads))
 
 
 def _on_this_worker(model, threads: int | None):
-    """``model`` with its engine on ``threads`` threads where it leaves them to
-    the machine (None: this worker's share of its host, :func:`_host_share`);
-    the engine adapts itself (``with_threads``), so it stays the same engine."""
-    if isinstance(model, GranularGas):
-        return dataclasses.replace(model, engine=model.engine.with_threads(_host_share() if threads is None
-                                                                             else threads))
-    return model
+    """``model`` on ``threads`` threads where it runs threads of its own and
+    leaves their number to the machine (None: this worker's share of its host,
+    :func:`_host_share`); the model adapts itself (``with_threads``)."""
+    if not model.own_threads:
+        return model
+    return model.with_threads(_host_share() if threads is None else threads)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -286,7 +276,7 @@ class _ClusterRun:
     def __init__(self, run):
         self.run = run
         self.plan = plan = run.plan
-        self.work = pickle.dumps(dataclasses.replace(plan.work, model=_portable(plan.model)))
+        self.work = pickle.dumps(dataclasses.replace(plan.work, model=plan.model.resolved()))
         self.results = {}
         self.done = [0] * plan.chunks
         self.chunks = {}

@@ -18,10 +18,24 @@ from .state import State
 
 @runtime_checkable
 class Model(Protocol):
-    """name: "sticky" or "granular"; evolve(state, t) -> (state at t, events per
-    realization during the call (collisions, or merges)); describe() -> the
-    model's parameters as plain scalars (no side effects); provenance() -> facts
-    of this machine that a run records beside them (e.g. the engine used)."""
+    """What runs a model asks of it.
+
+    name: "sticky" or "granular".
+    evolve(state, t) -> (state at t, events per realization during the call
+        (collisions, or merges)).
+    describe() -> the model's parameters as plain scalars (no side effects).
+    provenance() -> facts of this machine that a run records beside them (e.g.
+        the engine used).
+    remembers: the state carries each particle's last collision time.
+    resolved() -> the model as it runs here (every choice left to the machine
+        made), so that other processes run the same bits.
+    with_threads(threads) -> the model on ``threads`` threads of its own where
+        it leaves them to the machine (``own_threads``), as on a worker that
+        owns a share of its host's cores.
+    work_bytes(particles, realizations) -> bytes of work space of one call on
+        that many realizations; device_memory: that work space is in the JAX
+        device's memory (a GPU's own), not the host's.
+    """
 
     name: str
 
@@ -30,6 +44,21 @@ class Model(Protocol):
     def describe(self) -> dict: ...
 
     def provenance(self) -> dict: ...
+
+    @property
+    def remembers(self) -> bool: ...
+
+    def resolved(self) -> "Model": ...
+
+    @property
+    def own_threads(self) -> bool: ...
+
+    def with_threads(self, threads: int) -> "Model": ...
+
+    def work_bytes(self, particles: int, realizations: int) -> int: ...
+
+    @property
+    def device_memory(self) -> bool: ...
 
 
 def check_model(model) -> Model:

@@ -1,12 +1,9 @@
 """Memory and disk a run needs, checked against what the machine has before any work starts.
 
 :func:`estimate` adds up the largest arrays a :func:`granjax.simulate` run
-holds at once: the initial state, the chunk in progress with the engine's work
-space, one realization's measurement, the results of every unit and the saved
-states. The engine work spaces come from the engines' own layouts (the native
-engine allocates ``gj_work_bytes`` of ``granular_core.h`` per thread; the JAX
-engine and the sticky projection were sized with XLA's memory analysis, and a
-test keeps the estimate above it). :func:`check_memory` refuses a run that does
+holds at once: the initial state, the chunk in progress with the model's work
+space (the model says how much: ``model.work_bytes``), one realization's
+measurement, the results of every unit and the saved states. :func:`check_memory` refuses a run that does
 not fit with one :class:`ResourceError` that says how much is needed, how much
 there is, and which change would make it fit; :func:`check_disk` refuses one
 whose files cannot fit on the disk or under the file-size limit.
@@ -22,26 +19,13 @@ import math
 import os
 import re
 import shutil
+from typing import Any
 
 from .errors import InputError, ResourceError
 
 RUNTIME_BYTES = 256 << 20
 """Headroom for compiling and running the kernels and for the Python objects around them."""
 
-NATIVE_BYTES_PER_PARTICLE = 32 + 2 * 8 + 16
-"""Native work space per particle and thread (``gj_work_bytes``: a particle row
-of f, v, t, its origin, offset and heap position, one heap node)."""
-GHOST_BYTES_PER_PARTICLE = 152 + 96 + 56
-"""Ghost engine work space per particle and thread (``island_core.h``, at most:
-an island record, member arrays (x0, v, rank) of capacity 4 for a lone ghost,
-the island heap and its index, and the final sort's three arrays). It exceeds
-the ordered loop's, which the switch runs first and frees."""
-JAX_ENGINE_BYTES_PER_PARTICLE = 80
-"""JAX engine temporaries per particle and realization (XLA's analysis: 56 at
-N = 1e6, 74 at N = 1e3, from the particle rows, the pair-time tree and the
-initial predictions)."""
-STICKY_BYTES_PER_PARTICLE = 64
-"""Sticky projection temporaries per particle and realization (XLA: 33-54)."""
 MEASURE_BYTES_PER_PARTICLE = 16
 MEASURE_BYTES_PER_BOX = 64
 """One realization's measurement: box indices per particle (XLA: 13 per
@@ -50,6 +34,14 @@ observables only, 49-56 with the correlations and spectra)."""
 
 ENVIRONMENT = "GRANJAX_MEMORY_LIMIT"
 _SUFFIXES = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
+
+
+def available_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 def format_bytes(count: float) -> str:
@@ -64,8 +56,7 @@ def format_bytes(count: float) -> str:
 @dataclasses.dataclass(frozen=True)
 class Run:
     """What a run holds: N particles, R realizations of which ``chunk`` run at
-    once on ``engine`` ("native", "ghost", "jax", "sticky" or another model's name), with
-    ``threads`` native threads or ``devices`` JAX devices; M ``boxes`` and
+    once under ``model`` (its ``work_bytes`` and ``device_memory``); M ``boxes`` and
     ``times`` output times; per realization and output time ``fixed_values``
     stored numbers that do not depend on M (scalars, P_rho, the velocity
     histogram, collisions) and one array per entry of ``box_dims`` ("x" and
@@ -79,14 +70,12 @@ class Run:
     n: int
     realizations: int
     chunk: int
-    engine: str
+    model: Any
     boxes: int
     times: int
     fixed_values: int
     box_dims: tuple = ()
     save_state: bool = False
-    threads: int = 1
-    devices: int = 1
     initial_state: bool = False
     resume: bool = False
     remote: bool = False
@@ -111,23 +100,12 @@ def describe_run(model, n: int, realizations: int, saveat=None, chunk: int | Non
     """The :class:`Run` of ``model`` on N particles and R realizations saving
     ``saveat`` (None: one ``evolve`` to one time) in chunks of ``chunk``."""
     from . import observables
-    from .granular import GranularGas, NativeEngine, resolve
-    from .granular.native import default_threads
-    from .sharding import local_devices
 
     chunk = realizations if chunk is None else max(1, min(int(chunk), realizations))
-    threads, devices, name = 1, len(local_devices()), getattr(model, "name", "model")
-    if isinstance(model, GranularGas):
-        engine = resolve(model.engine, model)
-        if isinstance(engine, NativeEngine):
-            name, threads, devices = engine.name, engine.threads or default_threads(), 1
-        else:
-            name = "jax"
-    memory = getattr(model, "tc_time", None) is not None
-    common = dict(threads=threads, devices=devices, initial_state=initial_state, resume=resume, remote=remote,
-                  memory=memory)
+    model = model.resolved()
+    common = dict(initial_state=initial_state, resume=resume, remote=remote, memory=model.remembers)
     if saveat is None:  # one evolve: the final state is the output
-        return Run(n, realizations, chunk, name, boxes=0, times=0, fixed_values=0, **common)
+        return Run(n, realizations, chunk, model, boxes=0, times=0, fixed_values=0, **common)
     boxes = n if saveat.boxes is None else saveat.boxes
     # the dims of each observable, from a tiny schema (a real one holds coordinates of length M)
     specs = observables.schema(saveat.observables, 3, 3.0, 3, 0, saveat.velocity_max, saveat.velocity_bins)
@@ -136,25 +114,18 @@ def describe_run(model, n: int, realizations: int, saveat=None, chunk: int | Non
     box_dims = tuple(dim for spec in specs.values() for dim in spec.dims if dim not in sizes)
     fixed = 1 + sum(math.prod(sizes[dim] for dim in spec.dims) for spec in specs.values()
                     if all(dim in sizes for dim in spec.dims))
-    return Run(n, realizations, chunk, name, boxes, len(saveat.times), fixed, box_dims, saveat.state, **common)
+    return Run(n, realizations, chunk, model, boxes, len(saveat.times), fixed, box_dims, saveat.state, **common)
 
 
 def estimate(run: Run) -> dict[str, int]:
     """Bytes of each part of ``run`` that can be held at once, by name."""
     n, c = run.n, run.chunk
-    rows = -(-c // run.devices) * run.devices  # the JAX engines pad the chunk to whole devices
     parts = {}
     if run.initial_state:
         parts["initial state"] = 16 * run.realizations * n + 8 * run.realizations
     if not run.remote:
         parts["chunk state"] = 2 * run.state_bytes * c * n  # the chunk before and after a step
-        if run.engine in ("native", "ghost"):
-            per_particle = GHOST_BYTES_PER_PARTICLE if run.engine == "ghost" else NATIVE_BYTES_PER_PARTICLE
-            parts["engine work space"] = min(run.threads, c) * (per_particle * n + 128)
-        elif run.engine == "jax":
-            parts["engine work space"] = JAX_ENGINE_BYTES_PER_PARTICLE * rows * n
-        else:
-            parts["engine work space"] = STICKY_BYTES_PER_PARTICLE * rows * n
+        parts["engine work space"] = run.model.work_bytes(n, c)
         if run.times:
             per_box = MEASURE_BYTES_PER_BOX if run.box_dims else 16
             unit = 8 * run.values_per_time * c  # one unit's measurements, fetched and joined
@@ -259,7 +230,8 @@ def check_memory(run: Run) -> dict[str, int]:
     available (the host's, and a GPU's own for the parts on it), naming the
     parts and the changes that would fit; return the parts."""
     parts = estimate(run)
-    device = None if run.engine in ("native", "ghost") or os.environ.get(ENVIRONMENT) else available_device_memory()
+    on_device = run.model.device_memory and not os.environ.get(ENVIRONMENT)
+    device = available_device_memory() if on_device else None
     if device is not None:
         _refuse_if_short(run, {k: v for k, v in parts.items() if k in DEVICE_PARTS}, device,
                          "the device's free memory", DEVICE_PARTS)
@@ -394,5 +366,5 @@ def check_run(model, state, saveat, chunk: int, output=None, remote: bool = Fals
         check_disk(disk_use(run, output.path, output.checkpoint))
 
 
-__all__ = ["Run", "available_device_memory", "available_memory", "check_disk", "check_memory", "check_run",
+__all__ = ["Run", "available_cores", "available_device_memory", "available_memory", "check_disk", "check_memory", "check_run",
            "describe_run", "disk_use", "estimate", "file_size_limit", "format_bytes", "parse_size"]

@@ -1,4 +1,4 @@
-"""Coefficient of restitution r(v_rel) of the granular gas.
+"""Coefficient of restitution r(v_rel) of the granular gas, and the collision law.
 
 The paper's model (Shinde, Das & Rajesh, eq. (1)):
 ``r = (1 - r0) exp(-|v_rel / delta|^sigma) + r0``; ``sigma = inf`` is the step
@@ -6,6 +6,11 @@ r = 1 for |v_rel| < delta and r = r0 for |v_rel| >= delta. ``delta = 0`` is a
 constant r = r0. Continuous parameters are array leaves (a sweep over delta or r0
 does not recompile); sigma = inf versus finite, and how |v_rel/delta|^sigma is
 evaluated (:func:`power_steps`), are static structure.
+
+:class:`CollisionLaw` is r(v_rel) with the departures from the exact model
+that make a collision elastic (an elastic tolerance, an elastic velocity, the
+TC model's memory time): the one description of a collision that every engine
+and the reference consume.
 """
 
 from __future__ import annotations
@@ -96,6 +101,82 @@ def constant(r: float) -> VelocityDependent:
 def elastic() -> VelocityDependent:
     """r = 1 for every collision."""
     return velocity_dependent(r0=1.0, delta=0.0, sigma=1.0)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class CollisionLaw:
+    """How a colliding pair of unit masses exchanges momentum: the restitution
+    r(v_rel) and the departures from the exact model, each None (absent) or a
+    float64 scalar. Each makes a collision elastic (r := 1):
+
+    elastic_tolerance eps in (0, 1]: where 1 - r(v_rel) < eps (an approximation);
+    elastic_velocity v_e > 0 (units of the initial r.m.s. velocity): where
+        |v_rel| < v_e, the "elastic velocity" regularization of inelastic collapse;
+    tc_time t_c > 0 (time units): where either particle's previous collision was
+        less than t_c ago, the TC model of Luding and McNamara (1998).
+
+    Which departures are present is static structure (None has no leaves);
+    their values are array leaves, so a sweep over them does not recompile.
+    """
+
+    restitution: VelocityDependent
+    elastic_tolerance: jax.Array | None = None
+    elastic_velocity: jax.Array | None = None
+    tc_time: jax.Array | None = None
+
+    @classmethod
+    def of(cls, restitution: VelocityDependent, elastic_tolerance=None, elastic_velocity=None,
+           tc_time=None) -> "CollisionLaw":
+        """The law with its departures validated and converted to float64 scalars."""
+        if not isinstance(restitution, VelocityDependent):
+            raise InputError(f"restitution must be a VelocityDependent (granjax.velocity_dependent(...)); "
+                             f"got {type(restitution).__name__}")
+        if elastic_tolerance is not None:
+            tolerance = validate.number("elastic_tolerance", elastic_tolerance)
+            if not 0 < tolerance <= 1:
+                raise InputError(f"elastic_tolerance must be None or a number in (0, 1]; got {tolerance!r}")
+        for name, value in (("elastic_velocity", elastic_velocity), ("tc_time", tc_time)):
+            if value is not None and not 0 < validate.number(name, value) < math.inf:
+                raise InputError(f"{name} must be None or a finite number > 0; got {value!r}")
+        as_leaf = lambda value: None if value is None else jnp.asarray(value, jnp.float64)
+        return cls(restitution, as_leaf(elastic_tolerance), as_leaf(elastic_velocity), as_leaf(tc_time))
+
+    @property
+    def remembers(self) -> bool:
+        """Whether collisions depend on each particle's last collision time (the TC model)."""
+        return self.tc_time is not None
+
+    @property
+    def can_collapse(self) -> bool:
+        """Whether a gas under this law can collapse in exact arithmetic: constant
+        r < 1 (delta = 0), not made elastic by the tolerance, without an elastic
+        velocity or TC time. Every other law has r -> 1 as v_rel -> 0 and only
+        finite cascades."""
+        r0, delta = float(self.restitution.r0), float(self.restitution.delta)
+        elastic = self.elastic_tolerance is not None and 1.0 - r0 < float(self.elastic_tolerance)
+        return (r0 < 1.0 and delta == 0.0 and not elastic and self.elastic_velocity is None
+                and self.tc_time is None)
+
+    def coefficient(self, v_rel, portable: bool = True, recent=None):
+        """r of a collision at relative velocity ``v_rel`` under this law;
+        ``recent``: where True, a particle collided less than ``tc_time`` ago;
+        ``portable``: r(v_rel) by :func:`portable_coefficient` (else XLA's exp and pow)."""
+        r = portable_coefficient(self.restitution, v_rel) if portable else self.restitution(v_rel)
+        if self.elastic_tolerance is not None:
+            r = jnp.where(1.0 - r < self.elastic_tolerance, 1.0, r)
+        if self.elastic_velocity is not None:
+            r = jnp.where(jnp.abs(v_rel) < self.elastic_velocity, 1.0, r)
+        if recent is not None:
+            r = jnp.where(recent, 1.0, r)
+        return r
+
+    def describe(self) -> dict:
+        """Dataset attributes: the restitution's parameters, elastic_tolerance (-1
+        where absent), elastic_velocity and tc_time (0 where absent)."""
+        value = lambda leaf, absent: absent if leaf is None else float(leaf)
+        return dict(**self.restitution.describe(), elastic_tolerance=value(self.elastic_tolerance, -1.0),
+                    elastic_velocity=value(self.elastic_velocity, 0.0), tc_time=value(self.tc_time, 0.0))
 
 
 def portable_coefficient(restitution: VelocityDependent, v_rel):

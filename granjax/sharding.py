@@ -10,24 +10,8 @@ Each realization's arithmetic is the same on any number of devices.
 On one CPU host, ``XLA_FLAGS=--xla_force_host_platform_device_count=<cores>``
 (set before JAX starts; the CLI does it) makes each core a device.
 
-Several hosts: start one process per host with :func:`jax.distributed.initialize`
-and give each process its own share of realizations; every process then uses
-its local devices through this module. A worked example, two hosts with one
-output file each::
-
-    # on host k of 2 (same script on both):
-    import jax, granjax
-    jax.distributed.initialize(coordinator_address="host0:1234",
-                               num_processes=2, process_id=k)
-    granjax.enable_x64()
-    # realizations 64 k .. 64 k + 63: initial_state draws realization r from
-    # fold_in(seed, r), so take the global block and keep this host's rows
-    state = granjax.initial_state(seed=1, n=20000, length=20000.0, realizations=128)
-    mine = jax.tree.map(lambda a: a[64 * k: 64 * (k + 1)], state)
-    gas = granjax.GranularGas(granjax.velocity_dependent(), engine=granjax.JaxEngine())
-    state, collisions = granjax.evolve(gas, mine, 100.0)
-    # ... write this host's realizations; merge the files along "realization"
-
+Several hosts: one process per host with :func:`jax.distributed.initialize`,
+each with its own share of realizations (docs/scaling.md has a worked example).
 Only local devices are used (``jax.local_devices()``), so no array ever spans
 hosts and results do not depend on the number of hosts.
 """

@@ -52,17 +52,36 @@ _FIRST_SHRINK = 0.6
 _SHRINK = 0.3
 
 
+STICKY_BYTES_PER_PARTICLE = 64
+"""Sticky projection temporaries per particle and realization (XLA's memory
+analysis: 33-54; a test keeps this above it)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class StickyGas:
     """The sticky gas: r = 0 and coalescence (the paper's delta = 0, r0 = 0)."""
 
     name = "sticky"
+    remembers = False
+    own_threads = False
+    device_memory = True
 
     def describe(self) -> dict:
         return dict(model=self.name)
 
     def provenance(self) -> dict:
         return {}
+
+    def resolved(self) -> StickyGas:
+        return self
+
+    def with_threads(self, threads: int) -> StickyGas:
+        return self
+
+    def work_bytes(self, particles: int, realizations: int) -> int:
+        """The projection's temporaries, ``STICKY_BYTES_PER_PARTICLE`` per particle
+        and realization."""
+        return STICKY_BYTES_PER_PARTICLE * realizations * particles
 
     def evolve(self, state: State, t: float) -> tuple[State, jax.Array]:
         """:func:`aggregate`: the state at time ``t`` and the merges per realization."""

@@ -51,9 +51,9 @@ class Bug:
 
 
 BUGS = [
-    Bug("native-step", CORE, "r = u < rest->delta ? 1.0 : rest->r0;", "r = u <= rest->delta ? 1.0 : rest->r0;",
+    Bug("native-step", CORE, "r = u < law->delta ? 1.0 : law->r0;", "r = u <= law->delta ? 1.0 : law->r0;",
         GRANULAR_TESTS, "native sigma = inf step: v_rel = delta counted as elastic"),
-    Bug("native-saturation", CORE, "pow(y, 1.0 / rest->sigma)", "pow(y, rest->sigma)", GRANULAR_TESTS,
+    Bug("native-saturation", CORE, "pow(y, 1.0 / law->sigma)", "pow(y, law->sigma)", GRANULAR_TESTS,
         "native saturation speed with exponent sigma instead of 1/sigma (r = r0 too early for sigma < 1)"),
     Bug("native-wrap-prediction", CORE, "        t_left = gj_predict(&p[left], a, &result.contacts);",
         "        t_left = k > 0 ? gj_predict(&p[left], a, &result.contacts)\n"
@@ -96,9 +96,9 @@ BUGS = [
         "native: integer sigma above 4 goes through pow, unlike the reference and the JAX engine"),
     Bug("native-root-reuse", CORE, "if (where[left] < 0 && t_left < INFINITY) {", "if (t_left < INFINITY) {",
         GRANULAR_TESTS, "native: the root slot is reused by a neighbour pair that is already in the heap"),
-    Bug("native-elastic-velocity", CORE, "    if (u < rest->elastic_velocity)", "    if (u < 0.5 * rest->elastic_velocity)",
+    Bug("native-elastic-velocity", CORE, "    if (u < law->elastic_velocity)", "    if (u < 0.5 * law->elastic_velocity)",
         GRANULAR_TESTS + ("tests/test_properties.py",), "native: collisions are elastic below half the elastic velocity"),
-    Bug("native-tc-rule", CORE, "when - last[j] < rest->tc_time", "when - last[j] < 0.5 * rest->tc_time",
+    Bug("native-tc-rule", CORE, "when - last[j] < law->tc_time", "when - last[j] < 0.5 * law->tc_time",
         GRANULAR_TESTS + ("tests/test_properties.py",),
         "native TC model: the right particle's memory lasts half of t_c"),
     Bug("native-stale-root", CORE,
@@ -134,7 +134,7 @@ BUGS = [
         "a missing unit file resumes mid-chunk from the wrong state"),
     Bug("lock-liveness", "granjax/locks.py", "if locked is False or (", "if (", ("tests/test_reliability.py",),
         "a lock held by a live run is taken over"),
-    Bug("memory-estimate", "granjax/resources.py", "JAX_ENGINE_BYTES_PER_PARTICLE = 80",
+    Bug("memory-estimate", "granjax/granular/_jax.py", "JAX_ENGINE_BYTES_PER_PARTICLE = 80",
         "JAX_ENGINE_BYTES_PER_PARTICLE = 8", ("tests/test_reliability.py",),
         "the JAX engine's work space is underestimated"),
     Bug("write-error", "granjax/dataset.py", "        if failure is not None:\n            raise failure from error\n",

@@ -21,7 +21,7 @@ import pytest
 import granjax as gj
 from granjax import checkpoint, distributed
 from granjax.cli import main
-from granjax.granular.native import default_threads
+from granjax.resources import available_cores
 from test_simulate import assert_same_bits
 
 pytest.importorskip("distributed")
@@ -125,7 +125,7 @@ def test_python_api_on_a_connected_cluster(cluster):
     assert_same_bits(gj.simulate(gj.StickyGas(), state, saveat), sticky)
     assert list(clustered.realization.values) == [10, 11, 12]
     share = cluster.client.submit(distributed._host_share).result()
-    assert share == max(1, default_threads() // 2)  # two worker processes share this host
+    assert share == max(1, available_cores() // 2)  # two worker processes share this host
 
 
 def test_a_collapse_on_a_worker_stops_the_run_with_the_granjax_error(tmp_path, cluster):

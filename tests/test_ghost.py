@@ -183,10 +183,9 @@ def test_islands_that_cannot_be_allocated_are_no_memory_not_a_crash(tmp_path):
     assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone
     # the memory estimate counts the island record the kernel allocates per particle
     from granjax import resources
-    assert resources.GHOST_BYTES_PER_PARTICLE == int(island_bytes) + 96 + 56
+    assert native.GHOST_BYTES_PER_PARTICLE == int(island_bytes) + 96 + 56
     run = resources.describe_run(GranularGas(step(), engine=GhostEngine(threads=2)), 1000, 4)
-    assert run.engine == "ghost"
-    assert resources.estimate(run)["engine work space"] == 2 * (resources.GHOST_BYTES_PER_PARTICLE * 1000 + 128)
+    assert resources.estimate(run)["engine work space"] == 2 * (native.GHOST_BYTES_PER_PARTICLE * 1000 + 128)
 
 
 # ------------------------------------------------------------ ties between co-members

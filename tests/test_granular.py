@@ -15,7 +15,7 @@ from granjax import (CollapseGuard, GranularGas, InelasticCollapseError, InputEr
 from granjax import granular
 from granjax.granular import native
 from granjax.reference import granular as reference
-from granjax.restitution import (constant, elastic, elementary_exp, elementary_log, portable_coefficient,
+from granjax.restitution import (CollisionLaw, constant, elastic, elementary_exp, elementary_log, portable_coefficient,
                                  velocity_dependent)
 from granjax.state import State, kinetic_energy, momentum, ring_order_preserved
 
@@ -635,7 +635,7 @@ def test_reference_elastic_velocity_conserves_energy_below_the_floor():
     """v_e above every |v_rel|: the reference gas is elastic, r = 1 exchanges velocities."""
     state = initial_state(seed=3, n=50, length=50.0)
     x0, v0 = numpy_state(state)
-    _, v, count = reference.evolve(x0[0], v0[0], 50.0, 5.0, constant(0.1), elastic_velocity=1e3)
+    _, v, count = reference.evolve(x0[0], v0[0], 50.0, 5.0, CollisionLaw.of(constant(0.1), elastic_velocity=1e3))
     assert count > 25
     np.testing.assert_array_equal(np.sort(v), np.sort(v0[0]))
 
@@ -657,7 +657,8 @@ def test_tc_model_makes_a_collision_soon_after_the_last_elastic(engine, tc_time,
     expected = [0.25, 0.0, 0.75, 0.0] if elastic else [0.25, 0.75 / 4, 0.75 * 3 / 4, 0.0]
     np.testing.assert_allclose(state.velocity, [expected], rtol=1e-14, atol=0)
     np.testing.assert_allclose(state.last_collision, [[1.0, 11 / 3, 11 / 3, -math.inf]], rtol=1e-14)
-    x_ref, v_ref, count = reference.evolve(TC_CHAIN["x"], TC_CHAIN["v"], 100.0, 5.0, constant(0.5), tc_time=tc_time)
+    x_ref, v_ref, count = reference.evolve(TC_CHAIN["x"], TC_CHAIN["v"], 100.0, 5.0,
+                                           CollisionLaw.of(constant(0.5), tc_time=tc_time))
     assert count == 2
     np.testing.assert_allclose(state.velocity[0], v_ref, rtol=1e-14)
 
@@ -670,10 +671,12 @@ def test_tc_model_makes_a_collision_soon_after_the_last_elastic(engine, tc_time,
     (velocity_dependent(r0=0.5, delta=0.001, sigma=0.2), dict(tc_time=0.05)),
     (velocity_dependent(r0=0.1, delta=0.01, sigma=3.0), dict(tc_time=0.2)),
     (velocity_dependent(r0=0.5, delta=0.004, sigma=math.inf), dict(tc_time=0.1)),
+    (velocity_dependent(r0=0.5, delta=0.5, sigma=3.0), dict(elastic_tolerance=0.2)),
 ])
 def test_regularized_gas_matches_the_reference_engine(engine, model, regularization):
-    """Both engines against the reference with v_e near the typical |v_rel| or t_c
-    near the mean free time (many collisions made elastic), in one call and split
+    """Both engines against the reference with v_e near the typical |v_rel|, t_c
+    near the mean free time or an elastic tolerance that reaches r(v_rel) at
+    typical |v_rel| (many collisions made elastic), in one call and split
     in two (the TC memory crosses the split), and the invariants: momentum,
     energy never increasing."""
     n, t = 200, 2.0
@@ -686,7 +689,8 @@ def test_regularized_gas_matches_the_reference_engine(engine, model, regularizat
         np.testing.assert_array_equal(result.status, Status.OK)
         x, v = numpy_state(result.state)
         for r in range(2):
-            x_ref, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), n, t, model, **regularization)
+            x_ref, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), n, t,
+                                                   CollisionLaw.of(model, **regularization))
             assert int(whole.collisions[r]) == count and int(half.collisions[r] + split.collisions[r]) == count
             np.testing.assert_allclose(x[r], x_ref, rtol=0, atol=1e-9)
             np.testing.assert_allclose(v[r], v_ref, rtol=0, atol=1e-9)

@@ -6,6 +6,7 @@ boundary, reference and invariant tests run on it in tests/test_granular.py."""
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -18,6 +19,7 @@ import pytest
 import granjax
 from granjax import CollapseGuard, GranularGas, JaxEngine, NativeEngine, Status, granular
 from granjax.granular import native
+from granjax.resources import available_cores
 from granjax.state import kinetic_energy
 
 pytestmark = pytest.mark.skipif(not native.available(),
@@ -70,6 +72,41 @@ def test_auto_engine_resolves_to_native_on_cpu():
     assert auto.engine == direct.engine == "native"
     np.testing.assert_array_equal(auto.collisions, direct.collisions)
     np.testing.assert_array_equal(auto.state.position, direct.state.position)
+
+
+def c_enum(name: str) -> list[tuple[str, int | None]]:
+    """The members of the C enum ``name`` of granular_ffi.cc in order, each with its explicit value or None."""
+    source = (Path(native.__file__).parent / "granular_ffi.cc").read_text()
+    body = re.search(rf"enum {name} {{(.*?)}};", source, re.S).group(1)
+    members = [item.split("=") for item in re.sub(r"//.*", "", body).split(",") if item.strip()]
+    return [(member[0].strip(), int(member[1]) if len(member) > 1 else None) for member in members]
+
+
+def test_the_law_and_guard_buffers_have_the_layout_the_kernel_reads():
+    law = c_enum("gj_law_field")
+    assert [member for member, _ in law] == [f"GJ_LAW_{field.upper()}" for field in native.LAW_FIELDS] + [
+        "GJ_LAW_FIELDS"]
+    guard = c_enum("gj_guard_field")
+    assert [member for member, _ in guard] == [f"GJ_GUARD_{field.upper()}" for field in native.GUARD_FIELDS] + [
+        "GJ_GUARD_FIELDS"]
+    assert all(value is None for _, value in law + guard)  # positions 0, 1, ... in order
+    # the Python buffers put each field where its name says
+    gas = GranularGas(granjax.velocity_dependent(0.25, 0.125, 2.0), elastic_tolerance=0.5, elastic_velocity=0.75,
+                      tc_time=1.5)
+    assert dict(zip(native.LAW_FIELDS, np.asarray(native.law_buffer(gas.law)).tolist())) == dict(
+        r0=0.25, delta=0.125, sigma=2.0, elastic_tolerance=0.5, elastic_velocity=0.75, tc_time=1.5)
+    guard = CollapseGuard(window=7, patience=3, max_contact_share=0.5, max_collision_rate=11.0,
+                          contact_rate_floor=13.0, stall_patience=17)
+    assert dict(zip(native.GUARD_FIELDS, np.asarray(native.guard_buffer(guard)).tolist())) == dict(
+        window=7, patience=3, max_contact_share=0.5, max_collision_rate=11.0, contact_rate_floor=13.0,
+        stall_patience=17)
+    assert dict(zip(native.LAW_FIELDS, np.asarray(native.law_buffer(GranularGas(granjax.constant(0.5)).law))
+                    .tolist()))["elastic_tolerance"] == 0.0  # absent: the neutral value
+
+
+def test_kernel_modes_agree_with_the_c_enum():
+    names = {"ORDERED": "GJ_ORDERED", "ISLANDS": "GJ_ISLANDS", "ORDERED_THEN_ISLANDS": "GJ_ORDERED_THEN_ISLANDS"}
+    assert {names[mode.name]: int(mode) for mode in native.KernelMode} == dict(c_enum("gj_mode"))
 
 
 def test_thread_count_does_not_change_bits():
@@ -127,12 +164,12 @@ C_NO_MEMORY = r"""
 #include "granular_core.h"
 int main(void) {
     double x[2] = {0.0, 1.0}, v[2] = {1.0, -1.0};
-    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
+    gj_law law = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
     gj_guard guard = {100000, 100, INFINITY, INFINITY, 0.0, 10};
     /* work space of 2^46 particles (2^52 bytes) exceeds any address space; 2^62 overflows size_t */
-    gj_result huge = gj_evolve(4, (int64_t)1 << 46, 10.0, x, v, NULL, 1.0, &rest, &guard);
-    gj_result overflow = gj_evolve(4, (int64_t)1 << 62, 10.0, x, v, NULL, 1.0, &rest, &guard);
-    gj_result fine = gj_evolve(4, 2, 10.0, x, v, NULL, 1.0, &rest, &guard);
+    gj_result huge = gj_evolve(4, (int64_t)1 << 46, 10.0, x, v, NULL, 1.0, &law, &guard);
+    gj_result overflow = gj_evolve(4, (int64_t)1 << 62, 10.0, x, v, NULL, 1.0, &law, &guard);
+    gj_result fine = gj_evolve(4, 2, 10.0, x, v, NULL, 1.0, &law, &guard);
     printf("%d %d %d %lld %.17g %zu %zu %zu\n", huge.status, overflow.status, fine.status,
            (long long)fine.collisions, x[0], gj_work_bytes(1000), gj_work_bytes((int64_t)1 << 62),
            gj_work_bytes(-1));
@@ -159,8 +196,7 @@ def test_work_space_that_cannot_be_allocated_is_no_memory_not_a_crash(tmp_path):
     huge, overflow, fine, collisions, x0, per_1000, too_many, negative = run_c_program(tmp_path, C_NO_MEMORY)
     assert int(huge) == int(overflow) == Status.NO_MEMORY and int(fine) == Status.OK
     assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone
-    from granjax.resources import NATIVE_BYTES_PER_PARTICLE
-    assert int(per_1000) == 1000 * NATIVE_BYTES_PER_PARTICLE + 128 and int(too_many) == int(negative) == 0
+    assert int(per_1000) == 1000 * native.NATIVE_BYTES_PER_PARTICLE + native.THREAD_BYTES and int(too_many) == int(negative) == 0
 
 
 def test_no_memory_from_the_kernel_ends_a_run_with_a_resource_error(monkeypatch):
@@ -245,7 +281,7 @@ def test_benchmark_counts_the_timed_interval():
     assert line["events_per_second"] > 0 and json.dumps(line)
     assert line["collisions_per_second"] == line["events_per_second"]
     assert line["collisions_per_cpu_second"] == line["events_per_cpu_second"] > 0
-    assert line["threads"] == native.default_threads()
+    assert line["threads"] == available_cores()
 
 
 def test_benchmark_reports_the_thread_count_it_ran_with():
@@ -253,7 +289,7 @@ def test_benchmark_reports_the_thread_count_it_ran_with():
 
     one = benchmark(100, 2, 1.0, engine="native", threads=1)
     assert one["engine"] == "native" and one["threads"] == 1 and one["collisions"] > 0
-    with pytest.raises(granjax.InputError, match="threads applies to the native engines only"):
+    with pytest.raises(granjax.InputError, match="threads apply to an engine with threads of its own"):
         benchmark(100, 1, 1.0, engine="jax", threads=1)
 
 
@@ -266,7 +302,7 @@ def test_benchmark_script_prints_every_ratio_against_its_own_baseline():
     c_lines = [line for line in lines if "program" in line]
     assert {(line["code"], line["heap_arity"]) for line in c_lines} == {("baseline", 4), ("baseline", 2), ("kernel", 2)}
     assert all(line["sample"] == "file" for line in c_lines)
-    cores = native.default_threads()
+    cores = available_cores()
     assert sorted(line["realization"] for line in c_lines if line["code"] == "baseline" and line["heap_arity"] == 4) \
         == list(range(cores))
     granjax_lines = [line for line in lines if line.get("benchmark") == "granular"]

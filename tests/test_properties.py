@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 from granjax import GranularGas, JaxEngine, NativeEngine, Status, granular, observables, sticky
 from granjax.granular import native
 from granjax.reference import granular as reference
-from granjax.restitution import constant, elastic, velocity_dependent
+from granjax.restitution import CollisionLaw, constant, elastic, velocity_dependent
 from granjax.state import kinetic_energy, momentum, state_from_arrays
 from test_granular import assert_ordered_by_the_engine
 from test_observables import reference as brute_force_observables
@@ -157,9 +157,10 @@ def reference_on_a_stable_horizon(x, v, length, t, restitution, **regularization
     of L."""
     cap, events = COLLISIONS_PER_PARTICLE * len(x), []
     try:
-        found = reference.evolve(x, v, length, t, restitution, max_collisions=cap, events=events, **regularization)
-        moved = reference.evolve(*rotated(x, v, length, 0.3819660112501051 * length), length, t, restitution,
-                                 max_collisions=cap, **regularization)
+        law = CollisionLaw.of(restitution, **regularization)
+        found = reference.evolve(x, v, length, t, law, max_collisions=cap, events=events)
+        moved = reference.evolve(*rotated(x, v, length, 0.3819660112501051 * length), length, t, law,
+                                 max_collisions=cap)
     except RuntimeError:
         assume(False)
     cascade = any(contact and when > 0 for when, _, contact in events) or \

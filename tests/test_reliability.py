@@ -5,6 +5,7 @@ error (exit status 2 on the command line) or a resumed run with the same bits.""
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import importlib
 import itertools
@@ -85,23 +86,23 @@ def expected(tmp_path_factory):
 
 def test_memory_estimates_cover_what_xla_allocates():
     guard = gj.CollapseGuard().for_gas(True).values()
-    zero = jnp.float64(0)
-    rule = _jax.CollisionRule(gj.velocity_dependent(0.5, 0.001, 3.0), zero, zero, zero)
+    exact = gj.restitution.CollisionLaw.of(gj.velocity_dependent(0.5, 0.001, 3.0))
     for (rows, n), memory in itertools.product([(1, 1000), (4, 20000)], (False, True)):
         x = jax.ShapeDtypeStruct((rows, n), jnp.float64)
         stop = jax.ShapeDtypeStruct((rows,), jnp.float64)
         last = x if memory else jax.ShapeDtypeStruct((rows, 0), jnp.float64)
-        kernel = _jax._kernel.lower(x, x, stop, last, rule, guard, length=float(n), events_per_turn=8,
-                                    tolerant=False, floored=False, portable=True,
-                                    memory=memory).compile().memory_analysis()
-        run = resources.Run(n, rows, rows, "jax", boxes=n, times=1, fixed_values=1, memory=memory)
+        law = dataclasses.replace(exact, tc_time=jnp.float64(0.1)) if memory else exact
+        kernel = _jax._kernel.lower(x, x, stop, last, law, guard, length=float(n), events_per_turn=8,
+                                    portable=True).compile().memory_analysis()
+        run = resources.Run(n, rows, rows, gj.GranularGas(gj.velocity_dependent(), engine=gj.JaxEngine()), boxes=n,
+                            times=1, fixed_values=1, memory=memory)
         parts = resources.estimate(run)
         assert parts["engine work space"] + parts["chunk state"] >= (
             kernel.temp_size_in_bytes + kernel.argument_size_in_bytes + kernel.output_size_in_bytes)
     for rows, n in [(1, 1000), (4, 20000)]:
         x = jax.ShapeDtypeStruct((rows, n), jnp.float64)
         stop = jax.ShapeDtypeStruct((rows,), jnp.float64)
-        run = resources.Run(n, rows, rows, "sticky", boxes=n, times=1, fixed_values=1)
+        run = resources.Run(n, rows, rows, gj.StickyGas(), boxes=n, times=1, fixed_values=1)
         projection = gj.sticky._project.lower(gj.State(x, x, stop, float(n)), stop,
                                               keep_still=False).compile().memory_analysis()
         parts = resources.estimate(run)

@@ -42,9 +42,9 @@ static double baseline_predict(baseline_particle a, baseline_particle b, double 
 /* The exact model without guard, memory or regularization, by `stop`; the
  * final positions as gj_evolve's (order clamp included). */
 static gj_result baseline_evolve(int arity, int64_t n, double length, double *x, double *v, double stop,
-                                 const gj_restitution *rest) {
+                                 const gj_law *law) {
     gj_result result = {0, 0, GJ_OK, stop, 0.0};
-    const double saturation = gj_saturation(rest);
+    const double saturation = gj_saturation(law);
     baseline_particle *p = (baseline_particle *)malloc((size_t)n * sizeof(baseline_particle));
     double *origin = (double *)malloc((size_t)n * sizeof(double));
     double *offset = (double *)malloc((size_t)n * sizeof(double));
@@ -76,12 +76,12 @@ static gj_result baseline_evolve(int arity, int64_t n, double length, double *x,
         vi = p[k].v;
         vj = p[j].v;
         u = fabs(vi - vj);
-        if (rest->step)
-            r = u < rest->delta ? 1.0 : rest->r0;
-        else if (u > saturation || !(rest->delta > 0))
-            r = rest->r0;
+        if (law->step)
+            r = u < law->delta ? 1.0 : law->r0;
+        else if (u > saturation || !(law->delta > 0))
+            r = law->r0;
         else
-            r = (1.0 - rest->r0) * exp(-pow(u / rest->delta, rest->sigma)) + rest->r0;
+            r = (1.0 - law->r0) * exp(-pow(u / law->delta, law->sigma)) + law->r0;
         p[k].f = at_i + half_gap;
         p[k].v = vi * (1.0 - r) / 2 + vj * (1.0 + r) / 2;
         p[k].t = when;
@@ -113,7 +113,7 @@ int main(int argc, char **argv) {
     double length = -1, t = 100, warmup = 0, start, cpu_start, wall, cpu;
     uint64_t seed = 0;
     int arity = 4, a, kernel = 0;
-    gj_restitution rest = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
+    gj_law law = {0.5, 0.001, 3.0, 0, 0.0, 0.0, 0.0};
     gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0, 1};
     gj_result result;
     double *x, *v;
@@ -125,9 +125,9 @@ int main(int argc, char **argv) {
         else if (!strcmp(key, "--length")) length = atof(value);
         else if (!strcmp(key, "--seed")) seed = strtoull(value, NULL, 10);
         else if (!strcmp(key, "--t")) t = atof(value);
-        else if (!strcmp(key, "--r0")) rest.r0 = atof(value);
-        else if (!strcmp(key, "--delta")) rest.delta = atof(value);
-        else if (!strcmp(key, "--sigma")) rest.sigma = strtod(value, NULL);
+        else if (!strcmp(key, "--r0")) law.r0 = atof(value);
+        else if (!strcmp(key, "--delta")) law.delta = atof(value);
+        else if (!strcmp(key, "--sigma")) law.sigma = strtod(value, NULL);
         else if (!strcmp(key, "--arity")) arity = atoi(value);
         else if (!strcmp(key, "--warmup-t")) warmup = atof(value);
         else if (!strcmp(key, "--state")) state = value;
@@ -138,12 +138,12 @@ int main(int argc, char **argv) {
             return 2;
         }
     }
-    if (a != argc || n < 2 || (arity != 2 && arity != 4) || !(t >= 0) || !(warmup >= 0) || !(rest.sigma > 0)) {
+    if (a != argc || n < 2 || (arity != 2 && arity != 4) || !(t >= 0) || !(warmup >= 0) || !(law.sigma > 0)) {
         fprintf(stderr, "granular_heap: bad arguments (see the header of granular_heap.c)\n");
         return 2;
     }
     if (length <= 0) length = (double)n;
-    rest.step = isinf(rest.sigma);
+    law.step = isinf(law.sigma);
 
     x = (double *)malloc((size_t)n * sizeof(double));
     v = (double *)malloc((size_t)n * sizeof(double));
@@ -153,20 +153,20 @@ int main(int argc, char **argv) {
         return 2;
 
     if (warmup > 0)
-        result = kernel ? gj_evolve(arity, n, length, x, v, NULL, warmup, &rest, &guard)
-                        : baseline_evolve(arity, n, length, x, v, warmup, &rest);
+        result = kernel ? gj_evolve(arity, n, length, x, v, NULL, warmup, &law, &guard)
+                        : baseline_evolve(arity, n, length, x, v, warmup, &law);
     start = now(CLOCK_MONOTONIC);
     cpu_start = now(CLOCK_PROCESS_CPUTIME_ID);
-    result = kernel ? gj_evolve(arity, n, length, x, v, NULL, t, &rest, &guard)
-                    : baseline_evolve(arity, n, length, x, v, t, &rest);
+    result = kernel ? gj_evolve(arity, n, length, x, v, NULL, t, &law, &guard)
+                    : baseline_evolve(arity, n, length, x, v, t, &law);
     wall = now(CLOCK_MONOTONIC) - start;
     cpu = now(CLOCK_PROCESS_CPUTIME_ID) - cpu_start;
     printf("{\"program\": \"granular_heap\", \"code\": \"%s\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "
            "\"seed\": %llu, \"sample\": \"%s\", \"warmup_t\": %.17g, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "
            "\"collisions\": %lld, \"contacts\": %lld, \"status\": %d, \"wall_seconds\": %.6f, "
            "\"cpu_seconds\": %.6f, \"collisions_per_second\": %.6g, \"collisions_per_cpu_second\": %.6g}\n",
-           kernel ? "kernel" : "baseline", arity, (long long)n, length, (unsigned long long)seed, state ? "file" : "own", warmup, t, rest.r0,
-           rest.delta, rest.step ? "\"" : "", rest.step ? INFINITY : rest.sigma, rest.step ? "\"" : "",
+           kernel ? "kernel" : "baseline", arity, (long long)n, length, (unsigned long long)seed, state ? "file" : "own", warmup, t, law.r0,
+           law.delta, law.step ? "\"" : "", law.step ? INFINITY : law.sigma, law.step ? "\"" : "",
            (long long)result.collisions, (long long)result.contacts, result.status, wall, cpu,
            result.collisions / wall, result.collisions / cpu);
     free(x), free(v);

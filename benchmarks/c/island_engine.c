@@ -40,7 +40,7 @@ int main(int argc, char **argv) {
     double warmup = 0, t = 100, switch_t = 0, length, dx = 0, dv = 0, c0, c1, c2;
     uint64_t seed = 0;
     const char *state = NULL;
-    gj_restitution rest = {0.5, 0.004, INFINITY, 1, 0.0, 0.0, 0.0};
+    gj_law law = {0.5, 0.004, INFINITY, 1, 0.0, 0.0, 0.0};
     gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0, 1};
     double *x, *v, *x2, *v2;
     point *p, *q;
@@ -52,8 +52,8 @@ int main(int argc, char **argv) {
         const char *key = argv[a], *value = argv[a + 1];
         if (!strcmp(key, "--n")) n = atoll(value);
         else if (!strcmp(key, "--seed")) seed = strtoull(value, NULL, 10);
-        else if (!strcmp(key, "--r0")) rest.r0 = atof(value);
-        else if (!strcmp(key, "--delta")) rest.delta = atof(value);
+        else if (!strcmp(key, "--r0")) law.r0 = atof(value);
+        else if (!strcmp(key, "--delta")) law.delta = atof(value);
         else if (!strcmp(key, "--state")) state = value;
         else if (!strcmp(key, "--warmup-t")) warmup = atof(value);
         else if (!strcmp(key, "--t")) t = atof(value);
@@ -68,18 +68,18 @@ int main(int argc, char **argv) {
     x2 = (double *)malloc((size_t)n * sizeof(double)), v2 = (double *)malloc((size_t)n * sizeof(double));
     if (!state) paper_state(n, length, seed, x, v);
     else if (read_state(state, n, x, v)) return 2;
-    if (warmup > 0) gj_evolve(2, n, length, x, v, NULL, warmup, &rest, &guard);
-    island_size = ig_mean_island_size(n, v, rest.delta);
+    if (warmup > 0) gj_evolve(2, n, length, x, v, NULL, warmup, &law, &guard);
+    island_size = ig_mean_island_size(n, v, law.delta);
     memcpy(x2, x, (size_t)n * sizeof(double));
     memcpy(v2, v, (size_t)n * sizeof(double));
     c0 = cpu_now();
-    ordered = gj_evolve(2, n, length, x, v, NULL, t, &rest, &guard);
+    ordered = gj_evolve(2, n, length, x, v, NULL, t, &law, &guard);
     c1 = cpu_now();
     if (switch_t < 0)
-        islands = ig_evolve_switching(n, length, x2, v2, t, &rest, &guard).collisions;
+        islands = ig_evolve_switching(n, length, x2, v2, t, &law, &guard).collisions;
     else {
-        islands = switch_t > 0 ? gj_evolve(2, n, length, x2, v2, NULL, switch_t, &rest, &guard).collisions : 0;
-        islands += ig_evolve(n, length, x2, v2, t - switch_t, rest.r0, rest.delta).collisions;
+        islands = switch_t > 0 ? gj_evolve(2, n, length, x2, v2, NULL, switch_t, &law, &guard).collisions : 0;
+        islands += ig_evolve(n, length, x2, v2, t - switch_t, law.r0, law.delta).collisions;
     }
     c2 = cpu_now();
     p = (point *)malloc((size_t)n * sizeof(point)), q = (point *)malloc((size_t)n * sizeof(point));
@@ -98,7 +98,7 @@ int main(int argc, char **argv) {
     printf("{\"program\": \"island_engine\", \"n\": %lld, \"warmup_t\": %.17g, \"t\": %.17g, \"delta\": %.17g, "
            "\"switch_t\": %.17g, \"island_size\": %.2f, \"ordered_collisions\": %lld, \"island_collisions\": %lld, \"ordered_cpu_seconds\": %.4f, "
            "\"island_cpu_seconds\": %.4f, \"speedup\": %.3f, \"max_dx\": %.3g, \"max_dv\": %.3g}\n",
-           (long long)n, warmup, t, rest.delta, switch_t, island_size, (long long)ordered.collisions, (long long)islands, c1 - c0, c2 - c1,
+           (long long)n, warmup, t, law.delta, switch_t, island_size, (long long)ordered.collisions, (long long)islands, c1 - c0, c2 - c1,
            (c1 - c0) / (c2 - c1), dx, dv);
     return 0;
 }

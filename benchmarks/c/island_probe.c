@@ -105,7 +105,7 @@ int main(int argc, char **argv) {
     double length = -1, from = 0;
     uint64_t seed = 0;
     const char *state = NULL;
-    gj_restitution rest = {0.5, 0.004, INFINITY, 1, 0.0, 0.0, 0.0};
+    gj_law law = {0.5, 0.004, INFINITY, 1, 0.0, 0.0, 0.0};
     gj_guard guard = {0, 1, INFINITY, INFINITY, 0.0, 1};
     double *x, *v;
     int times = 0;
@@ -114,8 +114,8 @@ int main(int argc, char **argv) {
         if (!strcmp(key, "--n")) n = atoll(value);
         else if (!strcmp(key, "--length")) length = atof(value);
         else if (!strcmp(key, "--seed")) seed = strtoull(value, NULL, 10);
-        else if (!strcmp(key, "--r0")) rest.r0 = atof(value);
-        else if (!strcmp(key, "--delta")) rest.delta = atof(value);
+        else if (!strcmp(key, "--r0")) law.r0 = atof(value);
+        else if (!strcmp(key, "--delta")) law.delta = atof(value);
         else if (!strcmp(key, "--state")) state = value;
         else {
             fprintf(stderr, "island_probe: unknown option %s\n", key);
@@ -123,7 +123,7 @@ int main(int argc, char **argv) {
         }
     }
     times = a < argc ? argc - a - 1 : 0;
-    if (n < 2 || times < 1 || !(rest.delta > 0) || !(rest.r0 >= 0 && rest.r0 < 1)) {
+    if (n < 2 || times < 1 || !(law.delta > 0) || !(law.r0 >= 0 && law.r0 < 1)) {
         fprintf(stderr, "island_probe: bad arguments (see the header of island_probe.c)\n");
         return 2;
     }
@@ -133,12 +133,12 @@ int main(int argc, char **argv) {
     g.island = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     g.size = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     g.n = n;
-    g.delta = rest.delta;
+    g.delta = law.delta;
     if (!state)
         paper_state(n, length, seed, x, v);
     else if (read_state(state, n, x, v))
         return 2;
-    for (i = 0; i < n; i += g.size[i]) make_island(i, ig_run_end(n, v, i, rest.delta) - i);
+    for (i = 0; i < n; i += g.size[i]) make_island(i, ig_run_end(n, v, i, law.delta) - i);
     for (a = argc - times; a < argc; ++a) {
         const double to = atof(argv[a]);
         int64_t islands = 0;
@@ -146,7 +146,7 @@ int main(int argc, char **argv) {
         gj_result result;
         g.inside = g.inside_inelastic = g.inside_at_ends = g.boundary = g.boundary_inelastic = g.merges = 0;
         g.merged_smaller = g.splits = g.reads = 0;
-        result = gj_evolve(2, n, length, x, v, NULL, to - from, &rest, &guard);
+        result = gj_evolve(2, n, length, x, v, NULL, to - from, &law, &guard);
         for (i = 0; i < n; ++i)
             if (g.island[i] == i) {
                 ++islands;
@@ -156,7 +156,7 @@ int main(int argc, char **argv) {
                "\"delta\": %.17g, \"from\": %.17g, \"to\": %.17g, \"collisions\": %lld, \"inside\": %lld, "
                "\"inside_inelastic\": %lld, \"inside_at_ends\": %lld, \"boundary\": %lld, \"boundary_inelastic\": %lld, "
                "\"merges\": %lld, \"merged_smaller\": %lld, \"splits\": %lld, \"islands\": %lld, \"mean_island_size\": %.1f, \"reads_per_boundary\": %.1f}\n",
-               (long long)n, (unsigned long long)seed, state ? "file" : "own", rest.r0, rest.delta, from, to,
+               (long long)n, (unsigned long long)seed, state ? "file" : "own", law.r0, law.delta, from, to,
                (long long)result.collisions, (long long)g.inside,
                (long long)g.inside_inelastic, (long long)g.inside_at_ends, (long long)g.boundary,
                (long long)g.boundary_inelastic, (long long)g.merges, (long long)g.merged_smaller, (long long)g.splits, (long long)islands, weighted,

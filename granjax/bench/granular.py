@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
-from ..granular import ENGINES, GranularGas, NativeEngine, native, resolve
+from ..granular import GranularGas, engine_named
 from ..restitution import velocity_dependent
 from ..state import State, initial_state
 from ..x64 import require_x64
@@ -39,18 +39,18 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
     collisions_per_cpu_second divides by the CPU time of all this process's
     threads: the per-core figure, and the fairer one where other work shares the
     cores; events_per_second and events_per_cpu_second are the same numbers).
-    threads: the native engine's thread count (None: every core)."""
+    threads: the engine's thread count, for an engine with threads of its own
+    (None: every core)."""
     require_x64()
-    if engine not in ENGINES:
-        raise InputError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
-    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance)
-    chosen = resolve(ENGINES[engine](), gas)
+    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, engine=engine_named(engine))
+    chosen = gas.running_engine
     if threads is not None:
-        if not isinstance(chosen, NativeEngine):
-            raise InputError(f"threads applies to the native engines only; engine {engine!r} runs {chosen.name!r}")
+        if not chosen.own_threads:
+            raise InputError(f"threads apply to an engine with threads of its own; engine {engine!r} runs "
+                             f"{chosen.name!r}, which leaves them to XLA")
         chosen = dataclasses.replace(chosen, threads=threads)
     gas = dataclasses.replace(gas, engine=chosen)
-    used = gas.engine.name
+    used = chosen.name
     state, start = start_state(n, realizations, r0, delta, sigma, seed, elastic_tolerance, warmup_t)
 
     began = time.perf_counter()
@@ -78,15 +78,8 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         collisions_per_second=per_wall, collisions_per_cpu_second=per_cpu,
         events_per_second=per_wall, events_per_cpu_second=per_cpu,
         device=jax.devices()[0].device_kind, platform=jax.default_backend(),
-        device_count=jax.local_device_count(), threads=_threads(gas.engine),
+        device_count=jax.local_device_count(), threads=chosen.threads_used(),
         cpu_count=os.cpu_count(), load_average=os.getloadavg()[0])
-
-
-def _threads(engine) -> int | None:
-    """Threads of the native engine (None for the JAX engine, which uses XLA's)."""
-    if not isinstance(engine, NativeEngine):
-        return None
-    return native.default_threads() if engine.threads is None else int(engine.threads)
 
 
 def start_state(n: int, realizations: int, r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0,

@@ -6,7 +6,7 @@ import json
 
 from ..bench.granular import benchmark as granular_benchmark
 from ..bench.sticky import benchmark as sticky_benchmark
-from ..granular import ENGINES, AutoEngine, GranularGas
+from ..granular import GranularGas
 from ..restitution import velocity_dependent
 from ..sticky import StickyGas
 from . import common
@@ -29,7 +29,8 @@ def register(commands) -> None:
     granular.add_argument("--elastic-tolerance", type=float, default=None, metavar="TOL")
     granular.add_argument("--warmup-t", type=float, default=None, help="evolve to this time first (clustered state)")
     granular.add_argument("--threads", type=int, default=None, metavar="K",
-                          help="native engine threads (default: every core); 1 gives the per-core figure")
+                          help="threads of an engine with threads of its own (default: every core); 1 gives the per-core "
+                               "figure")
     sticky.set_defaults(handler=run_sticky)
     granular.set_defaults(handler=run_granular)
 
@@ -41,7 +42,7 @@ def run_sticky(args) -> int:
 
 
 def run_granular(args) -> int:
-    engine = ENGINES.get(args.engine, AutoEngine)()
+    engine = common.engine_from_args(args)
     common.check_memory(args, GranularGas(velocity_dependent(args.r0, args.delta, args.sigma), engine=engine))
     result = granular_benchmark(
         args.n, args.realizations, args.t, r0=args.r0, delta=args.delta, sigma=args.sigma,

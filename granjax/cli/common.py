@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import resources
 from ..errors import InputError
-from ..granular import ENGINES, CollapseGuard, GranularGas, NativeEngine
+from ..granular import CollapseGuard, GranularGas, engine_named, engine_names
 from ..restitution import velocity_dependent
 from ..state import State, initial_state, state_from_arrays
 from ..sticky import StickyGas
@@ -39,10 +39,11 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     model.add_argument("--r0", type=_float, default=0.5, help="restitution at large v_rel (granular; default 0.5)")
     model.add_argument("--delta", type=_float, default=0.001, help="velocity scale of r(v_rel) (default 0.001)")
     model.add_argument("--sigma", type=_float, default=3.0, help="exponent of r(v_rel), 'inf' for the step (default 3)")
-    model.add_argument("--engine", default="auto",
-                       help="granular engine: auto (fastest exact), jax, native, ghost (islands; sigma = inf)")
+    model.add_argument("--engine", default="auto", help=f"granular engine: {', '.join(engine_names())} (default auto: the "
+                       "fastest exact engine here; docs/physics.md#engines)")
     model.add_argument("--threads", type=int, default=None, metavar="K",
-                       help="native engine: realizations run on K threads at once (default: every core)")
+                       help="engines with threads of their own: realizations run on K threads at once "
+                            "(default: every core)")
     model.add_argument(
         "--elastic-tolerance", type=_float, default=None, metavar="TOL",
         help="approximation: treat collisions with 1 - r < TOL as elastic (absent: the exact model)",
@@ -69,12 +70,7 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
 def model_from_args(args: argparse.Namespace):
     if args.model == "sticky":
         return StickyGas()
-    if args.engine not in ENGINES:
-        raise InputError(f"--engine must be one of {', '.join(ENGINES)}; got {args.engine!r}")
-    kind = ENGINES[args.engine]
-    if args.threads is not None and not issubclass(kind, NativeEngine):
-        raise InputError("--threads applies to the native engines only: add --engine native (or ghost)")
-    engine = kind(args.threads) if issubclass(kind, NativeEngine) else kind()
+    engine = engine_from_args(args)
     restitution = velocity_dependent(args.r0, args.delta, args.sigma)
     stall = args.guard_stall_patience
     try:
@@ -84,6 +80,14 @@ def model_from_args(args: argparse.Namespace):
         raise InputError(f"--guard-window, --guard-patience, --guard-stall-patience: {error}") from None
     return GranularGas(restitution, elastic_tolerance=args.elastic_tolerance, elastic_velocity=args.elastic_velocity,
                        tc_time=args.tc_time, engine=engine, guard=guard)
+
+
+def engine_from_args(args: argparse.Namespace):
+    """The engine of ``--engine NAME`` and ``--threads K``."""
+    try:
+        return engine_named(args.engine, args.threads)
+    except InputError as error:
+        raise InputError(f"--engine, --threads: {error}") from None
 
 
 def add_initial_condition_arguments(parser: argparse.ArgumentParser) -> None:

@@ -2,9 +2,11 @@
 advanced by exact event-driven dynamics.
 
 :class:`GranularGas` is the model (restitution, the optional elastic tolerance,
-the engine and the collapse guard). Its engine is a strategy object:
-:class:`JaxEngine` (pure JAX, any device), :class:`NativeEngine` (C++ XLA FFI
-kernel, CPU) or :class:`AutoEngine` (the fastest exact engine that runs here).
+the engine and the collapse guard). Its engine is a strategy object, an
+:class:`Engine` registered in :data:`ENGINES`: :class:`JaxEngine` (pure JAX,
+any device), :class:`NativeEngine` (C++ XLA FFI kernel, CPU),
+:class:`GhostEngine` (its island loop, sigma = inf) or :class:`AutoEngine` (the
+fastest exact engine that runs here).
 :func:`advance` runs the model's engine and reports each realization's
 :class:`Status`; ``GranularGas.evolve`` raises instead.
 """
@@ -12,55 +14,23 @@ kernel, CPU) or :class:`AutoEngine` (the fastest exact engine that runs here).
 from __future__ import annotations
 
 import dataclasses
-import math
-from typing import Union
 
 import jax
 
-from .. import validate
 from ..errors import InputError
-from ..restitution import VelocityDependent
+from ..restitution import CollisionLaw, VelocityDependent
 from ..state import State
 from . import native
 from ._jax import JaxEngine
 from ._shared import (CASCADE_PATIENCE, COLLAPSE_PATIENCE, CollapseGuard, EngineResult, GuardValues, Status,
                       checked_end_time)
-from .native import GhostEngine, NativeEngine, ghost_unsupported
+from .engine import ENGINES, AutoEngine, Engine, engine_named, engine_names, register
+from .native import GhostEngine, NativeEngine
 
 
-@dataclasses.dataclass(frozen=True)
-class AutoEngine:
-    """The fastest exact engine available: where the native kernel can be built
-    and JAX runs on the CPU, :class:`GhostEngine` (which switches from the
-    ordered loop to islands where they pay) for the gases it runs and
-    :class:`NativeEngine` for the others; else :class:`JaxEngine` (e.g. on a
-    GPU); each with its default options."""
-
-    name = "auto"
-
-    def describe(self) -> dict:
-        return dict(engine=self.name)
-
-    def with_threads(self, threads: int) -> AutoEngine:
-        """This engine: what it stands for is chosen where it runs, with its
-        default options (resolve it first to fix the threads)."""
-        return self
-
-    def resolve(self, gas=None) -> Union[JaxEngine, NativeEngine]:
-        """The engine this stands for here (building the native kernel if
-        needed), for ``gas`` (None: any gas, so never the ghost engine)."""
-        if not native.available():
-            return JaxEngine()
-        return GhostEngine() if gas is not None and ghost_unsupported(gas) is None else NativeEngine()
-
-
-Engine = Union[AutoEngine, JaxEngine, NativeEngine]
-ENGINES = {"auto": AutoEngine, "jax": JaxEngine, "native": NativeEngine, "ghost": GhostEngine}
-
-
-def resolve(engine: Engine, gas=None) -> Union[JaxEngine, NativeEngine]:
-    """The concrete engine that runs for ``engine`` and ``gas``."""
-    return engine.resolve(gas) if isinstance(engine, AutoEngine) else engine
+def resolve(engine: Engine, gas=None) -> Engine:
+    """The concrete engine that runs for ``engine`` and ``gas`` here."""
+    return engine.resolve(gas)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,7 +40,8 @@ class GranularGas:
 
     elastic_tolerance: None (the exact model) or eps in (0, 1]: a collision with
         1 - r < eps is treated as elastic (r = 1), an approximation of the model.
-    engine: :class:`AutoEngine` (default), :class:`JaxEngine` or :class:`NativeEngine`.
+    engine: an :class:`Engine`: :class:`AutoEngine` (default), :class:`JaxEngine`,
+        :class:`NativeEngine` or :class:`GhostEngine`.
     guard: the :class:`CollapseGuard`; patiences it leaves at None are set by
         whether this gas can collapse (:attr:`active_guard`).
     elastic_velocity: None (the exact model) or v_e > 0, in units of the initial
@@ -92,39 +63,32 @@ class GranularGas:
     name = "granular"
 
     def __post_init__(self):
-        if not isinstance(self.restitution, VelocityDependent):
-            raise InputError(f"restitution must be a VelocityDependent (granjax.velocity_dependent(...)); "
-                             f"got {type(self.restitution).__name__}")
-        if self.elastic_tolerance is not None:
-            tolerance = validate.number("elastic_tolerance", self.elastic_tolerance)
-            if not 0 < tolerance <= 1:
-                raise InputError(f"elastic_tolerance must be None or a number in (0, 1]; got {tolerance!r}")
-        for name in ("elastic_velocity", "tc_time"):
-            value = getattr(self, name)
-            if value is not None and not 0 < validate.number(name, value) < math.inf:
-                raise InputError(f"{name} must be None or a finite number > 0; got {value!r}")
-        if not isinstance(self.engine, (AutoEngine, JaxEngine, NativeEngine)):
-            raise InputError(f"engine must be AutoEngine(), JaxEngine(...), NativeEngine(...) or GhostEngine(...); "
-                             f"got {self.engine!r}")
+        law = CollisionLaw.of(self.restitution, self.elastic_tolerance, self.elastic_velocity, self.tc_time)
+        object.__setattr__(self, "law", law)
+        if not isinstance(self.engine, Engine):
+            kinds = ", ".join(f"{kind.__name__}()" for kind in ENGINES.values())
+            raise InputError(f"engine must be an Engine ({kinds}); got {self.engine!r}")
         if not isinstance(self.guard, CollapseGuard):
             raise InputError(f"guard must be a CollapseGuard; got {type(self.guard).__name__}")
+
+    law: CollisionLaw = dataclasses.field(init=False, repr=False, compare=False)
+    """The :class:`granjax.restitution.CollisionLaw` of this gas: the restitution
+    and its departures from the exact model, as every engine consumes them."""
 
     def describe(self) -> dict:
         """Plain scalars for dataset attributes (the exact model: elastic_tolerance
         -1, elastic_velocity 0, tc_time 0)."""
-        tolerance = -1.0 if self.elastic_tolerance is None else float(self.elastic_tolerance)
-        return dict(model=self.name, **self.restitution.describe(), elastic_tolerance=tolerance,
-                    elastic_velocity=self.velocity_floor, tc_time=self.memory_time,
-                    **self.engine.describe(), **self.active_guard.describe())
+        return dict(model=self.name, **self.law.describe(), **self.engine.describe(), **self.active_guard.describe())
 
     @property
     def can_collapse(self) -> bool:
-        """Whether the model can collapse in exact arithmetic: constant r < 1
-        (delta = 0), not treated as elastic, without an elastic velocity or TC time.
-        Every other gas has r -> 1 as v_rel -> 0 and only finite cascades."""
-        r0, delta = float(self.restitution.r0), float(self.restitution.delta)
-        elastic = self.elastic_tolerance is not None and 1.0 - r0 < self.elastic_tolerance
-        return r0 < 1.0 and delta == 0.0 and not elastic and self.elastic_velocity is None and self.tc_time is None
+        """Whether the gas can collapse in exact arithmetic (:attr:`CollisionLaw.can_collapse`)."""
+        return self.law.can_collapse
+
+    @property
+    def remembers(self) -> bool:
+        """Whether the state carries each particle's last collision time (the TC model)."""
+        return self.law.remembers
 
     @property
     def active_guard(self) -> CollapseGuard:
@@ -132,18 +96,37 @@ class GranularGas:
         return self.guard.for_gas(self.can_collapse)
 
     @property
-    def velocity_floor(self) -> float:
-        """|v_rel| below which collisions are elastic: ``elastic_velocity``, 0 for the exact model."""
-        return 0.0 if self.elastic_velocity is None else float(self.elastic_velocity)
+    def running_engine(self) -> Engine:
+        """The engine that runs this gas here (``engine``, resolved for the gas)."""
+        return self.engine.resolve(self)
+
+    def resolved(self) -> GranularGas:
+        """This gas with its engine resolved here (an :class:`AutoEngine` replaced
+        by the engine it stands for), so that other processes run the same bits."""
+        running = self.running_engine
+        return self if running is self.engine else dataclasses.replace(self, engine=running)
 
     @property
-    def memory_time(self) -> float:
-        """t_c of the TC model, 0 for the exact model."""
-        return 0.0 if self.tc_time is None else float(self.tc_time)
+    def own_threads(self) -> bool:
+        """Whether its engine runs threads of its own."""
+        return self.running_engine.own_threads
+
+    def with_threads(self, threads: int) -> GranularGas:
+        """This gas with its engine on ``threads`` threads where the engine leaves
+        them to the machine (:meth:`Engine.with_threads`)."""
+        return dataclasses.replace(self, engine=self.engine.with_threads(threads))
+
+    def work_bytes(self, particles: int, realizations: int) -> int:
+        """The work space of the engine that runs here (:meth:`Engine.work_bytes`)."""
+        return self.running_engine.work_bytes(particles, realizations)
+
+    @property
+    def device_memory(self) -> bool:
+        return self.running_engine.device_memory
 
     def provenance(self) -> dict:
         """Run-time facts: the engine that runs here (``engine_used``) and its options."""
-        used = resolve(self.engine, self).describe()
+        used = self.running_engine.describe()
         return dict(engine_used=used.pop("engine"), **used)
 
     def evolve(self, state: State, t: float) -> tuple[State, jax.Array]:
@@ -164,9 +147,9 @@ def advance(gas: GranularGas, state: State, t: float) -> EngineResult:
     last collision (``time_reached``), the others at t."""
     if not isinstance(state, State):
         raise InputError(f"state must be a granjax State; got {type(state).__name__}")
-    return resolve(gas.engine, gas).advance(state, t, gas)
+    return gas.running_engine.advance(state, t, gas)
 
 
-__all__ = ["AutoEngine", "CASCADE_PATIENCE", "COLLAPSE_PATIENCE", "CollapseGuard", "ENGINES", "EngineResult",
-           "GhostEngine", "GranularGas", "GuardValues", "JaxEngine", "NativeEngine", "Status", "advance",
-           "checked_end_time", "resolve"]
+__all__ = ["AutoEngine", "CASCADE_PATIENCE", "COLLAPSE_PATIENCE", "CollapseGuard", "ENGINES", "Engine",
+           "EngineResult", "GhostEngine", "GranularGas", "GuardValues", "JaxEngine", "NativeEngine", "Status",
+           "advance", "checked_end_time", "engine_named", "engine_names", "register", "resolve"]

@@ -52,16 +52,23 @@ import jax
 import jax.numpy as jnp
 
 from .. import sharding, validate
-from ..restitution import VelocityDependent, portable_coefficient
+from ..restitution import CollisionLaw
 from ..state import State
 from ..x64 import require_x64
 from ._shared import EngineResult, Status, checked_end_time, last_collision_since
+from .engine import Engine, register
 
 _LEAF_BLOCK, _NODE_BLOCK, _TOP = 32, 16, 64
 
 
+JAX_ENGINE_BYTES_PER_PARTICLE = 80
+"""JAX engine temporaries per particle and realization (XLA's memory analysis:
+56 at N = 1e6, 74 at N = 1e3; a test keeps this above it)."""
+
+
+@register
 @dataclasses.dataclass(frozen=True)
-class JaxEngine:
+class JaxEngine(Engine):
     """The pure-JAX engine: runs on any JAX device and splits the realizations
     over the local devices.
 
@@ -77,6 +84,8 @@ class JaxEngine:
     portable_math: bool = True
 
     name = "jax"
+    preference = 10
+    device_memory = True
 
     def __post_init__(self):
         validate.integer("events_per_turn", self.events_per_turn, 1)
@@ -86,31 +95,27 @@ class JaxEngine:
         return dict(engine=self.name, events_per_turn=int(self.events_per_turn),
                     portable_math=int(self.portable_math))
 
-    def with_threads(self, threads: int) -> JaxEngine:
-        """This engine: XLA, not the engine, sets the threads of a CPU device."""
-        return self
-
     def advance(self, state: State, t: float, gas) -> EngineResult:
-        """Advance every realization of ``gas`` (a :class:`granjax.GranularGas`)
-        exactly to absolute time ``t``; realizations stopped by the guard come
-        back at the time of their last collision."""
         require_x64()
         t = checked_end_time(state, t)
-        restitution, elastic_tolerance, guard = gas.restitution, gas.elastic_tolerance, gas.active_guard
-        rule = CollisionRule(restitution, jnp.float64(0.0 if elastic_tolerance is None else elastic_tolerance),
-                             jnp.float64(gas.velocity_floor), jnp.float64(gas.memory_time))
+        law = gas.law
         stop = t - state.time
-        memory = gas.tc_time is not None
-        last = last_collision_since(state) if memory else jnp.zeros((state.realizations, 0))
+        last = last_collision_since(state) if law.remembers else jnp.zeros((state.realizations, 0))
         x, v, reached, collisions, contacts, status, correction, last = sharding.map_realizations(
-            _kernel, (state.position, state.velocity, stop, last), (rule, guard.values()),
+            _kernel, (state.position, state.velocity, stop, last), (law, gas.active_guard.values()),
             static=dict(length=float(state.length), events_per_turn=int(self.events_per_turn),
-                        tolerant=elastic_tolerance is not None, floored=gas.elastic_velocity is not None,
-                        portable=self.portable_math, memory=memory))
+                        portable=self.portable_math))
         time = jnp.where(status == Status.OK, t, state.time + reached)
-        last = state.time[:, None] + last if memory else None
+        last = state.time[:, None] + last if law.remembers else None
         return EngineResult(State(x, v, time, state.length, last), collisions, contacts, status, time, self.name,
                             correction)
+
+    def work_bytes(self, particles: int, realizations: int) -> int:
+        """XLA's temporaries: the particle rows, the pair-time tree and the initial
+        predictions (``JAX_ENGINE_BYTES_PER_PARTICLE`` per particle), for the
+        realizations padded to a whole number per local device."""
+        devices = len(sharding.local_devices())
+        return JAX_ENGINE_BYTES_PER_PARTICLE * -(-realizations // devices) * devices * particles
 
 
 # The kernel.
@@ -133,33 +138,11 @@ def predict(fa, va, ta, fb, vb, tb, offset):
     return jnp.where(closing > 0, meet, jnp.inf), contact
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class CollisionRule:
-    """r(v_rel) with its departures from the exact model: r := 1 where
-    1 - r < ``elastic_tolerance`` (applied only where the kernel is ``tolerant``),
-    where |v_rel| < ``elastic_velocity`` (only where it is ``floored``) or, in the TC model, where
-    either particle collided less than ``tc_time`` ago (applied only where the
-    kernel keeps the collision memory)."""
-
-    restitution: VelocityDependent
-    elastic_tolerance: jax.Array
-    elastic_velocity: jax.Array
-    tc_time: jax.Array
-
-
-def collide(vi, vj, rule, tolerant=False, portable=True, elastic=None, floored=False):
-    """Post-collision velocities of the left particle i and the right one j under
-    ``rule`` (its elastic tolerance applied where ``tolerant``, its elastic velocity
-    where ``floored``); ``elastic``: where True, the collision is elastic whatever r(v_rel)."""
-    v_rel = vi - vj
-    r = portable_coefficient(rule.restitution, v_rel) if portable else rule.restitution(v_rel)
-    if tolerant:
-        r = jnp.where(1.0 - r < rule.elastic_tolerance, 1.0, r)
-    if floored:
-        r = jnp.where(jnp.abs(v_rel) < rule.elastic_velocity, 1.0, r)
-    if elastic is not None:
-        r = jnp.where(elastic, 1.0, r)
+def collide(vi, vj, law: CollisionLaw, portable=True, recent=None):
+    """Post-collision velocities of the left particle i and the right one j
+    under ``law`` (:meth:`CollisionLaw.coefficient`; ``recent``: where True, a
+    particle collided less than the law's ``tc_time`` ago)."""
+    r = law.coefficient(vi - vj, portable, recent)
     keep, give = (1.0 - r) / 2, (1.0 + r) / 2
     return vi * keep + vj * give, vj * keep + vi * give
 
@@ -214,19 +197,19 @@ def _next_event(values, fanouts, rows):
     return low, node
 
 
-@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "tolerant", "floored", "portable",
-                                             "memory"))
-def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant, floored, portable, memory):
+@functools.partial(jax.jit, static_argnames=("length", "events_per_turn", "portable"))
+def _kernel(x, v, stop, last, law, guard, *, length, events_per_turn, portable):
     """Event loop on (R, N) positions/velocities to relative times ``stop`` (R,),
-    with the :class:`CollisionRule` ``rule`` and the collapse guard ``guard``
-    (:class:`GuardValues`); with ``memory`` (the TC model), ``last`` (R, N) holds
-    each particle's last collision time relative to the start.
+    under the :class:`CollisionLaw` ``law`` with the collapse guard ``guard``
+    (:class:`GuardValues`); where the law remembers (the TC model), ``last``
+    (R, N) holds each particle's last collision time relative to the start.
 
     Returns positions, velocities, relative time reached, collisions, contact
     predictions, status, the order correction (all per realization) and ``last``
     at the end.
     """
     rows, n = x.shape
+    memory = law.remembers
     window, patience = guard.window, guard.patience
     max_share, max_rate, rate_floor = guard.max_contact_share, guard.max_collision_rate, guard.contact_rate_floor
     fanouts = _tree_fanouts(n)
@@ -264,8 +247,8 @@ def _kernel(x, v, stop, last, rule, guard, *, length, events_per_turn, tolerant,
         at_i = a[:, 0] + a[:, 1] * (when - a[:, 2])
         at_j = b[:, 0] + b[:, 1] * (when - b[:, 2])
         half_gap = (d[:, 1] + (at_j - at_i)) / 2
-        remembered = (when - a[:, 4] < rule.tc_time) | (when - b[:, 4] < rule.tc_time) if memory else None
-        vi, vj = collide(a[:, 1], b[:, 1], rule, tolerant, portable, remembered, floored)
+        recent = (when - a[:, 4] < law.tc_time) | (when - b[:, 4] < law.tc_time) if memory else None
+        vi, vj = collide(a[:, 1], b[:, 1], law, portable, recent)
         memory_column = [when] if memory else []
         new_a = jnp.stack([at_i + half_gap, vi, when, d[:, 1]] + memory_column, -1)
         new_b = jnp.stack([at_j - half_gap, vj, when, d[:, 2]] + memory_column, -1)

@@ -15,20 +15,17 @@ import math
 
 import numpy as np
 
-from ..restitution import power_steps, raise_to
+from ..restitution import CollisionLaw, VelocityDependent, power_steps, raise_to
 
 
-def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elastic_velocity=0.0, tc_time=0.0,
-           ties=None):
+def evolve(x, v, length, t, law, max_collisions=10**7, events=None, ties=None):
     """Advance one realization from time 0 to ``t``.
 
     x: (N,) sorted positions in [0, length); v: (N,) velocities;
-    restitution: a :class:`granjax.restitution.VelocityDependent`, evaluated
-    here from its parameters with plain floats; elastic_velocity: collisions
-    with |v_rel| below it are elastic (0: the exact model); tc_time: the TC
-    model, a collision of a particle that collided less than tc_time ago is
-    elastic (0: the exact model; no particle has collided before time 0);
-    events: None, or a list that
+    law: a :class:`granjax.restitution.CollisionLaw` (or a
+    :class:`granjax.restitution.VelocityDependent`: its exact law), evaluated
+    here from its parameters with plain floats; under its TC time no particle
+    has collided before time 0; events: None, or a list that
     gets (time, pair, contact) for each collision in order, contact: the pair
     was predicted at gap <= 0 (in contact to rounding); ties: which of the
     collisions due at one time comes first: None, the lower pair index (the
@@ -40,7 +37,10 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elas
     x = np.array(x, np.float64)
     v = np.array(v, np.float64)
     n = len(x)
-    r_of = coefficient(**restitution.describe(), elastic_velocity=elastic_velocity)
+    if isinstance(law, VelocityDependent):
+        law = CollisionLaw(law)
+    r_of = law_coefficient(law)
+    tc_time = 0.0 if law.tc_time is None else float(law.tc_time)
     last = np.zeros(n)
     collided = np.full(n, -math.inf)
     due = np.full(n, math.inf)
@@ -90,16 +90,29 @@ def evolve(x, v, length, t, restitution, max_collisions=10**7, events=None, elas
     return x + v * (t - last), v, collisions
 
 
-def coefficient(r0, delta, sigma, elastic_velocity=0.0):
+def law_coefficient(law: CollisionLaw):
+    """r(v_rel) of ``law`` without its TC time, with plain floats: r = 1 where
+    1 - r < its elastic tolerance or |v_rel| < its elastic velocity."""
+    restitution = coefficient(**law.restitution.describe())
+    tolerance = -math.inf if law.elastic_tolerance is None else float(law.elastic_tolerance)
+    floor = 0.0 if law.elastic_velocity is None else float(law.elastic_velocity)
+
+    def r(v_rel):
+        value = restitution(v_rel)
+        if 1.0 - value < tolerance or abs(float(v_rel)) < floor:
+            return 1.0
+        return value
+
+    return r
+
+
+def coefficient(r0, delta, sigma):
     """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 with plain floats
-    (the power by :func:`granjax.restitution.raise_to`, as in the engines), and
-    r = 1 for |v_rel| < ``elastic_velocity``."""
+    (the power by :func:`granjax.restitution.raise_to`, as in the engines)."""
     steps = power_steps(sigma)
 
     def r(v_rel):
         u = abs(float(v_rel))
-        if u < elastic_velocity:
-            return 1.0
         if math.isinf(sigma):
             return 1.0 if u < delta else r0
         if delta == 0 or u == math.inf:

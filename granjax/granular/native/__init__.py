@@ -21,8 +21,9 @@ that cannot be done.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
-import os
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -30,10 +31,36 @@ import numpy as np
 
 from ... import validate
 from ...errors import InputError
+from ...resources import available_cores
+from ...restitution import CollisionLaw
 from ...state import State
 from ...x64 import require_x64
 from .._shared import CollapseGuard, EngineResult, checked_end_time, last_collision_since
+from ..engine import Engine, register
 from . import _build
+
+NATIVE_BYTES_PER_PARTICLE = 32 + 2 * 8 + 16
+"""Native work space per particle and thread (``gj_work_bytes`` of
+``granular_core.h``: a particle row of f, v, t, its origin, offset and heap
+position, one heap node)."""
+GHOST_BYTES_PER_PARTICLE = 152 + 96 + 56
+"""Island engine work space per particle and thread (``island_core.h``, at
+most: an island record, member arrays (x0, v, rank) of capacity 4 for a lone
+ghost, the island heap and its index, and the final sort's three arrays). It
+exceeds the ordered loop's, which the switch runs first and frees."""
+THREAD_BYTES = 128
+"""Fixed work space per thread."""
+
+
+class KernelMode(enum.IntEnum):
+    """Which loop the kernel runs (``gj_mode`` of ``granular_ffi.cc``)."""
+
+    ORDERED = 0
+    """The ordered loop of ``granular_core.h``: every collision in (time, pair) order."""
+    ISLANDS = 1
+    """The island loop of ``island_core.h`` from the start of the call."""
+    ORDERED_THEN_ISLANDS = 2
+    """The ordered loop until the state's islands pay, then the island loop."""
 
 
 def available() -> bool:
@@ -49,22 +76,18 @@ def unavailable_reason() -> str | None:
     return None if isinstance(loaded, str) else str(loaded)
 
 
-def default_threads() -> int:
-    """Cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
-
-
+@register
 @dataclasses.dataclass(frozen=True)
-class NativeEngine:
+class NativeEngine(Engine):
     """The C++ engine. threads: realizations run on this many threads at once
     (None: every core this process may use)."""
 
     threads: int | None = None
 
     name = "native"
+    preference = 20
+    own_threads = True
+    bytes_per_particle: ClassVar[int] = NATIVE_BYTES_PER_PARTICLE
 
     def __post_init__(self):
         validate.optional_integer("threads", self.threads, 1)
@@ -73,42 +96,43 @@ class NativeEngine:
         """``threads`` 0 stands for "every core"."""
         return dict(engine=self.name, threads=0 if self.threads is None else int(self.threads))
 
+    def unavailable_reason(self) -> str | None:
+        return unavailable_reason()
+
     def with_threads(self, threads: int) -> NativeEngine:
-        """This engine, with every option kept, on ``threads`` threads where it
-        leaves them to the machine (None), as on a worker that owns a share of
-        its host's cores; the thread count never changes a result."""
         return dataclasses.replace(self, threads=threads) if self.threads is None else self
 
-    def advance(self, state: State, t: float, gas) -> EngineResult:
-        """Advance every realization of ``gas`` (a :class:`granjax.GranularGas`)
-        exactly to absolute time ``t``; realizations stopped by the guard come
-        back at the time of their last collision."""
-        return self._advance(state, t, gas, mode=0)
+    def threads_used(self) -> int:
+        return available_cores() if self.threads is None else int(self.threads)
 
-    def _advance(self, state: State, t: float, gas, mode: int) -> EngineResult:
+    def work_bytes(self, particles: int, realizations: int) -> int:
+        """One work space per thread that runs at once, ``bytes_per_particle``
+        per particle and ``THREAD_BYTES``."""
+        return min(self.threads_used(), realizations) * (self.bytes_per_particle * particles + THREAD_BYTES)
+
+    @property
+    def mode(self) -> KernelMode:
+        """The loop the kernel runs for this engine."""
+        return KernelMode.ORDERED
+
+    def advance(self, state: State, t: float, gas) -> EngineResult:
         require_x64()
-        reason = unavailable_reason()
-        if reason is not None:
-            raise InputError(f"the native engine is not available: {reason}")
+        self.checked(gas)
         t = checked_end_time(state, t)
-        threads = default_threads() if self.threads is None else self.threads
-        restitution = gas.restitution
-        tolerance = 0.0 if gas.elastic_tolerance is None else float(gas.elastic_tolerance)
+        law = gas.law
         device = jax.devices("cpu")[0]
         put = lambda a: jax.device_put(jnp.asarray(a, jnp.float64), device)
-        model = jnp.stack([restitution.r0, restitution.delta, restitution.sigma, jnp.float64(tolerance),
-                           jnp.float64(gas.velocity_floor), jnp.float64(gas.memory_time)])
-        memory = gas.tc_time is not None
-        last = last_collision_since(state) if memory else jnp.zeros(1)
+        last = last_collision_since(state) if law.remembers else jnp.zeros(1)
         x, v, time, last, collisions, contacts, status, correction = ffi_evolve(
             put(state.position), put(state.velocity), put(state.time), put(jnp.full(state.time.shape, t)),
-            put(model), put(guard_buffer(gas.active_guard)), put(last), length=float(state.length),
-            step=bool(restitution.step), threads=int(threads), mode=mode)
-        last = state.time[:, None] + last if memory else None
+            put(law_buffer(law)), put(guard_buffer(gas.active_guard)), put(last), length=float(state.length),
+            step=bool(law.restitution.step), threads=self.threads_used(), mode=self.mode)
+        last = state.time[:, None] + last if law.remembers else None
         return EngineResult(State(x, v, time, state.length, last), collisions, contacts, status, time, self.name,
                             correction)
 
 
+@register
 @dataclasses.dataclass(frozen=True)
 class GhostEngine(NativeEngine):
     """The island ("ghost") engine for the step restitution (sigma = inf), in
@@ -127,6 +151,8 @@ class GhostEngine(NativeEngine):
     switch: bool = True
 
     name = "ghost"
+    preference = 30
+    bytes_per_particle: ClassVar[int] = GHOST_BYTES_PER_PARTICLE
 
     def __post_init__(self):
         super().__post_init__()
@@ -135,35 +161,54 @@ class GhostEngine(NativeEngine):
     def describe(self) -> dict:
         return dict(super().describe(), ghost_switch=int(self.switch))
 
-    def advance(self, state: State, t: float, gas) -> EngineResult:
-        """As :meth:`NativeEngine.advance`, for a gas :func:`ghost_unsupported` accepts."""
-        reason = ghost_unsupported(gas)
-        if reason is not None:
-            raise InputError(f"the ghost engine cannot run this gas: {reason}; use NativeEngine() (engine native)")
-        return self._advance(state, t, gas, mode=2 if self.switch else 1)
+    @property
+    def mode(self) -> KernelMode:
+        return KernelMode.ORDERED_THEN_ISLANDS if self.switch else KernelMode.ISLANDS
+
+    def unsupported(self, gas) -> str | None:
+        """It needs the step restitution (sigma = inf) with delta > 0, the exact
+        model (no elastic tolerance, no TC time) and an elastic velocity, if
+        any, at most delta."""
+        if gas is None:
+            return "it runs only the gases it supports, and none is given"
+        law = gas.law
+        restitution = law.restitution
+        if not restitution.step:
+            return f"it needs sigma = inf (the step restitution); sigma is {float(restitution.sigma)!r}"
+        if not float(restitution.delta) > 0:
+            return "it needs delta > 0"
+        if law.elastic_tolerance is not None:
+            return "it runs the exact model: elastic_tolerance must be None"
+        if law.remembers:
+            return "it has no collision memory: tc_time must be None"
+        if law.elastic_velocity is not None and float(law.elastic_velocity) > float(restitution.delta):
+            return "an elastic velocity above delta changes the step restitution"
+        return None
 
 
-def ghost_unsupported(gas) -> str | None:
-    """Why :class:`GhostEngine` cannot run ``gas``, or None: it needs the step
-    restitution (sigma = inf) with delta > 0, the exact model (no elastic
-    tolerance, no TC time) and an elastic velocity, if any, at most delta."""
-    restitution = gas.restitution
-    if not restitution.step:
-        return f"it needs sigma = inf (the step restitution); sigma is {float(restitution.sigma)!r}"
-    if not float(restitution.delta) > 0:
-        return "it needs delta > 0"
-    if gas.elastic_tolerance is not None:
-        return "it runs the exact model: elastic_tolerance must be None"
-    if gas.tc_time is not None:
-        return "it has no collision memory: tc_time must be None"
-    if gas.velocity_floor > float(restitution.delta):
-        return "an elastic velocity above delta changes the step restitution"
-    return None
+LAW_FIELDS = ("r0", "delta", "sigma", "elastic_tolerance", "elastic_velocity", "tc_time")
+"""The kernel's float64 law buffer, in the field order of the C ``gj_law``
+struct after its ``step`` flag (a test checks it against ``granular_core.h``)."""
+
+
+def law_buffer(law: CollisionLaw) -> jax.Array:
+    """The law as the kernel's buffer (:data:`LAW_FIELDS`); an absent departure
+    is its neutral value 0, which no collision meets (1 - r < 0, |v_rel| < 0,
+    a collision less than 0 ago)."""
+    restitution = law.restitution
+    neutral = lambda leaf: jnp.float64(0.0) if leaf is None else jnp.asarray(leaf, jnp.float64)
+    return jnp.stack([restitution.r0, restitution.delta, restitution.sigma, neutral(law.elastic_tolerance),
+                      neutral(law.elastic_velocity), neutral(law.tc_time)])
+
+
+GUARD_FIELDS = ("window", "patience", "max_contact_share", "max_collision_rate", "contact_rate_floor",
+                "stall_patience")
+"""The kernel's float64 guard buffer, in the field order of the C ``gj_guard``
+struct (a test checks it against ``granular_core.h``)."""
 
 
 def guard_buffer(guard: CollapseGuard) -> jax.Array:
-    """The guard as the kernel's float64 buffer, in the field order of the C
-    ``gj_guard`` struct (``granular_ffi.cc`` unpacks it)."""
+    """The guard as the kernel's float64 buffer (:data:`GUARD_FIELDS`)."""
     values = guard.values()
     return jnp.stack([jnp.float64(values.window), jnp.float64(values.patience), values.max_contact_share,
                       values.max_collision_rate, values.contact_rate_floor, jnp.float64(values.stall_patience)])
@@ -173,11 +218,10 @@ def guard_buffer(guard: CollapseGuard) -> jax.Array:
 def ffi_evolve(x, v, time, t_end, model, guard, last, *, length, step, threads, mode=0):
     """The FFI call itself, jit-compatible, no checks: (R, N) float64 positions
     (unwrapped, as :class:`State`) and velocities, (R,) start and end times,
-    model = [r0, delta, sigma, elastic tolerance, elastic velocity, tc time] (0, 0, 0:
-    exact), guard (:func:`guard_buffer`), last: (R, N) last collision times
-    relative to the start (the TC model) or (1,) (no memory), static ring length,
-    step (sigma = inf), thread count and mode (0 the ordered loop, 1 islands, 2
-    the ordered loop until islands pay: :class:`GhostEngine`). Returns x, v, time reached, last,
+    model (:func:`law_buffer`), guard (:func:`guard_buffer`), last: (R, N) last
+    collision times relative to the start (the TC model) or (1,) (no memory),
+    static ring length, step (sigma = inf), thread count and
+    :class:`KernelMode`. Returns x, v, time reached, last,
     collisions, contact predictions, status and the order correction
     (:class:`granjax.EngineResult`)."""
     reason = unavailable_reason()
@@ -192,4 +236,4 @@ def ffi_evolve(x, v, time, t_end, model, guard, last, *, length, step, threads, 
     call = jax.ffi.ffi_call(_build.TARGET, shapes, vmap_method="sequential",
                             input_output_aliases={0: 0, 1: 1, 6: 3})
     return call(x, v, time, t_end, model, guard, last, length=np.float64(length), step=np.int64(step),
-                threads=np.int64(threads), mode=np.int64(mode))
+                threads=np.int64(threads), mode=np.int64(int(mode)))

@@ -52,13 +52,16 @@
 /* Status codes, as granjax.granular.Status (a test checks that they agree). */
 enum { GJ_OK = 0, GJ_CONTACT_COLLAPSE = 1, GJ_RATE_COLLAPSE = 2, GJ_NO_MEMORY = 3 };
 
+/* The collision law (granjax.restitution.CollisionLaw): r(v_rel) and its
+ * departures from the exact model; an absent departure is 0, which no
+ * collision meets. */
 typedef struct {
     double r0, delta, sigma;
     int step;                  /* sigma = inf */
-    double elastic_tolerance;  /* r := 1 when 1 - r < tol; 0: exact */
-    double elastic_velocity;   /* r := 1 when |v_rel| < it; 0: exact */
+    double elastic_tolerance;  /* r := 1 when 1 - r < tol */
+    double elastic_velocity;   /* r := 1 when |v_rel| < it */
     double tc_time;            /* TC model: r := 1 when a particle collided less than tc_time ago */
-} gj_restitution;
+} gj_law;
 
 /* Collapse guard (granjax.granular.CollapseGuard): at the end of every window of
  * `window` collisions, flag it if it ran faster than `max_collision_rate`
@@ -111,11 +114,11 @@ typedef struct {
 /* Beyond this |v_rel|, (1 - r0) exp(-|v_rel/delta|^sigma) < ulp(r0) / 8, so the
  * formula rounds to r0 and exp and pow can be skipped (the margins cover their
  * rounding). */
-GJ_INLINE double gj_saturation(const gj_restitution *rest) {
+GJ_INLINE double gj_saturation(const gj_law *law) {
     double y;
-    if (rest->step || !(rest->delta > 0) || !(rest->r0 > 0) || !(rest->r0 < 1)) return INFINITY;
-    y = log(8.0 * (1.0 - rest->r0) / (nextafter(rest->r0, 2.0) - rest->r0)) + 1.0;
-    return rest->delta * pow(y, 1.0 / rest->sigma) * (1.0 + 1e-9);
+    if (law->step || !(law->delta > 0) || !(law->r0 > 0) || !(law->r0 < 1)) return INFINITY;
+    y = log(8.0 * (1.0 - law->r0) / (nextafter(law->r0, 2.0) - law->r0)) + 1.0;
+    return law->delta * pow(y, 1.0 / law->sigma) * (1.0 + 1e-9);
 }
 
 /* How s^sigma is evaluated (granjax.restitution.power_steps): n > 0 for integer
@@ -146,17 +149,17 @@ GJ_INLINE double gj_power(double s, double sigma, int steps) {
     return pow(s, sigma);
 }
 
-GJ_INLINE double gj_coefficient(const gj_restitution *rest, double saturation, int steps, double v_rel) {
+GJ_INLINE double gj_coefficient(const gj_law *law, double saturation, int steps, double v_rel) {
     double u = fabs(v_rel), r;
-    if (u < rest->elastic_velocity)
+    if (u < law->elastic_velocity)
         return 1.0;
-    if (rest->step)
-        r = u < rest->delta ? 1.0 : rest->r0;
-    else if (u > saturation || !(rest->delta > 0))
-        r = rest->r0;
+    if (law->step)
+        r = u < law->delta ? 1.0 : law->r0;
+    else if (u > saturation || !(law->delta > 0))
+        r = law->r0;
     else
-        r = (1.0 - rest->r0) * exp(-gj_power(u / rest->delta, rest->sigma, steps)) + rest->r0;
-    return 1.0 - r < rest->elastic_tolerance ? 1.0 : r;
+        r = (1.0 - law->r0) * exp(-gj_power(u / law->delta, law->sigma, steps)) + law->r0;
+    return 1.0 - r < law->elastic_tolerance ? 1.0 : r;
 }
 
 /* A d-ary min-heap of (time, pair) nodes: node[0, size) in heap order,
@@ -333,10 +336,10 @@ GJ_INLINE size_t gj_work_bytes(int64_t n) {
  * the start (-inf: none), updated in place. Work space that cannot be allocated
  * (or whose size overflows) ends the call with GJ_NO_MEMORY before x and v are read. */
 GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, double *v, double *last,
-                              double stop, const gj_restitution *rest, const gj_guard *guard) {
+                              double stop, const gj_law *law, const gj_guard *guard) {
     gj_result result = {0, 0, GJ_OK, stop, 0.0};
-    const double saturation = gj_saturation(rest);
-    const int steps = gj_power_steps(rest->sigma);
+    const double saturation = gj_saturation(law);
+    const int steps = gj_power_steps(law->sigma);
     const int fits = gj_work_bytes(n) > 0;
     /* rows of 32 bytes, two to a cache line */
     gj_particle *p = fits ? (gj_particle *)aligned_alloc(64, ((size_t)n * sizeof(gj_particle) + 63) / 64 * 64) : NULL;
@@ -383,10 +386,10 @@ GJ_INLINE gj_result gj_evolve(int arity, int64_t n, double length, double *x, do
         half_gap = (a->offset + (at_j - at_i)) / 2;
         vi = a->v;
         vj = b->v;
-        if (last && (when - last[k] < rest->tc_time || when - last[j] < rest->tc_time))
+        if (last && (when - last[k] < law->tc_time || when - last[j] < law->tc_time))
             r = 1.0;
         else
-            r = gj_coefficient(rest, saturation, steps, vi - vj);
+            r = gj_coefficient(law, saturation, steps, vi - vj);
         if (last) last[k] = last[j] = when;
         keep = (1.0 - r) / 2;
         give = (1.0 + r) / 2;

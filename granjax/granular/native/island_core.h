@@ -546,12 +546,12 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
 /* The ordered loop (gj_evolve) in intervals of 1, 2, 4, ... until the state's
  * islands pay (IG_SWITCH_SIZE), then the island engine for the rest of `stop`. */
 static gj_result ig_evolve_switching(int64_t n, double length, double *x, double *v, double stop,
-                                     const gj_restitution *rest, const gj_guard *guard) {
+                                     const gj_law *law, const gj_guard *guard) {
     gj_result total = {0, 0, GJ_OK, stop, 0.0}, part;
     double done = 0.0, step = 1.0;
-    while (done < stop && ig_mean_island_size(n, v, rest->delta) < IG_SWITCH_SIZE) {
+    while (done < stop && ig_mean_island_size(n, v, law->delta) < IG_SWITCH_SIZE) {
         const double interval = fmin(step, stop - done);
-        part = gj_evolve(2, n, length, x, v, NULL, interval, rest, guard);
+        part = gj_evolve(2, n, length, x, v, NULL, interval, law, guard);
         total.collisions += part.collisions, total.contacts += part.contacts;
         total.order_correction = fmax(total.order_correction, part.order_correction);
         if (part.status != GJ_OK) {
@@ -561,7 +561,7 @@ static gj_result ig_evolve_switching(int64_t n, double length, double *x, double
         done += interval, step *= 2;
     }
     if (done < stop) {
-        part = ig_evolve(n, length, x, v, stop - done, rest->r0, rest->delta);
+        part = ig_evolve(n, length, x, v, stop - done, law->r0, law->delta);
         total.collisions += part.collisions;
         total.order_correction = fmax(total.order_correction, part.order_correction);
         if (part.status != GJ_OK) total.status = part.status, total.reached = done;
