@@ -28,4 +28,4 @@ clean-venv:
 .PHONY: figures
 figures: $(STAMP)
 	$(VENV)/bin/granjax run all --quick --output results/gallery
-	$(PY) -m granjax._docs thumbnails results/gallery docs/figures
+	$(PY) -m granjax.paper.docs thumbnails results/gallery docs/figures

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import analysis, ensemble, plot, study, theory
+from granjax import ensemble, plot, theory
+from granjax.paper import analysis, study
 
 NAME = "cvb"
 ORDER = 10

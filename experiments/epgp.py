@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import analysis, plot, study, theory
+from granjax import plot, theory
+from granjax.paper import analysis, study
 
 NAME = "epgp"
 ORDER = 6

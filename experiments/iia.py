@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import plot, study, theory
+from granjax import plot, theory
+from granjax.paper import study
 
 NAME = "iia"
 ORDER = 11

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from granjax import analysis, ensemble, plot, study, theory
+from granjax import ensemble, plot, theory
+from granjax.paper import analysis, study
 
 NAME = "latetime"
 ORDER = 12

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from granjax import analysis, plot, study
+from granjax import plot
+from granjax.paper import analysis, study
 
 NAME = "mntdel0.001"
 ORDER = 3

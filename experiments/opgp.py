@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from granjax import analysis, plot, study
+from granjax import plot
+from granjax.paper import analysis, study
 
 NAME = "opgp"
 ORDER = 7

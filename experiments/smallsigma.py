@@ -10,7 +10,8 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from granjax import analysis, plot, study
+from granjax import plot
+from granjax.paper import analysis, study
 from granjax.theory import STICKY_RHO2_EXPONENT
 
 NAME = "smallsigma"

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from granjax import analysis, plot, study, theory
+from granjax import plot, theory
+from granjax.paper import analysis, study
 
 NAME = "xt"
 ORDER = 1

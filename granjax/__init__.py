@@ -12,10 +12,14 @@ go) returning an ``xarray.Dataset``, on this process or a Dask cluster
 (``simulate(..., cluster=...)``, :func:`connect`, :func:`simulate_many`), blocks
 of one ensemble joined by :func:`merge_runs`, and the ensemble and theory helpers. Call
 :func:`enable_x64` first: granjax needs float64 and never switches it on by
-itself on import.
+itself on import. The paper's studies, estimators and generated pages are
+:mod:`granjax.paper`, a layer on top of this library.
 """
 
-from . import analysis, ensemble, granular, observables, sticky, theory
+import importlib
+import warnings
+
+from . import ensemble, granular, observables, sticky, theory
 from ._version import __version__
 from .dataset import open_dataset, write_netcdf
 from .distributed import connect, merge_runs
@@ -32,11 +36,25 @@ from .sticky import StickyGas
 from .theory import collapse_quality, crossover_time, iia_correlation_laplace
 from .x64 import enable_x64, require_x64
 
+_MOVED = {"analysis": "granjax.paper.analysis", "study": "granjax.paper.study",
+          "experiments": "granjax.paper.experiments"}
+"""Modules that moved to the paper layer, importable from here with a
+DeprecationWarning for one release."""
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        warnings.warn(f"granjax.{name} is {_MOVED[name]} now; granjax.{name} goes in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return importlib.import_module(_MOVED[name])
+    raise AttributeError(f"module 'granjax' has no attribute {name!r}")
+
+
 __all__ = [
     "AutoEngine", "CollapseGuard", "EngineResult", "GhostEngine", "GranjaxError", "GranularGas",
     "InelasticCollapseError", "InputError", "JaxEngine", "Model", "NativeEngine", "Output", "ResourceError", "SaveAt",
     "State", "Status",
-    "StickyGas", "__version__", "analysis", "collapse_quality", "connect", "constant", "crossover_time", "elastic",
+    "StickyGas", "__version__", "collapse_quality", "connect", "constant", "crossover_time", "elastic",
     "enable_x64", "ensemble", "ensemble_mean", "evolve", "granular", "iia_correlation_laplace", "initial_state",
     "local_slope", "log_bin", "measure", "merge_runs", "observables", "open_dataset", "power_law_fit",
     "require_x64", "simulate", "simulate_many", "state_from_arrays", "sticky", "theory", "velocity_dependent",

@@ -1,11 +1,11 @@
-"""Fits and estimators of granjax.analysis on synthetic data with known answers."""
+"""Fits and estimators of granjax.paper.analysis on synthetic data with known answers."""
 
 import math
 
 import numpy as np
 import pytest
 
-from granjax import analysis
+from granjax.paper import analysis
 
 X = np.arange(1.0, 200.0)
 

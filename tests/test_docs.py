@@ -92,17 +92,17 @@ def test_readme_is_short():
 
 
 def test_observables_page_is_generated_from_the_code():
-    from granjax._docs import observables_page
+    from granjax.paper.docs import observables_page
 
     page = ROOT / "docs" / "observables.md"
-    assert page.exists(), "docs/observables.md is missing: run `python -m granjax._docs`"
+    assert page.exists(), "docs/observables.md is missing: run `python -m granjax.paper.docs`"
     assert page.read_text(encoding="utf-8") == observables_page(), (
-        "docs/observables.md is stale: run `python -m granjax._docs` and commit the result")
+        "docs/observables.md is stale: run `python -m granjax.paper.docs` and commit the result")
 
 
 def test_observables_page_lists_every_observable():
     from granjax import observables
-    from granjax._docs import observables_page
+    from granjax.paper.docs import observables_page
 
     text = observables_page()
     for name in observables.ALL:
@@ -162,10 +162,10 @@ def test_readme_cheat_sheet_shows_every_command_with_exactly_its_flags():
 
 
 def test_reproduction_page_matches_the_published_data():
-    from granjax._docs import FULL_DATA, REPRODUCTION_PAGE
-    from granjax._reproduction import reproduction_page
+    from granjax.paper.docs import FULL_DATA, REPRODUCTION_PAGE
+    from granjax.paper.reproduction import reproduction_page
 
     if not FULL_DATA.is_dir():
         pytest.skip("no published full-size data (docs/data/full)")
     assert REPRODUCTION_PAGE.read_text(encoding="utf-8") == reproduction_page(FULL_DATA), (
-        "docs/reproduction.md is stale: run `python -m granjax._docs reproduction`")
+        "docs/reproduction.md is stale: run `python -m granjax.paper.docs reproduction`")

@@ -7,11 +7,12 @@ import pytest
 import xarray as xr
 from matplotlib.figure import Figure
 
-from granjax import SaveAt, StickyGas, initial_state, simulate, study
-from granjax import experiments as ex
+from granjax import SaveAt, StickyGas, initial_state, simulate
+from granjax.paper import experiments as ex
+from granjax.paper import study
 from granjax import plot
 from granjax.cli import main
-from granjax.cli.figures import run_demo
+from granjax.paper.commands import run_demo
 from granjax.dataset import open_dataset
 from granjax.errors import GranjaxError, InputError
 

@@ -1,8 +1,13 @@
-"""The package's shape: no import cycle between granjax's modules, and a public API
-that re-exports what the docs use."""
+"""The package's shape: no import cycle between granjax's modules, the paper
+layer apart from the library, and a public API that re-exports what the docs use."""
 
 import ast
+import importlib
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 import granjax
 
@@ -62,3 +67,37 @@ def test_public_api():
                  "SaveAt", "Output", "simulate", "evolve", "initial_state", "velocity_dependent", "enable_x64"):
         assert name in granjax.__all__ and hasattr(granjax, name), name
     assert granjax.__version__ != ""
+
+
+def library_modules() -> dict[str, Path]:
+    """Every module of the library: granjax without its paper layer."""
+    return {module_name(path): path for path in PACKAGE.rglob("*.py")
+            if path.relative_to(PACKAGE).parts[0] != "paper"}
+
+
+def test_the_library_imports_nothing_from_the_paper_layer():
+    offenders = {name: sorted(target for target in imports(path) if target.startswith("granjax.paper"))
+                 for name, path in library_modules().items()}
+    assert {name: targets for name, targets in offenders.items() if targets} == {}
+    # the one mention: the deprecated aliases of the modules that moved (granjax/__init__.py)
+    mentions = [name for name, path in library_modules().items() if "granjax.paper." in path.read_text()
+                and name != "granjax"]
+    assert mentions == []
+    assert set(granjax._MOVED.values()) <= {module_name(path) for path in (PACKAGE / "paper").glob("*.py")}
+
+
+def test_importing_every_library_module_loads_no_paper_module():
+    modules = sorted(name for name in library_modules() if not name.endswith("__main__"))
+    code = ("import importlib, sys\n"
+            f"for name in {modules!r}: importlib.import_module(name)\n"
+            "print(sorted(name for name in sys.modules if name.startswith('granjax.paper')))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"
+
+
+def test_the_moved_modules_still_import_from_granjax_with_a_warning():
+    for name, target in granjax._MOVED.items():
+        with pytest.warns(DeprecationWarning, match=f"granjax.{name} is {target} now"):
+            assert getattr(granjax, name) is importlib.import_module(target)
+    with pytest.raises(AttributeError, match="no attribute 'absent'"):
+        granjax.absent

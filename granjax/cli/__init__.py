@@ -1,4 +1,6 @@
-"""The ``granjax`` command: evolve, simulate, merge, bench, run, plot, demo.
+"""The ``granjax`` command: evolve, simulate, merge, bench, plot, and the
+commands that packages add through the ``granjax.commands`` entry point (the
+paper layer's run and demo).
 
 Errors that granjax raises on purpose (bad input, collapse, memory or disk
 that runs out) print one line ``granjax: error: ...`` and exit with status 2;
@@ -10,9 +12,13 @@ granjax's warnings print as one line ``granjax: warning: ...``.
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import os
 import sys
 import warnings
+
+COMMANDS_ENTRY_POINT = "granjax.commands"
+"""Entry-point group of functions ``register(commands)`` that add subcommands."""
 
 
 def _use_every_core() -> None:
@@ -25,15 +31,17 @@ def _use_every_core() -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bench, evolve, figures, merge, simulate
+    from . import bench, evolve, merge, plot, simulate
 
     parser = argparse.ArgumentParser(
         prog="granjax",
         description="Exact simulations of the 1D freely cooling granular gas and the sticky gas.",
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (evolve, simulate, merge, bench, figures):
+    for module in (evolve, simulate, merge, bench, plot):
         module.register(commands)
+    for entry in sorted(importlib.metadata.entry_points(group=COMMANDS_ENTRY_POINT), key=lambda entry: entry.name):
+        entry.load()(commands)
     return parser
 
 

@@ -1,5 +1,6 @@
-"""``granjax run`` (paper-figure experiments), ``granjax plot`` (quick look at a
-dataset) and ``granjax demo`` (a small sticky and granular run, plotted)."""
+"""The paper's commands: ``granjax run`` (the paper-figure experiments) and
+``granjax demo`` (a small sticky and granular run, plotted). The command line
+finds them through the ``granjax.commands`` entry point (pyproject.toml)."""
 
 from __future__ import annotations
 
@@ -7,15 +8,14 @@ from pathlib import Path
 
 import xarray as xr
 
-from ..analysis import fit_power_law
-from ..dataset import open_dataset, write_netcdf
+from ..dataset import write_netcdf
 from ..ensemble import ensemble_mean
-from ..errors import InputError
-from ..experiments import discover, run_experiments, select
-from ..plot import Curve, quicklook, save, scaling_figure
-from ..study import (combined_attrs, ensemble, granular_gas, rho2_guide, run_experiments_on_cluster, sticky_gas,
-                     time_curves)
+from ..plot import Curve, save, scaling_figure
 from ..theory import empty_interval_collapse
+from .analysis import fit_power_law
+from .experiments import discover, run_experiments, select
+from .study import (combined_attrs, ensemble, granular_gas, rho2_guide, run_experiments_on_cluster, sticky_gas,
+                    time_curves)
 
 
 def register(commands) -> None:
@@ -36,11 +36,6 @@ def register(commands) -> None:
              "cluster: local, local:W, tcp://HOST:PORT or a scheduler file (needs granjax[distributed])",
     )
     run.set_defaults(handler=run_command, mode="quick")
-
-    plot = commands.add_parser("plot", help="quick-look figure of a simulation dataset (.nc)")
-    plot.add_argument("dataset", metavar="OUT.nc")
-    plot.add_argument("--output", metavar="PNG", help="figure path (default: OUT.png next to OUT.nc)")
-    plot.set_defaults(handler=plot_command)
 
     demo = commands.add_parser(
         "demo", help="a short sticky and granular run: DIR/demo.nc and DIR/demo.png",
@@ -63,16 +58,6 @@ def run_command(args) -> int:
         run_experiments(chosen, args.mode, Path(args.output))
     else:
         run_experiments_on_cluster(chosen, args.mode, Path(args.output), args.cluster)
-    return 0
-
-
-def plot_command(args) -> int:
-    output = Path(args.output) if args.output else Path(args.dataset).with_suffix(".png")
-    try:
-        figure = quicklook(open_dataset(args.dataset))
-    except ValueError as error:
-        raise InputError(f"{args.dataset}: {error}") from None
-    print(save(figure, output))
     return 0
 
 

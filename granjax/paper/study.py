@@ -23,17 +23,17 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .dataset import attribute_value, open_dataset, write_netcdf
-from .ensemble import ensemble_mean, log_bin
-from .granular import GranularGas
-from .plot import Curve, power_law_guide
-from .restitution import velocity_dependent
-from .distributed import connect, parse_cluster
-from .errors import GranjaxError
-from .simulate import Output, SaveAt, simulate, simulate_many
-from .state import initial_state
-from .sticky import StickyGas
-from .theory import STICKY_RHO2_EXPONENT
+from ..dataset import attribute_value, open_dataset, write_netcdf
+from ..ensemble import ensemble_mean, log_bin
+from ..granular import GranularGas
+from ..plot import Curve, power_law_guide
+from ..restitution import velocity_dependent
+from ..distributed import connect, parse_cluster
+from ..errors import GranjaxError
+from ..simulate import Output, SaveAt, simulate, simulate_many
+from ..state import initial_state
+from ..sticky import StickyGas
+from ..theory import STICKY_RHO2_EXPONENT
 
 PAPER_LENGTH = 20000
 """The paper's ring: L = N = 20000 (density 1, box length 1)."""
@@ -163,7 +163,7 @@ def gathered(calls) -> list:
 
 
 def run_experiments_on_cluster(experiments, mode: str, output_dir: Path, cluster, report=print) -> list[Path]:
-    """Run ``experiments`` (:func:`granjax.experiments.select`) into
+    """Run ``experiments`` (:func:`granjax.paper.experiments.select`) into
     ``output_dir`` with their simulations on a Dask ``cluster``
     (:func:`granjax.distributed.connect`): in rounds, each computing every piece
     that the experiments ask for as one set of tasks."""

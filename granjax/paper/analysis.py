@@ -10,9 +10,9 @@ from typing import Callable
 
 import numpy as np
 
-from .ensemble import log_bin, power_law_fit
-from .errors import InputError
-from .theory import crossover_time
+from ..ensemble import log_bin, power_law_fit
+from ..errors import InputError
+from ..theory import crossover_time
 
 
 def fit_power_law(x, y, lo: float, hi: float) -> tuple[float, float, float]:
@@ -110,7 +110,7 @@ CROSSOVER_THRESHOLD = 0.9
 
 def crossover_times(stacked, threshold: float = CROSSOVER_THRESHOLD) -> dict:
     """{case: :class:`granjax.theory.CrossoverTime`} of each granular case of
-    :func:`granjax.study.run_cases`: where its <rho^2> falls below ``threshold`` times the
+    :func:`granjax.paper.study.run_cases`: where its <rho^2> falls below ``threshold`` times the
     sticky one, realization by realization (mean NaN if it never does)."""
     times = stacked["time"].values
     rho2 = stacked["rho2_per_realization"]

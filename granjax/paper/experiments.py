@@ -13,7 +13,7 @@ checkout next to the package, or in ``$GRANJAX_EXPERIMENTS``) that defines
 The runner adds ``config["mode"]`` ("tiny", "quick" or "full") so figures can
 say what kind of run they show. Files whose name starts with ``_`` are skipped.
 What the experiments share (models, resumable ensemble pieces, labels) is in
-:mod:`granjax.study`, their fits in :mod:`granjax.analysis`.
+:mod:`granjax.paper.study`, their fits in :mod:`granjax.paper.analysis`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from types import ModuleType
 from typing import Callable, Iterable
 
 
-from .errors import GranjaxError, InputError
+from ..errors import GranjaxError, InputError
 
 EXPERIMENTS_ENV = "GRANJAX_EXPERIMENTS"
 MODES = ("tiny", "quick", "full")
@@ -62,7 +62,7 @@ class Experiment:
 def experiments_directory() -> Path:
     """``$GRANJAX_EXPERIMENTS`` if set, else ``experiments/`` of the source checkout."""
     configured = os.environ.get(EXPERIMENTS_ENV)
-    directory = Path(configured) if configured else Path(__file__).resolve().parents[1] / "experiments"
+    directory = Path(configured) if configured else Path(__file__).resolve().parents[2] / "experiments"
     if not directory.is_dir():
         raise InputError(
             f"no experiments directory at {directory}; set ${EXPERIMENTS_ENV} to the experiments/ "
