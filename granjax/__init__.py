@@ -21,8 +21,8 @@ import warnings
 
 from . import ensemble, granular, observables, sticky, theory
 from ._version import __version__
-from .dataset import open_dataset, write_netcdf
-from .distributed import connect, merge_runs
+from .dataset import merge_runs, open_dataset, write_netcdf
+from .distributed import connect
 from .ensemble import ensemble_mean, local_slope, log_bin, power_law_fit
 from .errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
 from .granular import (AutoEngine, CollapseGuard, EngineResult, GhostEngine, GranularGas, JaxEngine,

@@ -4,6 +4,8 @@ Global attributes follow CF-1.10 (``Conventions``, ``title``, ``source``,
 ``history``, ``references``) and carry every model and run parameter as an
 attribute, plus the software versions, the device and the wall time, so a file
 alone says how to reproduce it. The schema is described in docs/datasets.md.
+:func:`merge_runs` joins blocks of realizations of one run (the jobs of a job
+array) into the dataset of one run.
 """
 
 from __future__ import annotations
@@ -204,4 +206,116 @@ def open_dataset(path) -> xr.Dataset:
             return ds.load()
     except (OSError, ValueError) as error:
         raise InputError(f"{path}: not a readable netCDF file ({error})") from None
+
+
+# Blocks of realizations of one run (job arrays), merged.
+
+_BLOCK_ATTRS = frozenset({
+    "history", "wall_time_s", "realizations", "first_realization", "initial_state_sha256", "resumed", "device",
+    "cluster", "realization_chunk", "threads", "initial_condition",
+})
+"""Global attributes that describe one block (or only how it ran, not its bits)."""
+
+
+def _kind_of_initial_condition(ds: xr.Dataset) -> str:
+    """"random" or "file" (the attribute reads "random (seed S)" or "file PATH")."""
+    return str(ds.attrs.get("initial_condition", "none")).split(" ", 1)[0]
+
+
+def _short(value) -> str:
+    text = str(value.tolist() if isinstance(value, np.ndarray) else value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _same_value(a, b) -> bool:
+    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+
+
+def _run_differences(a: xr.Dataset, b: xr.Dataset) -> list[str]:
+    """What makes ``a`` and ``b`` different runs (not blocks of one)."""
+    differ = []
+    for key in sorted((set(a.attrs) | set(b.attrs)) - _BLOCK_ATTRS):
+        if key not in a.attrs or key not in b.attrs:
+            differ.append(f"{key} (only in one)")
+        elif not _same_value(a.attrs[key], b.attrs[key]):
+            differ.append(f"{key} ({_short(a.attrs[key])} vs {_short(b.attrs[key])})")
+    if _kind_of_initial_condition(a) != _kind_of_initial_condition(b):
+        differ.append(f"initial condition ({a.attrs.get('initial_condition')} vs {b.attrs.get('initial_condition')})")
+    if set(a.data_vars) != set(b.data_vars):
+        differ.append(f"variables ({', '.join(sorted(set(a.data_vars) ^ set(b.data_vars)))} in only one)")
+    for name in sorted(set(a.coords) & set(b.coords) - {"realization"}):
+        if a[name].dims != b[name].dims or not _same_value(a[name].values, b[name].values):
+            differ.append(f"coordinate {name}")
+    for name in sorted(set(a.data_vars) & set(b.data_vars)):
+        if a[name].dims != b[name].dims or a[name].dtype != b[name].dtype:
+            differ.append(f"variable {name} (dims or dtype)")
+    return differ
+
+
+def _ranges(values) -> str:
+    """1, 2, 3, 7 -> "1-3, 7"."""
+    values = sorted(int(v) for v in values)
+    spans, start = [], values[0]
+    for previous, value in zip(values, values[1:] + [None]):
+        if value != previous + 1:
+            spans.append(f"{start}" if start == previous else f"{start}-{previous}")
+            start = value
+    return ", ".join(spans)
+
+
+def merge_runs(datasets, names=None, *, allow_gaps: bool = False, command: str | None = None) -> xr.Dataset:
+    """One dataset from blocks of realizations of the same run (e.g. the jobs of
+    a job array, each with its own ``first_realization``): equal, bit for bit, to
+    one run of all the realizations. The blocks must agree in everything but
+    their realizations (model, engine, times, observables, boxes, seed, kind of
+    initial condition, versions); their realizations must be disjoint and, unless
+    ``allow_gaps``, leave none out between the first and the last. ``names``
+    label the blocks in messages and in the merged ``history``."""
+    datasets = list(datasets)
+    names = [f"block {index}" for index in range(len(datasets))] if names is None else [str(n) for n in names]
+    if not datasets or len(names) != len(datasets):
+        raise InputError("merge needs one or more datasets (and one name for each)")
+    for ds, name in zip(datasets, names):
+        if "realization" not in ds.dims or "first_realization" not in ds.attrs:
+            raise InputError(f"{name}: not a dataset of granjax simulate (no realization dimension and run "
+                             "attributes); merge the files that granjax simulate wrote")
+    reference = datasets[0]
+    for ds, name in zip(datasets[1:], names[1:]):
+        differ = _run_differences(reference, ds)
+        if differ:
+            raise InputError(f"{names[0]} and {name} are not blocks of the same run: they differ in "
+                             f"{'; '.join(differ)}")
+    owner = {}
+    for ds, name in zip(datasets, names):
+        for realization in ds["realization"].values.tolist():
+            if realization in owner:
+                clash = [r for r in ds["realization"].values.tolist() if owner.get(r) == owner[realization]]
+                raise InputError(f"{owner[realization]} and {name} both hold realizations {_ranges(clash)}; each "
+                                 "realization must come from one file")
+            owner[realization] = name
+    everything = sorted(owner)
+    missing = sorted(set(range(everything[0], everything[-1] + 1)) - set(everything))
+    if missing and not allow_gaps:
+        raise InputError(f"realizations {_ranges(missing)} are missing between {everything[0]} and "
+                         f"{everything[-1]}; merge every block (or allow gaps, --allow-gaps, to merge a subset)")
+    order = sorted(range(len(datasets)), key=lambda index: int(datasets[index]["realization"].min()))
+    merged = xr.concat([datasets[index] for index in order], dim="realization", data_vars="minimal",
+                       coords="minimal", compat="equals", join="exact", combine_attrs="override")
+    merged = merged.sortby("realization")
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    attrs = dict(reference.attrs)
+    attrs.pop("initial_state_sha256", None)
+    attrs.update(
+        history="\n".join([f"{stamp}: {command or 'granjax.merge_runs'}"]
+                          + [f"[{names[index]}] {datasets[index].attrs.get('history', '')}" for index in order]),
+        realizations=np.int64(len(everything)), first_realization=np.int64(everything[0]),
+        wall_time_s=np.float64(sum(float(ds.attrs.get("wall_time_s", 0.0)) for ds in datasets)),
+        resumed="true" if any(ds.attrs.get("resumed") == "true" for ds in datasets) else "false",
+        merged_from=", ".join(names[index] for index in order),
+        initial_state_sha256_per_block=", ".join(str(datasets[index].attrs.get("initial_state_sha256", "none"))
+                                                 for index in order),
+    )
+    merged.attrs = attrs
+    return merged
+
 

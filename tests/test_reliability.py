@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from granjax._plan import Plan
 import granjax as gj
 from granjax import checkpoint, dataset, locks, observables, resources
 from granjax.cli import main
@@ -33,6 +34,7 @@ from test_resume import crash_after, snapshot
 from test_simulate import assert_same_bits
 
 sim = importlib.import_module("granjax.simulate")
+plan_module = importlib.import_module("granjax._plan")
 ROOT = Path(__file__).resolve().parents[1]
 N, R, TIMES, CHUNK = 40, 3, (0.5, 1.0, 3.0), 2
 UNITS = 2 * len(TIMES)
@@ -223,7 +225,7 @@ def parameters_of(out):
     """The checkpoint parameters of :func:`simulate_args` (the CLI's run)."""
     state = gj.initial_state(3, N, float(N), R)
     saveat = gj.SaveAt(TIMES, "rho2,C_rhorho", state=True)
-    return sim._Plan.build(gj.StickyGas(), state, saveat, CHUNK).parameters
+    return Plan.build(gj.StickyGas(), state, saveat, CHUNK).parameters
 
 
 CHECKPOINT_FILLS_UP = """
@@ -318,11 +320,11 @@ def crashed_run(tmp_path, monkeypatch, units):
     crash_after(monkeypatch, units)
     with pytest.raises(Exception, match="killed"):
         run(ck)
-    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
     return ck
 
 
-ADVANCE = sim._advance
+ADVANCE = plan_module._evolve_chunk
 STATE = gj.initial_state(3, N, float(N), R)
 SAVEAT = gj.SaveAt(TIMES, "rho2,C_rhorho", state=True)
 
@@ -339,7 +341,7 @@ def count_units(monkeypatch):
         calls.append(1)
         return ADVANCE(*args)
 
-    monkeypatch.setattr(sim, "_advance", counting)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", counting)
     return calls
 
 
@@ -405,7 +407,7 @@ def test_a_unit_of_another_run_is_refused(tmp_path, monkeypatch):
     with pytest.raises(Exception, match="killed"):
         gj.simulate(gj.StickyGas(), gj.initial_state(4, N, float(N), R), SAVEAT, realization_chunk=CHUNK,
                     output=gj.Output(checkpoint=other))
-    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
     (ck / "unit-000001.npz").write_bytes((other / "unit-000001.npz").read_bytes())
     with pytest.raises(InputError, match="unit-000001.npz: damaged .it is the unit file of another unit or run"):
         run(ck)
@@ -432,7 +434,7 @@ def test_a_damaged_checkpoint_on_the_command_line_is_one_line(tmp_path, monkeypa
     args = simulate_args(out)
     crash_after(monkeypatch, 4, KeyboardInterrupt)
     assert main(args) == 130
-    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
     truncate(tmp_path / "out.nc.checkpoint" / "unit-000001.npz")
     capsys.readouterr()
     assert main(args + ["--resume"]) == 2
@@ -513,12 +515,12 @@ def test_locks_are_released_when_a_run_fails(tmp_path, monkeypatch):
 SLOW_RUN = """
 import importlib, sys, time
 from granjax.cli import main
-sim = importlib.import_module("granjax.simulate")
-advance = sim._advance
+plan_module = importlib.import_module("granjax._plan")
+advance = plan_module._evolve_chunk
 def slow(*args):
     time.sleep(1.0)
     return advance(*args)
-sim._advance = slow
+plan_module._evolve_chunk = slow
 sys.exit(main(sys.argv[1:]))
 """
 

@@ -11,6 +11,7 @@ import textwrap
 import numpy as np
 import pytest
 
+from granjax._plan import Plan
 from granjax import checkpoint
 from granjax.cli import main
 from granjax.dataset import open_dataset
@@ -21,6 +22,7 @@ from granjax.state import initial_state
 from test_simulate import assert_same_bits
 
 sim = importlib.import_module("granjax.simulate")
+plan_module = importlib.import_module("granjax._plan")
 
 N, R, TIMES, CHUNK = 10, 3, (0.5, 1.0, 3.0), 2
 UNITS = 2 * len(TIMES)  # two realization chunks (2 + 1) x three output times
@@ -35,7 +37,7 @@ def snapshot(path):
     return {p.name: p.read_bytes() for p in sorted(path.iterdir())}
 
 
-ADVANCE = sim._advance
+ADVANCE = plan_module._evolve_chunk
 
 
 def crash_after(monkeypatch, calls, error=Crash):
@@ -48,15 +50,15 @@ def crash_after(monkeypatch, calls, error=Crash):
             raise error(f"killed in unit {calls}")
         return ADVANCE(plan, state, rows, t)
 
-    monkeypatch.setattr(sim, "_advance", crashing)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", crashing)
 
 
 def forbid_computing(monkeypatch):
-    monkeypatch.setattr(sim, "_advance", lambda *args: pytest.fail("the engine was called"))
+    monkeypatch.setattr(plan_module, "_evolve_chunk", lambda *args: pytest.fail("the engine was called"))
 
 
 def parameters(state, save_state=True):
-    return sim._Plan.build(StickyGas(), state, sim.SaveAt(TIMES, state=save_state), CHUNK).parameters
+    return Plan.build(StickyGas(), state, sim.SaveAt(TIMES, state=save_state), CHUNK).parameters
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +81,7 @@ def test_resume_after_a_crash_is_bit_identical(tmp_path, monkeypatch, state, ref
     assert not out.exists() and ck.exists() == (k > 0)
     if k:
         assert checkpoint.load(ck, parameters(state)).done == k
-    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
     resumed = sim.simulate(StickyGas(), state, saveat, realization_chunk=CHUNK,
                            output=Output(out, checkpoint=ck, resume=True))
     assert_same_bits(reference, resumed)
@@ -103,7 +105,7 @@ def test_granular_resume_is_bit_identical(tmp_path, monkeypatch, model):
     crash_after(monkeypatch, len(TIMES) + 1)
     with pytest.raises(Crash):
         sim.simulate(model, state, saveat, realization_chunk=CHUNK, output=Output(checkpoint=tmp_path / "ck"))
-    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
     resumed = sim.simulate(model, state, saveat, realization_chunk=CHUNK,
                            output=Output(checkpoint=tmp_path / "ck", resume=True))
     assert_same_bits(reference, resumed)
@@ -119,7 +121,7 @@ def test_two_crashes_then_resume(tmp_path, monkeypatch, state, reference):
         with pytest.raises(Crash):
             sim.simulate(StickyGas(), state, saveat, **kwargs)
     assert checkpoint.load(ck, parameters(state)).done == 3
-    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
     assert_same_bits(reference, sim.simulate(StickyGas(), state, saveat, **kwargs))
     # without an output file the complete checkpoint stays, and resuming it computes nothing
     assert checkpoint.load(ck, parameters(state)).done == UNITS
@@ -229,7 +231,7 @@ def test_cli_interrupt_and_resume(tmp_path, monkeypatch, capsys):
     assert f"progress kept in {out}.checkpoint" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc.checkpoint"]
     assert main(args) == 2 and "--resume" in capsys.readouterr().err
-    monkeypatch.setattr(sim, "_advance", ADVANCE)
+    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
     assert main(args + ["--resume"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]
     resumed = open_dataset(out)

@@ -17,6 +17,7 @@ from granjax.restitution import velocity_dependent
 from granjax.state import State, initial_state, state_from_arrays
 
 sim = importlib.import_module("granjax.simulate")
+plan_module = importlib.import_module("granjax._plan")
 
 N, R = 12, 3
 TIMES = (0.0, 0.5, 2.0)
@@ -176,7 +177,7 @@ def test_times_before_the_initial_time():
 def test_existing_output_is_refused_before_computing(tmp_path, state, monkeypatch):
     out = tmp_path / "out.nc"
     out.write_bytes(b"old")
-    monkeypatch.setattr(sim, "_advance", lambda *args: pytest.fail("the engine was called"))
+    monkeypatch.setattr(plan_module, "_evolve_chunk", lambda *args: pytest.fail("the engine was called"))
     with pytest.raises(InputError, match="exists"):
         sim.simulate(StickyGas(), state, SaveAt(TIMES), output=Output(out))
     assert out.read_bytes() == b"old"
@@ -241,7 +242,7 @@ def test_cli_initial_condition_from_a_file(tmp_path, ds, state):
 def test_cli_bad_input_leaves_files_untouched(tmp_path, capsys, monkeypatch, extra, message):
     out = tmp_path / "out.nc"
     out.write_bytes(b"old")
-    monkeypatch.setattr(sim, "_advance", lambda *args: pytest.fail("the engine was called"))
+    monkeypatch.setattr(plan_module, "_evolve_chunk", lambda *args: pytest.fail("the engine was called"))
     assert cli(tmp_path, *extra) == 2
     assert message in capsys.readouterr().err
     assert out.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.nc"]

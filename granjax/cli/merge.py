@@ -8,7 +8,7 @@ from __future__ import annotations
 import shlex
 
 from ..dataset import check_output_path, open_dataset, write_netcdf
-from ..distributed import merge_runs
+from ..dataset import merge_runs
 
 
 def register(commands) -> None:

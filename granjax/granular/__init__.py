@@ -20,7 +20,6 @@ import jax
 from ..errors import InputError
 from ..restitution import CollisionLaw, VelocityDependent
 from ..state import State
-from . import native
 from ._jax import JaxEngine
 from ._shared import (CASCADE_PATIENCE, COLLAPSE_PATIENCE, CollapseGuard, EngineResult, GuardValues, Status,
                       checked_end_time)
