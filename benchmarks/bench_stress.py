@@ -84,13 +84,13 @@ def run_case(name: str, seed: int) -> dict:
                   **{k: p[k] for k in ("n", "sigma", "delta", "r0", "t", "engine", "chunks", "guard")})
     if p["engine"] == "jax":  # compile outside the timing: a tiny run with the same shapes
         tic = time.perf_counter()
-        jax.block_until_ready(granular.advance(gas, start, 1e-9).state.position)
+        jax.block_until_ready(granular.evolve_result(gas, start, 1e-9).state.position)
         record["compile_s"] = round(time.perf_counter() - tic, 2)
     state, collisions, contacts, wall, status, reached = start, 0, 0, 0.0, Status.OK, 0.0
     message = None
     for k in range(1, p["chunks"] + 1):
         tic = time.perf_counter()
-        result = granular.advance(gas, state, p["t"] * k / p["chunks"])
+        result = granular.evolve_result(gas, state, p["t"] * k / p["chunks"])
         jax.block_until_ready(result.state.position)
         wall += time.perf_counter() - tic
         collisions += int(result.collisions[0])
@@ -114,11 +114,11 @@ def run_case(name: str, seed: int) -> dict:
         guard_message=message)
     # physics check: at t << 1/delta every granular gas follows the sticky gas
     # (<rho^2> joins the sticky curve after t ~ 30 and leaves it at t ~ 1-7 / delta)
-    glued, _ = sticky.aggregate(start, reached)
+    glued, _ = sticky.evolve(start, reached)
     rho2 = lambda s: float(np.mean(np.asarray(box_fields(s, p["n"])[0][0], np.float64) ** 2))
     record.update(energy_sticky=float(kinetic_energy(glued)[0]), rho2=rho2(state), rho2_sticky=rho2(glued))
     if p["compare"]:  # the native engine on the same start and horizon
-        other = granular.advance(dataclasses.replace(gas, engine=granular.NativeEngine()), start, p["t"])
+        other = granular.evolve_result(dataclasses.replace(gas, engine=granular.NativeEngine()), start, p["t"])
         record.update(
             native_collisions=int(other.collisions[0]), native_status=Status(int(other.status[0])).label,
             max_position_difference=float(np.max(np.abs(np.asarray(other.state.position[0]) - x))),

@@ -17,6 +17,7 @@ import hashlib
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import xarray as xr
 
@@ -285,4 +286,5 @@ class ChunkState:
         return cls(saved.position, saved.velocity, saved.time, saved.collisions, saved.last_collision)
 
     def state(self, length: float) -> State:
-        return State.of_arrays(self.position, self.velocity, self.time, length, self.last_collision)
+        last = None if self.last_collision is None else jnp.asarray(self.last_collision)
+        return State(jnp.asarray(self.position), jnp.asarray(self.velocity), jnp.asarray(self.time), length, last)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -27,8 +28,11 @@ from .errors import InputError
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
-class VelocityDependent:
-    """The paper's r(v_rel); velocities in units of the initial r.m.s. velocity."""
+class Restitution:
+    """A coefficient of restitution r(v_rel) of the paper's family (eq. (1)):
+    velocity dependent (:func:`velocity_dependent`), constant (delta = 0,
+    :func:`constant`) or elastic (:func:`elastic`); velocities in units of the
+    initial r.m.s. velocity."""
 
     r0: jax.Array
     delta: jax.Array
@@ -50,7 +54,7 @@ class VelocityDependent:
                     sigma=math.inf if self.step else float(self.sigma))
 
 
-def velocity_dependent(r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0) -> VelocityDependent:
+def velocity_dependent(r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0) -> Restitution:
     """The paper's restitution; validates 0 <= r0 <= 1, delta >= 0, sigma > 0 or inf."""
     r0, delta, sigma = validate.number("r0", r0), validate.number("delta", delta), validate.number("sigma", sigma)
     if not 0.0 <= r0 <= 1.0 or math.isnan(r0):
@@ -61,7 +65,7 @@ def velocity_dependent(r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0
         raise InputError(f"sigma must be > 0 or inf; got {sigma}")
     step = math.isinf(sigma)
     as_leaf = lambda value: jnp.asarray(value, jnp.float64)
-    return VelocityDependent(as_leaf(r0), as_leaf(delta), as_leaf(1.0 if step else sigma), step, power_steps(sigma))
+    return Restitution(as_leaf(r0), as_leaf(delta), as_leaf(1.0 if step else sigma), step, power_steps(sigma))
 
 
 def power_steps(sigma: float) -> int:
@@ -93,12 +97,12 @@ def raise_to(s, sigma, steps: int, sqrt):
     return s**sigma
 
 
-def constant(r: float) -> VelocityDependent:
+def constant(r: float) -> Restitution:
     """Constant restitution r (the paper's delta = 0)."""
     return velocity_dependent(r0=r, delta=0.0, sigma=1.0)
 
 
-def elastic() -> VelocityDependent:
+def elastic() -> Restitution:
     """r = 1 for every collision."""
     return velocity_dependent(r0=1.0, delta=0.0, sigma=1.0)
 
@@ -120,17 +124,18 @@ class CollisionLaw:
     their values are array leaves, so a sweep over them does not recompile.
     """
 
-    restitution: VelocityDependent
+    restitution: Restitution
     elastic_tolerance: jax.Array | None = None
     elastic_velocity: jax.Array | None = None
     tc_time: jax.Array | None = None
 
     @classmethod
-    def of(cls, restitution: VelocityDependent, elastic_tolerance=None, elastic_velocity=None,
+    def of(cls, restitution: Restitution, elastic_tolerance=None, elastic_velocity=None,
            tc_time=None) -> "CollisionLaw":
         """The law with its departures validated and converted to float64 scalars."""
-        if not isinstance(restitution, VelocityDependent):
-            raise InputError(f"restitution must be a VelocityDependent (granjax.velocity_dependent(...)); "
+        if not isinstance(restitution, Restitution):
+            raise InputError(f"restitution must be a Restitution (granjax.velocity_dependent(...), "
+                             f"granjax.constant(r), granjax.elastic()); "
                              f"got {type(restitution).__name__}")
         if elastic_tolerance is not None:
             tolerance = validate.number("elastic_tolerance", elastic_tolerance)
@@ -179,7 +184,7 @@ class CollisionLaw:
                     elastic_velocity=value(self.elastic_velocity, 0.0), tc_time=value(self.tc_time, 0.0))
 
 
-def portable_coefficient(restitution: VelocityDependent, v_rel):
+def portable_coefficient(restitution: Restitution, v_rel):
     """r(v_rel) of ``restitution``, the same formula as its ``__call__``, with exp
     and log written in + - * / so that every realization gets the same bits
     whatever the batch shape (XLA's exp and pow round differently in vector and
@@ -236,3 +241,11 @@ def elementary_log(x):
     for n in range(23, 0, -2):
         series = series * s2 + 1.0 / n
     return k * _LN2_HI + (k * _LN2_LO + 2 * s * series)
+
+
+def __getattr__(name):
+    if name == "VelocityDependent":
+        warnings.warn("granjax.restitution.VelocityDependent is granjax.restitution.Restitution now; "
+                      "VelocityDependent goes in the next release", DeprecationWarning, stacklevel=2)
+        return Restitution
+    raise AttributeError(f"module 'granjax.restitution' has no attribute {name!r}")

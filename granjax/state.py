@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -55,7 +56,10 @@ class State:
 
     @classmethod
     def of_arrays(cls, position, velocity, time, length: float, last_collision=None) -> "State":
-        """A State from host or device arrays (``last_collision`` None: no collision memory)."""
+        """Deprecated: :func:`state_from_arrays` builds a state from arrays (with
+        checks), the constructor from arrays that already are one."""
+        warnings.warn("State.of_arrays goes in the next release: use granjax.state_from_arrays (user arrays, "
+                      "checked) or State(...) (arrays that already are a state)", DeprecationWarning, stacklevel=2)
         last = None if last_collision is None else jnp.asarray(last_collision)
         return cls(jnp.asarray(position), jnp.asarray(velocity), jnp.asarray(time), length, last)
 

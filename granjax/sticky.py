@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -84,11 +85,11 @@ class StickyGas:
         return STICKY_BYTES_PER_PARTICLE * realizations * particles
 
     def evolve(self, state: State, t: float) -> tuple[State, jax.Array]:
-        """:func:`aggregate`: the state at time ``t`` and the merges per realization."""
-        return aggregate(state, t)
+        """:func:`evolve`: the state at time ``t`` and the merges per realization."""
+        return evolve(state, t)
 
 
-def aggregate(state: State, t: float) -> tuple[State, jax.Array]:
+def evolve(state: State, t: float) -> tuple[State, jax.Array]:
     """Ballistic aggregation of every realization from ``state.time`` to the
     absolute time ``t``, exactly.
 
@@ -100,11 +101,11 @@ def aggregate(state: State, t: float) -> tuple[State, jax.Array]:
     if not isinstance(state, State):
         raise InputError(f"state must be a granjax State; got {type(state).__name__}")
     t = validate.end_time(t, state.time)
-    return _advance(state, t - np.asarray(state.time))
+    return _evolve(state, t - np.asarray(state.time))
 
 
-def step(state: State, dt) -> tuple[State, jax.Array]:
-    """Advance every realization by ``dt >= 0`` (a scalar, or one per realization):
+def evolve_by(state: State, dt) -> tuple[State, jax.Array]:
+    """Evolve every realization by ``dt >= 0`` (a scalar, or one per realization):
     ``X(t + dt) = P(X(t) + dt V(t))``. Returns the new state and the merges (R,)."""
     require_x64()
     dt = np.asarray(dt, np.float64)
@@ -114,10 +115,24 @@ def step(state: State, dt) -> tuple[State, jax.Array]:
         )
     if not np.all(np.isfinite(dt)) or np.any(dt < 0):
         raise InputError("dt must be finite and non-negative")
-    return _advance(state, np.broadcast_to(dt, (state.realizations,)))
+    return _evolve(state, np.broadcast_to(dt, (state.realizations,)))
 
 
-def _advance(state: State, dt: np.ndarray) -> tuple[State, jax.Array]:
+def aggregate(state: State, t: float) -> tuple[State, jax.Array]:
+    """Deprecated name of :func:`evolve`."""
+    warnings.warn("granjax.sticky.aggregate is granjax.sticky.evolve now; aggregate goes in the next release",
+                  DeprecationWarning, stacklevel=2)
+    return evolve(state, t)
+
+
+def step(state: State, dt) -> tuple[State, jax.Array]:
+    """Deprecated name of :func:`evolve_by`."""
+    warnings.warn("granjax.sticky.step is granjax.sticky.evolve_by now; step goes in the next release",
+                  DeprecationWarning, stacklevel=2)
+    return evolve_by(state, dt)
+
+
+def _evolve(state: State, dt: np.ndarray) -> tuple[State, jax.Array]:
     """Project with host-side ``dt`` (R,) >= 0; rows with dt = 0 stay as they are."""
     if not np.any(dt > 0):
         merges = jnp.zeros(state.realizations, jnp.int64)

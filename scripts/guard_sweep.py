@@ -69,7 +69,7 @@ def _in_steps(r0, delta, sigma, n, t, seed, guard, progress):
     state = gj.initial_state(seed, n, float(n), 1)
     collisions = contacts = 0
     for end in np.linspace(0.0, t, STEPS + 1)[1:]:
-        result = granular.advance(gas, state, float(end))
+        result = granular.evolve_result(gas, state, float(end))
         state = result.state
         collisions += int(result.collisions[0])
         contacts += int(result.contact_predictions[0])
@@ -109,7 +109,7 @@ def budgeted(r0, delta, sigma, n, t, seed, budget, **guard) -> dict:
 
 
 def _stops(r0, delta, sigma, n, t, seed, **guard) -> tuple[bool, int]:
-    result = granular.advance(_gas(r0, delta, sigma, **guard), gj.initial_state(seed, n, float(n), 1), t)
+    result = granular.evolve_result(_gas(r0, delta, sigma, **guard), gj.initial_state(seed, n, float(n), 1), t)
     return int(result.status[0]) != gj.Status.OK, int(result.collisions[0])
 
 

@@ -37,7 +37,7 @@ class ReferenceEngine(Engine):
     def unsupported(self, gas):
         return None if gas is None or not gas.remembers else "it has no collision memory"
 
-    def advance(self, state, t, gas):
+    def evolve(self, state, t, gas):
         self.checked(gas)
         rows = [reference.evolve(np.asarray(state.position[r]), np.asarray(state.velocity[r]), state.length,
                                  t - float(state.time[r]), gas.law) for r in range(state.realizations)]

@@ -265,7 +265,7 @@ def test_ties_between_co_members_are_ordered_as_the_ordered_engine_orders_them(s
     x, v, length, t, restitution = system
     x_ref, v_ref, count = well_posed_reference(x, v, length, t, restitution)
     start = granjax.state_from_arrays(x, v, length)
-    ghost = granular.advance(GranularGas(restitution, engine=GhostEngine(switch=False, threads=1)), start, t)
+    ghost = granular.evolve_result(GranularGas(restitution, engine=GhostEngine(switch=False, threads=1)), start, t)
     assert int(ghost.collisions[0]) == count
     assert same_points(ghost.state.position[0], ghost.state.velocity[0], x_ref, v_ref, length)
 

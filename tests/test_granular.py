@@ -48,8 +48,8 @@ def advance(state, t, restitution, **options):
 
 
 def run(state, t, restitution, **options):
-    """``granjax.granular.advance``: the status per realization."""
-    return granular.advance(gas(restitution, **options), state, t)
+    """``granjax.granular.evolve_result``: the status per realization."""
+    return granular.evolve_result(gas(restitution, **options), state, t)
 
 
 def numpy_state(state):
@@ -442,7 +442,7 @@ def test_guard_decides_by_its_rule_on_constructed_windows(engine, guard):
     start = cradle()
     t = 4.0 + 64.0 * 4 + 1.0  # five bursts
     window, status = spec_verdict(cradle_windows(guard.window), guard)
-    result = granular.advance(GranularGas(elastic(), engine=engine_named(engine), guard=guard), start, t)
+    result = granular.evolve_result(GranularGas(elastic(), engine=engine_named(engine), guard=guard), start, t)
     assert int(result.status[0]) == status
     if window is None:
         assert int(result.collisions[0]) == 5 * 16 and float(result.time_reached[0]) == t
@@ -477,7 +477,7 @@ def test_a_gas_that_cannot_collapse_gets_the_long_patiences(engine):
     # per particle per unit time, the later ones at 0.0147; windows of 8: the second
     # of each burst has no clock advance
     start, t = cradle(), 4.0 + 64.0 * 4 + 1.0
-    run_with = lambda guard: granular.advance(GranularGas(elastic(), engine=engine_named(engine), guard=guard), start, t)
+    run_with = lambda guard: granular.evolve_result(GranularGas(elastic(), engine=engine_named(engine), guard=guard), start, t)
     for guard, ending in [(CollapseGuard(window=16, max_collision_rate=0.01), (Status.OK, 80)),
                           (CollapseGuard(window=16, max_collision_rate=0.01, patience=4), (Status.RATE_COLLAPSE, 64)),
                           (CollapseGuard(window=8), (Status.OK, 80)),
@@ -741,7 +741,7 @@ def test_density_fluctuations_follow_the_sticky_gas_at_intermediate_times():
     n, t = 1000, 40.0
     state = initial_state(seed=21, n=n, length=float(n), realizations=4)
     granular_end, _ = advance(state, t, velocity_dependent(r0=0.5, delta=0.001, sigma=math.inf))
-    sticky_end, _ = sticky.aggregate(state, t)
+    sticky_end, _ = sticky.evolve(state, t)
     g, s = density_second_moment(granular_end), density_second_moment(sticky_end)
     assert density_second_moment(state) < 0.5 * s
     assert abs(g / s - 1) < 0.25

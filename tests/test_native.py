@@ -44,11 +44,11 @@ def evolve(state, t, restitution, **options):
 
 def run(state, t, restitution, threads=None, **options):
     """The native engine's status per realization."""
-    return granular.advance(gas(restitution, NativeEngine(threads), **options), state, t)
+    return granular.evolve_result(gas(restitution, NativeEngine(threads), **options), state, t)
 
 
 def run_jax(state, t, restitution, **options):
-    return granular.advance(gas(restitution, JaxEngine(), **options), state, t)
+    return granular.evolve_result(gas(restitution, JaxEngine(), **options), state, t)
 
 
 @pytest.mark.parametrize("sigma", [3.0, INF])
@@ -67,7 +67,7 @@ def test_matches_jax_engine(sigma):
 
 def test_auto_engine_resolves_to_native_on_cpu():
     state = granjax.initial_state(1, 100, 100.0, 2)
-    auto = granular.advance(GranularGas(paper(3.0)), state, 3.0)
+    auto = granular.evolve_result(GranularGas(paper(3.0)), state, 3.0)
     direct = run(state, 3.0, paper(3.0), threads=1)
     assert auto.engine == direct.engine == "native"
     np.testing.assert_array_equal(auto.collisions, direct.collisions)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import granjax
@@ -101,3 +102,29 @@ def test_the_moved_modules_still_import_from_granjax_with_a_warning():
             assert getattr(granjax, name) is importlib.import_module(target)
     with pytest.raises(AttributeError, match="no attribute 'absent'"):
         granjax.absent
+
+
+def test_renamed_names_warn_and_still_work():
+    """One verb (evolve) moves a state forward; the former names keep working,
+    with a DeprecationWarning, for one release."""
+    granjax.enable_x64()
+    state = granjax.initial_state(0, 30, 30.0, 2)
+    gas = granjax.GranularGas(granjax.velocity_dependent(0.5, 0.05, 3.0), engine=granjax.JaxEngine())
+    expected = granjax.granular.evolve_result(gas, state, 2.0)
+    with pytest.warns(DeprecationWarning, match="evolve_result now"):
+        found = granjax.granular.advance(gas, state, 2.0)
+    np.testing.assert_array_equal(found.collisions, expected.collisions)
+    with pytest.warns(DeprecationWarning, match="JaxEngine.evolve now"):
+        found = gas.engine.advance(state, 2.0, gas)
+    np.testing.assert_array_equal(found.state.position, expected.state.position)
+    merged, merges = granjax.sticky.evolve(state, 2.0)
+    with pytest.warns(DeprecationWarning, match="sticky.evolve now"):
+        np.testing.assert_array_equal(granjax.sticky.aggregate(state, 2.0)[1], merges)
+    with pytest.warns(DeprecationWarning, match="sticky.evolve_by now"):
+        np.testing.assert_array_equal(granjax.sticky.step(state, 2.0)[0].position, merged.position)
+    with pytest.warns(DeprecationWarning, match="state_from_arrays"):
+        rebuilt = granjax.State.of_arrays(np.asarray(state.position), np.asarray(state.velocity),
+                                          np.asarray(state.time), state.length)
+    np.testing.assert_array_equal(rebuilt.position, state.position)
+    with pytest.warns(DeprecationWarning, match="Restitution now"):
+        assert granjax.restitution.VelocityDependent is granjax.restitution.Restitution

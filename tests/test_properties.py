@@ -137,7 +137,7 @@ def systems(draw):
 def advance(engine, x, v, length, t, restitution, **regularization):
     gas = GranularGas(restitution, engine=engine_named(engine), **regularization)
     start = state_from_arrays(x, v, length)
-    return start, granular.advance(gas, start, t)
+    return start, granular.evolve_result(gas, start, t)
 
 
 def rotated(x, v, length, shift):

@@ -24,7 +24,7 @@ SCRIPT = textwrap.dedent("""
     state = granjax.initial_state(seed=3, n=300, length=300.0, realizations=6)
     gas = granjax.GranularGas(granjax.velocity_dependent(0.5, 0.001, 3.0),
                               engine=granjax.JaxEngine(events_per_turn=2))
-    result = granjax.granular.advance(gas, state, 30.0)
+    result = granjax.granular.evolve_result(gas, state, 30.0)
     np.savez(sys.argv[1], x=result.state.position, v=result.state.velocity,
              collisions=result.collisions, contacts=result.contact_predictions,
              status=result.status, time=result.time_reached)
@@ -39,7 +39,7 @@ def test_four_devices_equal_one_device(tmp_path):
                    timeout=300)
     sharded = np.load(out)
     state = initial_state(seed=3, n=300, length=300.0, realizations=6)
-    single = granular.advance(GAS, state, 30.0)
+    single = granular.evolve_result(GAS, state, 30.0)
     np.testing.assert_array_equal(sharded["collisions"], single.collisions)
     np.testing.assert_array_equal(sharded["contacts"], single.contact_predictions)
     np.testing.assert_array_equal(sharded["status"], single.status)

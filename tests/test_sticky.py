@@ -33,9 +33,9 @@ def reference_bonds(cluster):
 
 
 def assert_matches_reference(state, t, atol=1e-9):
-    """Every realization of ``sticky.aggregate(state, t)`` equals the reference
+    """Every realization of ``sticky.evolve(state, t)`` equals the reference
     (positions to ``atol``)."""
-    new, merges = sticky.aggregate(state, t)
+    new, merges = sticky.evolve(state, t)
     bonds = np.asarray(sticky.same_cluster_as_next(new))
     for row in range(state.realizations):
         x, v, cluster, expected_merges = reference.evolve(
@@ -63,7 +63,7 @@ def test_matches_reference_from_the_initial_condition(n):
 
 def test_matches_reference_at_other_densities_and_from_clustered_states():
     state = initial_state(seed=7, n=300, length=37.5, realizations=3)
-    clustered, _ = sticky.aggregate(state, 2.0)
+    clustered, _ = sticky.evolve(state, 2.0)
     assert np.all(np.asarray(sticky.same_cluster_as_next(clustered))[:, -1])  # across the wrap
     for t in [2.5, 10.0, 200.0]:
         assert_matches_reference(clustered, t)
@@ -90,16 +90,16 @@ def test_all_particles_end_in_one_cluster():
 
 def test_two_particles_meet_inside_and_across_the_wrap():
     inside = state_from_arrays([1.0, 3.0], [1.0, -1.0], 10.0)
-    new, merges = sticky.aggregate(inside, 2.0)
+    new, merges = sticky.evolve(inside, 2.0)
     np.testing.assert_array_equal(new.position, [[2.0, 2.0]])
     np.testing.assert_array_equal(new.velocity, [[0.0, 0.0]])
     assert int(merges[0]) == 1
 
     # Gap across the wrap 1 + 10 - 3 = 8 closes at speed 2: they meet at t = 4, x = 7.
     across = state_from_arrays([1.0, 3.0], [-1.0, 1.0], 10.0)
-    before, merges = sticky.aggregate(across, 3.9)
+    before, merges = sticky.evolve(across, 3.9)
     assert int(merges[0]) == 0 and int(sticky.cluster_count(before)[0]) == 2
-    new, merges = sticky.aggregate(across, 5.0)
+    new, merges = sticky.evolve(across, 5.0)
     np.testing.assert_array_equal(new.position, [[7.0, 7.0]])
     np.testing.assert_array_equal(new.velocity, [[0.0, 0.0]])
     assert int(merges[0]) == 1
@@ -112,7 +112,7 @@ def test_two_particles_meet_inside_and_across_the_wrap():
 def test_particles_meeting_exactly_at_the_output_time_have_merged(x, v, meeting):
     # every number is exact in binary: the gap closes exactly at t = 1
     state = state_from_arrays(x, v, 10.0)
-    before, merges = sticky.aggregate(state, 1.0 - 2**-20)
+    before, merges = sticky.evolve(state, 1.0 - 2**-20)
     assert int(merges[0]) == 0 and int(sticky.cluster_count(before)[0]) == 2
     new, merges = assert_matches_reference(state, 1.0)
     assert int(merges[0]) == 1 and int(sticky.cluster_count(new)[0]) == 1
@@ -127,7 +127,7 @@ def test_particles_meeting_exactly_at_the_output_time_have_merged(x, v, meeting)
 ])
 def test_three_bodies_meeting_at_one_instant_form_one_cluster(x, v, length, meeting):
     state = state_from_arrays(x, v, length)
-    _, merges = sticky.aggregate(state, 1.0 - 2**-20)
+    _, merges = sticky.evolve(state, 1.0 - 2**-20)
     assert int(merges[0]) == 0
     for t in (1.0, 2.0):
         new, merges = assert_matches_reference(state, t)
@@ -142,10 +142,10 @@ def test_ties_in_one_row_do_not_touch_the_others():
     tie = ([1.0, 3.0, 6.0], [1.0, -1.0, 0.0])
     miss = ([1.0, 3.0 + 2**-40, 6.0], [1.0, -1.0, 0.0])
     state = state_from_arrays([tie[0], miss[0]], [tie[1], miss[1]], 10.0)
-    new, merges = sticky.aggregate(state, 1.0)
+    new, merges = sticky.evolve(state, 1.0)
     np.testing.assert_array_equal(merges, [1, 0])
     for row, (x, v) in enumerate((tie, miss)):
-        alone, alone_merges = sticky.aggregate(state_from_arrays(x, v, 10.0), 1.0)
+        alone, alone_merges = sticky.evolve(state_from_arrays(x, v, 10.0), 1.0)
         np.testing.assert_array_equal(alone.position[0], new.position[row])
         assert int(alone_merges[0]) == int(merges[row])
 
@@ -153,11 +153,11 @@ def test_ties_in_one_row_do_not_touch_the_others():
 def test_three_particles_merge_in_sequence():
     # 0 hits 1 at t = 0.5 (x = 1, v = 1); the pair hits 2 at t = 1.25 (x = 1.75, v = 1/3).
     state = state_from_arrays([0.0, 1.0, 3.0], [2.0, 0.0, -1.0], 10.0)
-    new, merges = sticky.aggregate(state, 1.0)
+    new, merges = sticky.evolve(state, 1.0)
     np.testing.assert_allclose(new.position, [[1.5, 1.5, 2.0]], rtol=0, atol=1e-15)
     np.testing.assert_array_equal(new.velocity, [[1.0, 1.0, -1.0]])
     assert int(merges[0]) == 1
-    new, merges = sticky.aggregate(state, 2.0)
+    new, merges = sticky.evolve(state, 2.0)
     np.testing.assert_allclose(new.position, np.full((1, 3), 2.0), rtol=0, atol=1e-15)
     np.testing.assert_allclose(new.velocity, np.full((1, 3), 1 / 3), rtol=0, atol=1e-16)
     assert int(merges[0]) == 2
@@ -166,13 +166,13 @@ def test_three_particles_merge_in_sequence():
 def test_cluster_across_the_wrap_keeps_its_identity():
     # Particles 0 and 2 meet at the wrap point at t = 0.1 and stop there.
     state = state_from_arrays([0.1, 5.0, 9.9], [-1.0, 0.5, 1.0], 10.0)
-    new, merges = sticky.aggregate(state, 0.2)
+    new, merges = sticky.evolve(state, 0.2)
     x, v = np.asarray(new.position[0]), np.asarray(new.velocity[0])
     assert int(merges[0]) == 1
     assert x[2] == x[0] + 10.0 and v[2] == v[0] == 0.0
     assert ring_distance(x[0], 0.0, 10.0) < 1e-15
     np.testing.assert_array_equal(sticky.same_cluster_as_next(new), [[False, False, True]])
-    later, merges = sticky.aggregate(new, 7.0)
+    later, merges = sticky.evolve(new, 7.0)
     assert int(merges[0]) == 0
     np.testing.assert_array_equal(sticky.same_cluster_as_next(later), [[False, False, True]])
     assert_matches_reference(new, 20.0)
@@ -185,7 +185,7 @@ def test_conservation_order_and_cooling():
     clusters = np.asarray(sticky.cluster_count(state))
     current = state
     for t in TIMES:
-        current, merges = sticky.aggregate(current, t)
+        current, merges = sticky.evolve(current, t)
         assert np.all(np.asarray(ring_order_preserved(current)))
         np.testing.assert_allclose(momentum(current), p0, rtol=0, atol=1e-10)
         new_energy = np.asarray(kinetic_energy(current))
@@ -200,10 +200,10 @@ def test_conservation_order_and_cooling():
 
 def test_result_does_not_depend_on_how_time_is_split():
     state = initial_state(seed=5, n=1000, length=1000.0, realizations=2)
-    direct, direct_merges = sticky.aggregate(state, 500.0)
+    direct, direct_merges = sticky.evolve(state, 500.0)
     stepped, total = state, 0
     for dt in [0.2, 1.0, 7.3, 40.0, 100.0, 351.5]:
-        stepped, merges = sticky.step(stepped, dt)
+        stepped, merges = sticky.evolve_by(stepped, dt)
         total = total + np.asarray(merges)
     np.testing.assert_allclose(stepped.time, direct.time, rtol=1e-15)
     np.testing.assert_array_less(ring_distance(stepped.position, direct.position, 1000.0), 1e-9)
@@ -216,10 +216,10 @@ def test_result_does_not_depend_on_how_time_is_split():
 
 def test_batched_equals_looped():
     state = initial_state(seed=2, n=500, length=500.0, realizations=5)
-    batched, merges = sticky.aggregate(state, 50.0)
+    batched, merges = sticky.evolve(state, 50.0)
     for row in range(5):
         one = state_from_arrays(state.position[row], state.velocity[row], 500.0)
-        looped, looped_merges = sticky.aggregate(one, 50.0)
+        looped, looped_merges = sticky.evolve(one, 50.0)
         np.testing.assert_array_equal(looped.position[0], batched.position[row])
         np.testing.assert_array_equal(looped.velocity[0], batched.velocity[row])
         assert int(looped_merges[0]) == int(merges[row])
@@ -231,7 +231,7 @@ def test_drifting_system_and_rows_at_different_times():
     new, _ = assert_matches_reference(drifting, 1e3)
     np.testing.assert_allclose(momentum(new), 3.0 * 400, rtol=1e-12)
     # Galilean invariance: the drifting gas is the resting one shifted by 3 t.
-    resting, _ = sticky.aggregate(base, 1e3)
+    resting, _ = sticky.evolve(base, 1e3)
     np.testing.assert_array_less(
         ring_distance(new.position, np.asarray(resting.position) + 3e3, 400.0), 1e-8
     )
@@ -241,14 +241,14 @@ def test_drifting_system_and_rows_at_different_times():
 
 def test_zero_time_step_changes_nothing():
     state = initial_state(seed=4, n=100, length=100.0, realizations=2)
-    clustered, _ = sticky.aggregate(state, 30.0)
-    same, merges = sticky.aggregate(clustered, 30.0)
+    clustered, _ = sticky.evolve(state, 30.0)
+    same, merges = sticky.evolve(clustered, 30.0)
     np.testing.assert_array_equal(same.position, clustered.position)
     np.testing.assert_array_equal(same.velocity, clustered.velocity)
     np.testing.assert_array_equal(merges, [0, 0])
     # One row already at t: it stays bitwise, the other moves on.
     mixed = State(clustered.position, clustered.velocity, jnp.asarray([30.0, 10.0]), 100.0)
-    new, merges = sticky.aggregate(mixed, 30.0)
+    new, merges = sticky.evolve(mixed, 30.0)
     np.testing.assert_array_equal(new.position[0], clustered.position[0])
     np.testing.assert_array_equal(new.velocity[0], clustered.velocity[0])
     assert int(merges[0]) == 0 and int(merges[1]) > 0
@@ -259,9 +259,9 @@ def test_bad_times_are_rejected():
     state = state_from_arrays([0.0, 1.0], [0.0, 0.0], 2.0, time=1.0)
     for t in [0.5, float("nan"), float("inf"), "soon"]:
         with pytest.raises(InputError):
-            sticky.aggregate(state, t)
+            sticky.evolve(state, t)
     for dt in [-1.0, float("nan"), [1.0, 2.0]]:
         with pytest.raises(InputError):
-            sticky.step(state, dt)
+            sticky.evolve_by(state, dt)
     np.testing.assert_array_equal(state.time, [1.0])
     assert jnp.all(state.position == jnp.asarray([[0.0, 1.0]]))

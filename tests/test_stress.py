@@ -46,7 +46,7 @@ NATIVE, JAX = options("native"), options("jax")
 
 
 def run(start, t, model, opts):
-    return granular.advance(GranularGas(model, **opts), start, t)
+    return granular.evolve_result(GranularGas(model, **opts), start, t)
 
 
 def evolve(start, t, model, opts):

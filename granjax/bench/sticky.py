@@ -17,25 +17,25 @@ import jax
 import numpy as np
 
 from ..state import initial_state
-from ..sticky import aggregate
+from ..sticky import evolve
 from ..x64 import require_x64
 
 
 def benchmark(n: int, realizations: int, t: float, seed: int = 0, repeats: int = 3) -> dict:
-    """Time ``granjax.sticky.aggregate`` from t = 0 to ``t``; returns a JSON-ready dict."""
+    """Time ``granjax.sticky.evolve`` from t = 0 to ``t``; returns a JSON-ready dict."""
     require_x64()
     state = initial_state(seed, n, float(n), realizations)
     jax.block_until_ready(state)
 
     began = time.perf_counter()
-    _, merges = aggregate(state, t)
+    _, merges = evolve(state, t)
     merges = np.asarray(merges)
     compile_seconds = time.perf_counter() - began
 
     walls, cpus = [], []
     for _ in range(max(int(repeats), 1)):
         began, cpu_began = time.perf_counter(), time.process_time()
-        new, _ = aggregate(state, t)
+        new, _ = evolve(state, t)
         jax.block_until_ready(new)
         walls.append(time.perf_counter() - began)
         cpus.append(time.process_time() - cpu_began)

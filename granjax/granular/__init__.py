@@ -7,18 +7,19 @@ the engine and the collapse guard). Its engine is a strategy object, an
 any device), :class:`NativeEngine` (C++ XLA FFI kernel, CPU),
 :class:`GhostEngine` (its island loop, sigma = inf) or :class:`AutoEngine` (the
 fastest exact engine that runs here).
-:func:`advance` runs the model's engine and reports each realization's
+:func:`evolve_result` runs the model's engine and reports each realization's
 :class:`Status`; ``GranularGas.evolve`` raises instead.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import jax
 
 from ..errors import InputError
-from ..restitution import CollisionLaw, VelocityDependent
+from ..restitution import CollisionLaw, Restitution
 from ..state import State
 from ._jax import JaxEngine
 from ._shared import (CASCADE_PATIENCE, COLLAPSE_PATIENCE, CollapseGuard, EngineResult, GuardValues, Status,
@@ -52,7 +53,7 @@ class GranularGas:
         ``State.last_collision``.
     """
 
-    restitution: VelocityDependent
+    restitution: Restitution
     elastic_tolerance: float | None = None
     engine: Engine = AutoEngine()
     guard: CollapseGuard = CollapseGuard()
@@ -133,22 +134,29 @@ class GranularGas:
 
         Returns the state at t and the collisions per realization during the
         call, (R,) int64. Raises :class:`granjax.InelasticCollapseError` when
-        the guard stops a realization (:func:`advance` reports it instead).
+        the guard stops a realization (:func:`evolve_result` reports it instead).
         """
-        result = advance(self, state, t)
+        result = evolve_result(self, state, t)
         result.raise_for_status()
         return result.state, result.collisions
 
 
-def advance(gas: GranularGas, state: State, t: float) -> EngineResult:
+def evolve_result(gas: GranularGas, state: State, t: float) -> EngineResult:
     """Advance like ``gas.evolve`` but report collapse in ``status`` instead of
     raising: realizations stopped by the guard come back at the time of their
     last collision (``time_reached``), the others at t."""
     if not isinstance(state, State):
         raise InputError(f"state must be a granjax State; got {type(state).__name__}")
-    return gas.running_engine.advance(state, t, gas)
+    return gas.running_engine.evolve(state, t, gas)
+
+
+def advance(gas: GranularGas, state: State, t: float) -> EngineResult:
+    """Deprecated name of :func:`evolve_result`."""
+    warnings.warn("granjax.granular.advance is granjax.granular.evolve_result now; advance goes in the next release",
+                  DeprecationWarning, stacklevel=2)
+    return evolve_result(gas, state, t)
 
 
 __all__ = ["AutoEngine", "CASCADE_PATIENCE", "COLLAPSE_PATIENCE", "CollapseGuard", "ENGINES", "Engine",
            "EngineResult", "GhostEngine", "GranularGas", "GuardValues", "JaxEngine", "NativeEngine", "Status",
-           "advance", "checked_end_time", "engine_named", "engine_names", "register", "resolve"]
+           "advance", "checked_end_time", "engine_named", "engine_names", "evolve_result", "register", "resolve"]

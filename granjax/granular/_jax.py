@@ -95,7 +95,7 @@ class JaxEngine(Engine):
         return dict(engine=self.name, events_per_turn=int(self.events_per_turn),
                     portable_math=int(self.portable_math))
 
-    def advance(self, state: State, t: float, gas) -> EngineResult:
+    def evolve(self, state: State, t: float, gas) -> EngineResult:
         require_x64()
         t = checked_end_time(state, t)
         law = gas.law

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import warnings
 from typing import ClassVar
 
 from ..errors import InputError
@@ -39,7 +40,7 @@ class Engine(abc.ABC):
     own_threads: ClassVar[bool] = False
 
     @abc.abstractmethod
-    def advance(self, state, t: float, gas) -> EngineResult:
+    def evolve(self, state, t: float, gas) -> EngineResult:
         """Advance every realization of ``gas`` (a :class:`granjax.GranularGas`)
         exactly to absolute time ``t``; realizations stopped by the guard come
         back at the time of their last collision."""
@@ -52,6 +53,12 @@ class Engine(abc.ABC):
     def work_bytes(self, particles: int, realizations: int) -> int:
         """Bytes of work space for ``realizations`` realizations of ``particles``
         particles advanced in one call (beyond the state itself)."""
+
+    def advance(self, state, t: float, gas) -> EngineResult:
+        """Deprecated name of :meth:`evolve`."""
+        warnings.warn(f"{type(self).__name__}.advance is {type(self).__name__}.evolve now; advance goes in the next "
+                      "release", DeprecationWarning, stacklevel=2)
+        return self.evolve(state, t, gas)
 
     def unavailable_reason(self) -> str | None:
         """Why this engine cannot run on this machine, or None when it can."""
@@ -140,8 +147,8 @@ class AutoEngine(Engine):
     def describe(self) -> dict:
         return dict(engine=self.name)
 
-    def advance(self, state, t: float, gas) -> EngineResult:
-        return self.resolve(gas).advance(state, t, gas)
+    def evolve(self, state, t: float, gas) -> EngineResult:
+        return self.resolve(gas).evolve(state, t, gas)
 
     def work_bytes(self, particles: int, realizations: int) -> int:
         raise TypeError("AutoEngine stands for another engine: resolve(gas) it first")

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from ..restitution import CollisionLaw, VelocityDependent, power_steps, raise_to
+from ..restitution import CollisionLaw, Restitution, power_steps, raise_to
 
 
 def evolve(x, v, length, t, law, max_collisions=10**7, events=None, ties=None):
@@ -23,7 +23,7 @@ def evolve(x, v, length, t, law, max_collisions=10**7, events=None, ties=None):
 
     x: (N,) sorted positions in [0, length); v: (N,) velocities;
     law: a :class:`granjax.restitution.CollisionLaw` (or a
-    :class:`granjax.restitution.VelocityDependent`: its exact law), evaluated
+    :class:`granjax.restitution.Restitution`: its exact law), evaluated
     here from its parameters with plain floats; under its TC time no particle
     has collided before time 0; events: None, or a list that
     gets (time, pair, contact) for each collision in order, contact: the pair
@@ -37,7 +37,7 @@ def evolve(x, v, length, t, law, max_collisions=10**7, events=None, ties=None):
     x = np.array(x, np.float64)
     v = np.array(v, np.float64)
     n = len(x)
-    if isinstance(law, VelocityDependent):
+    if isinstance(law, Restitution):
         law = CollisionLaw(law)
     r_of = law_coefficient(law)
     tc_time = 0.0 if law.tc_time is None else float(law.tc_time)

@@ -115,7 +115,7 @@ class NativeEngine(Engine):
         """The loop the kernel runs for this engine."""
         return KernelMode.ORDERED
 
-    def advance(self, state: State, t: float, gas) -> EngineResult:
+    def evolve(self, state: State, t: float, gas) -> EngineResult:
         require_x64()
         self.checked(gas)
         t = checked_end_time(state, t)
