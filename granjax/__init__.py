@@ -38,8 +38,8 @@ from .x64 import enable_x64, require_x64
 
 _MOVED = {"analysis": "granjax.paper.analysis", "study": "granjax.paper.study",
           "experiments": "granjax.paper.experiments"}
-"""Modules that moved to the paper layer, importable from here with a
-DeprecationWarning for one release."""
+"""Deprecated names ``granjax.<name>`` of paper-layer modules (:mod:`granjax.paper`):
+each imports its module with a DeprecationWarning, until the next release."""
 
 
 def __getattr__(name):

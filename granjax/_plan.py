@@ -221,8 +221,8 @@ def _measure(work: Work, state: State) -> dict:
 
     Each realization is measured alone, by one executable for shape (1, N): XLA's
     batched FFTs and fusions round differently with the batch size and the row's
-    place in it (1 ulp in C_rhorho and S_rhorho seen on CPU), and this keeps every
-    result independent of the realization chunking."""
+    place in it (docs/performance.md), and this keeps every result independent of
+    the realization chunking."""
     saveat = work.saveat
     rows = [saveat.measure(_rows(state, slice(r, r + 1)), work.boxes) for r in range(state.realizations)]
     rows = jax.device_get(rows)

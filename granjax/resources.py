@@ -28,9 +28,9 @@ RUNTIME_BYTES = 256 << 20
 
 MEASURE_BYTES_PER_PARTICLE = 16
 MEASURE_BYTES_PER_BOX = 64
-"""One realization's measurement: box indices per particle (XLA: 13 per
-particle), box fields, FFTs and run lengths per box (XLA: 8 per box for scalar
-observables only, 49-56 with the correlations and spectra)."""
+"""One realization's measurement: box indices per particle, box fields, FFTs
+and run lengths per box (16 per box for scalar observables only); above XLA's
+memory analysis of the measurement (docs/reliability.md); a test keeps it so."""
 
 ENVIRONMENT = "GRANJAX_MEMORY_LIMIT"
 _SUFFIXES = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}

@@ -73,7 +73,7 @@ def power_steps(sigma: float) -> int:
     for integer sigma = n in [1, 64] (square and multiply, :func:`raise_to`), -2
     for sigma = 1/2 (sqrt), -4 for 1/4 (sqrt of sqrt), 0 for ``pow`` (and for
     sigma = inf, the step, which has no power). The fast
-    paths agree with ``pow`` to a few ulp and cost a fraction of it."""
+    paths agree with ``pow`` to a few ulp (their speed: docs/physics.md)."""
     if 1 <= sigma <= 64 and sigma == math.floor(sigma):
         return int(sigma)
     return {0.5: -2, 0.25: -4}.get(sigma, 0)

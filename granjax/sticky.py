@@ -16,10 +16,9 @@ pooled mean of a descending run still violates its neighbours); passes repeat
 until no violator is left. Exact ties pool too: particles that meet exactly at
 the output time are merged. Pooled blocks are compacted to the front, and once
 every realization fits in a smaller capacity (0.6 N after the first pass, then
-0.3 of the last) the block arrays are cut. Block counts roughly halve each pass,
-so a projection costs O(N): from the random initial condition, N = 1e6, the
-passes visit 2.8-4.7 N blocks in all for t = 10 .. 1e4 (8-14 passes) and about
-5 N near t ~ 1, where two thirds of the particles are still single.
+0.3 of the last) the block arrays are cut, so a pass costs in proportion to the
+current capacity; from the paper's initial condition a projection costs O(N)
+(pass and block counts: docs/physics.md).
 
 Clusters are stored one slot per particle: members share position and velocity
 bitwise, and a cluster across the wrap has ``position[N-1] == position[0] + L``
@@ -47,15 +46,15 @@ from .x64 import require_x64
 # one size (a pass there costs little more than the loop overhead).
 _MIN_BLOCKS = 1 << 16
 # Each cut shrinks the block capacity by this factor. The first pass leaves about
-# N/2 blocks, a few more than N/2 for large dt. Later cuts skip a level or two:
-# measured as fast as halving at N = 1e6, with half the levels to compile.
+# N/2 blocks, a few more than N/2 for large dt. Later cuts skip a level or two of
+# halving, with about half the levels to compile (their speed: docs/performance.md).
 _FIRST_SHRINK = 0.6
 _SHRINK = 0.3
 
 
 STICKY_BYTES_PER_PARTICLE = 64
-"""Sticky projection temporaries per particle and realization (XLA's memory
-analysis: 33-54; a test keeps this above it)."""
+"""Sticky projection temporaries per particle and realization: above XLA's
+memory analysis of the projection (docs/reliability.md); a test keeps it so."""
 
 
 @dataclasses.dataclass(frozen=True)

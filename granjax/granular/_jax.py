@@ -11,12 +11,10 @@ Algorithm: all realizations advance one event per step in flat batch arrays.
 
 - particle rows ``[x - origin, v, t_last, origin_next - origin]``: lazy free
   streaming; ``origin`` is floor(x) at the start of the call (exact integers),
-  so gaps resolve to the rounding of O(1) numbers instead of O(L) ones
-  (contact predictions per collision, r0 0.5, sigma 3, delta 0.001: 1.3% at
-  N = 20000 to t = 28, 4% at N = 1000 to t = 40, against 19-29% with absolute
-  positions); times are relative to the start of the call for the same
-  reason. One gather reads particles i - 1 .. i + 2, one scatter writes i and
-  i + 1;
+  so gaps resolve to the rounding of O(1) numbers instead of O(L) ones (its
+  effect on contact predictions: docs/physics.md); times are relative to the
+  start of the call for the same reason. One gather reads particles
+  i - 1 .. i + 2, one scatter writes i and i + 1;
 - a min tree over pair times: blocks of 32 pair times, their minima in blocks
   of 16, and so on until at most 64 nodes are left. The next event scans the
   top and descends through the first child equal to the minimum, which is
@@ -62,8 +60,8 @@ _LEAF_BLOCK, _NODE_BLOCK, _TOP = 32, 16, 64
 
 
 JAX_ENGINE_BYTES_PER_PARTICLE = 80
-"""JAX engine temporaries per particle and realization (XLA's memory analysis:
-56 at N = 1e6, 74 at N = 1e3; a test keeps this above it)."""
+"""JAX engine temporaries per particle and realization: above XLA's memory
+analysis of the kernel at N = 1e3 to 1e6 (docs/reliability.md); a test keeps it so."""
 
 
 @register
@@ -75,8 +73,8 @@ class JaxEngine(Engine):
     events_per_turn: events unrolled per ``while_loop`` turn (speed only).
     portable_math: evaluate r(v_rel) with exp and log written in elementary
         arithmetic (:func:`granjax.restitution.portable_coefficient`), so each
-        realization's bits do not depend on how many realizations share a device;
-        costs ~35% of the speed on CPU. False uses ``restitution(v_rel)``
+        realization's bits do not depend on how many realizations share a device
+        (its cost in speed: docs/physics.md). False uses ``restitution(v_rel)``
         (XLA's exp and pow).
     """
 

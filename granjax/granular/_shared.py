@@ -72,18 +72,18 @@ class CollapseGuard:
 
     - A gas that can collapse in exact arithmetic, constant r < 1 (delta = 0)
       without a regularization: ``COLLAPSE_PATIENCE``, 5 stalled or 100 flagged
-      windows. Its collapse holds the clock for good (r = 0.05, N = 50) or lets it
-      creep (r = 0.9, N = 1000: ~100 flagged windows first).
+      windows. Its collapse holds the clock for good or lets it creep.
     - Any other gas, r(v_rel) -> 1 as v_rel -> 0 (delta > 0), or an elastic
       velocity or TC time: ``CASCADE_PATIENCE``, 1e4 windows of either kind, 1e9
-      collisions at the default window (about a minute on one core). n particles
-      collapse only while r stays below a threshold r_c(n) < 1 as their relative
-      velocities go to 0 (r_c(3) = 7 - 4 sqrt(3); McNamara & Young 1994), and an
-      r that tends to 1 exceeds r_c(N) below some v_rel: every cascade of such a
-      gas is finite in exact arithmetic. The guard stops only what does not end
-      at an affordable cost: at sigma = 1/5 and r0 <= 0.5 cascades hold the
-      clock for more than 1e8 collisions, or spend more than 3e9 collisions on 6
-      units of time at N = 1000.
+      collisions at the default window. n particles collapse only while r stays
+      below a threshold r_c(n) < 1 as their relative velocities go to 0
+      (r_c(3) = 7 - 4 sqrt(3); McNamara & Young 1994), and an r that tends to 1
+      exceeds r_c(N) below some v_rel: every cascade of such a gas is finite in
+      exact arithmetic. The guard stops only a cascade that does not end within
+      that many collisions.
+
+    The cascades and collapses that set these values, and what a stop costs,
+    are in docs/physics.md (collapse guard) and docs/reliability.md.
 
     ``inf`` switches a threshold off (``stall_patience=inf`` the stall rule). The
     guard is data, not structure: it reaches both kernels as values, so a new
@@ -163,7 +163,7 @@ class EngineResult:
     contact_predictions: pair predictions that found gap <= 0 (int64).
     status: :class:`Status` codes (int32).
     time_reached: absolute time each realization was advanced to.
-    engine: name of the engine that ran ("jax" or "native").
+    engine: name of the engine that ran ("jax", "native" or "ghost").
     order_correction: the largest distance (length units) the final order clamp
         moved a particle: each particle is streamed to the end time on its own,
         rounding can put neighbours in contact out of order by a few ulp, and

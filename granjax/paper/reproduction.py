@@ -4,8 +4,8 @@ Each claim of the paper is a :class:`Claim`: where the paper makes it, what it
 says, the paper's number, and a function that reads the full-size datasets in
 ``docs/data/full`` and returns granjax's number (with its error bar), how it was
 measured and a verdict by a stated rule. ``python -m granjax.paper.docs reproduction``
-writes ``docs/reproduction.md``; ``tests/test_docs.py`` fails when the page no
-longer matches the data.
+writes ``docs/reproduction.md``; ``tests/test_docs.py`` fails when the page does
+not match the data.
 """
 
 from __future__ import annotations

@@ -60,7 +60,8 @@ class KernelMode(enum.IntEnum):
     ISLANDS = 1
     """The island loop of ``island_core.h`` from the start of the call."""
     ORDERED_THEN_ISLANDS = 2
-    """The ordered loop until the state's islands pay, then the island loop."""
+    """The ordered loop over intervals 1, 2, 4, ... until the state's islands reach
+    the switch size (``IG_SWITCH_SIZE`` of ``island_core.h``), then the island loop."""
 
 
 def available() -> bool:
@@ -144,9 +145,10 @@ class GhostEngine(NativeEngine):
     crossings. The sorted (x, v) multiset, hence every observable, and the
     collision counts are those of the ordered loop, to rounding; contact
     predictions are not counted, and no guard is needed (r = 1 below delta:
-    no collapse). switch: run the ordered loop until the state's islands pay
-    (particle-weighted mean size 24, measured), then islands; False: islands
-    from the start of every call. threads as :class:`NativeEngine`."""
+    no collapse). switch: run the ordered loop until the state's islands reach a
+    particle-weighted mean size of 24 (where islands win: docs/performance.md),
+    then islands; False: islands from the start of every call. threads as
+    :class:`NativeEngine`."""
 
     switch: bool = True
 

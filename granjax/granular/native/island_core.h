@@ -538,9 +538,8 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     return result;
 }
 
-/* Islands pay once the particle-weighted mean size of the greedy islands
- * reaches this (measured at N = L = 20000, r0 0.5, delta 0.004: the island
- * engine runs 0.88x the ordered loop at size 17, 1.10x at 29, 1.3x at 48). */
+/* The particle-weighted mean size of the greedy islands from which the island
+ * loop runs faster than the ordered one (docs/performance.md has the measurement). */
 #define IG_SWITCH_SIZE 24.0
 
 /* The ordered loop (gj_evolve) in intervals of 1, 2, 4, ... until the state's
