@@ -190,9 +190,13 @@ class Plan:
 
 
 def state_hash(state: State) -> str:
-    """SHA-256 over the initial positions, velocities, times and the ring length."""
+    """SHA-256 over the initial positions, velocities, times, the ring length
+    and, where the state carries it, each particle's last collision time."""
     digest = hashlib.sha256(np.float64(state.length).tobytes())
-    for array in (state.position, state.velocity, state.time):
+    arrays = (state.position, state.velocity, state.time)
+    if state.last_collision is not None:
+        arrays += (np.frombuffer(b"last_collision", np.uint8), state.last_collision)
+    for array in arrays:
         digest.update(np.ascontiguousarray(np.asarray(array, np.float64)).tobytes())
     return digest.hexdigest()
 

@@ -1,5 +1,6 @@
 """Checkpoints and resume: an interrupted run continues to the same bits."""
 
+import dataclasses
 import importlib
 import json
 import pathlib
@@ -8,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -143,6 +145,10 @@ def test_checkpoint_of_another_run_is_refused(tmp_path, monkeypatch, state):
         (dict(realization_chunk=1), "realization_chunk"),
         (dict(saveat=SaveAt(TIMES)), "save_state"),
         (dict(state=initial_state(12, N, float(N), R)), "initial_state_sha256"),
+        (dict(state=dataclasses.replace(state, velocity=state.velocity.at[R - 1, N - 1].add(2**-40))),
+         "initial_state_sha256"),
+        (dict(state=dataclasses.replace(state, last_collision=jnp.full(state.position.shape, -jnp.inf))),
+         "initial_state_sha256"),
     ]
     for change, differs in cases:
         kwargs = dict(saveat=SaveAt(TIMES, state=True), realization_chunk=CHUNK, state=state)
