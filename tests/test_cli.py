@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import granjax as gj
-from granjax.cli import main
+from granjax.cli import build_parser, common, main
 
 
 def write_ic(path, x, v, length, **extra):
@@ -54,6 +54,13 @@ def test_input_file_round_trip(tmp_path, ic, model):
         assert "x0" not in data.files
         assert data["x"].shape == (2, 40) and np.all((data["x"] >= 0) & (data["x"] < 40))
         np.testing.assert_allclose(data["v"].sum(axis=1), np.asarray(state.velocity).sum(axis=1), atol=1e-12)
+        # the same run in Python, on the state the file holds: the same bits
+        args = build_parser().parse_args(["evolve", *model, "--t", "2", "--input", path,
+                                                              "--output", str(out)])
+        expected, collisions = gj.evolve(common.model_from_args(args), common.load_initial_condition(path), 2.0)
+        np.testing.assert_array_equal(data["x"], np.asarray(expected.wrapped_position()))
+        np.testing.assert_array_equal(data["v"], np.asarray(expected.velocity))
+        np.testing.assert_array_equal(data["collisions"], np.asarray(collisions))
         assert np.all(data["collisions"] > 0)
 
 

@@ -525,6 +525,26 @@ def test_collapse_guard_fires_on_strongly_inelastic_gas(engine):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("regularization", [dict(elastic_velocity=0.05), dict(tc_time=0.01)])
+def test_a_regularization_runs_through_the_collapse_of_the_exact_model(engine, regularization):
+    """Constant r = 0.05, N = 50 collapses (the guard stops both realizations);
+    with an elastic velocity or a TC time the same gas reaches t = 10 with the
+    reference's collisions, the default guard (a gas that cannot collapse) silent."""
+    state = initial_state(seed=1, n=50, length=50.0, realizations=2)
+    exact = run(state, 10.0, constant(0.05), engine=engine)
+    assert np.all(np.asarray(exact.status) != Status.OK)
+    regular = run(state, 10.0, constant(0.05), engine=engine, **regularization)
+    np.testing.assert_array_equal(regular.status, Status.OK)
+    np.testing.assert_array_equal(regular.time_reached, 10.0)
+    law = CollisionLaw.of(constant(0.05), **regularization)
+    for r in range(2):
+        _, v_ref, count = reference.evolve(*(a[r] for a in numpy_state(state)), 50.0, 10.0, law)
+        assert int(regular.collisions[r]) == count
+        np.testing.assert_allclose(np.asarray(regular.state.velocity[r]), v_ref, rtol=0, atol=1e-9)
+    assert not gas(constant(0.05), **regularization).can_collapse
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 def test_each_signal_alone_stops_collapse(engine):
     state = initial_state(seed=1, n=50, length=50.0, realizations=1)
     rate = run(state, 10.0, constant(0.05), engine=engine, max_contact_share=math.inf)

@@ -19,6 +19,7 @@ clock stands still for stall_patience whole windows.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -27,6 +28,7 @@ import pytest
 from granjax import CollapseGuard, GranularGas, JaxEngine, NativeEngine, Status, granular
 from granjax.errors import InelasticCollapseError
 from granjax.granular import native
+from granjax.reference import granular as reference
 from granjax.restitution import constant, velocity_dependent
 from granjax.state import initial_state, kinetic_energy, momentum, state_from_arrays
 from test_granular import assert_ordered_by_the_engine
@@ -109,6 +111,14 @@ def test_small_sigma_ends_healthy_or_named(engine, sigma):
     ends_healthy_or_named(start, 30.0, model, options(engine, patience=1))
 
 
+@functools.cache
+def reference_impact(sigma):
+    """The reference loop's (x, v, collisions) after the impact of :func:`impact` at t = 30."""
+    start = impact()
+    return reference.evolve(np.asarray(start.position[0]), np.asarray(start.velocity[0]), 200.0, 30.0,
+                            velocity_dependent(r0=0.5, delta=0.001, sigma=sigma))
+
+
 def impact(resting=27, speed=0.5, length=200.0):
     """One particle at x = 90 moving at ``speed`` hits ``resting`` particles at
     rest, all at x = 100 (gaps exactly 0), at t = 20."""
@@ -128,7 +138,10 @@ def test_impact_on_a_cluster_in_contact_is_a_finite_cascade_at_one_instant(engin
     start = impact()
     off = options(engine, max_contact_share=math.inf, max_collision_rate=math.inf, stall_patience=math.inf)
     result, error = ends_healthy_or_named(start, 30.0, model, off)
-    assert error is None and int(result.collisions[0]) == cascade
+    x_ref, v_ref, count = reference_impact(sigma)
+    assert error is None and int(result.collisions[0]) == cascade == count
+    np.testing.assert_allclose(np.asarray(result.state.velocity[0]), v_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(result.state.position[0]), x_ref, rtol=0, atol=1e-9)
     assert 1.9 < int(result.contact_predictions[0]) / cascade < 2.0
     nudged = run(impact(speed=0.5 * (1 + 1e-12)), 30.0, model, off)
     np.testing.assert_array_equal(nudged.collisions, result.collisions)
