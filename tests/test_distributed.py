@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -134,6 +135,22 @@ def test_a_collapse_on_a_worker_stops_the_run_with_the_granjax_error(tmp_path, c
         gj.simulate(gj.GranularGas(gj.constant(0.05)), state, gj.SaveAt((1.0, 10.0)), first_realization=7,
                     output=gj.Output(checkpoint=tmp_path / "ck"), cluster=cluster)
     assert caught.value.realization in (7, 8) and caught.value.collisions > 0
+
+
+def test_a_complete_cluster_checkpoint_resumes_to_its_dataset_without_computing(tmp_path, cluster):
+    """Without an output file the cluster checkpoint stays when every unit is
+    in; resuming it on the cluster returns the same dataset, marked resumed."""
+    state = gj.initial_state(2, 40, 40.0, 3)
+    saveat = gj.SaveAt((1.0, 2.0), "rho2")
+    gas = gj.GranularGas(gj.velocity_dependent(0.5, 0.05, 3.0), engine=gj.JaxEngine())
+    first = gj.simulate(gas, state, saveat, realization_chunk=1, output=gj.Output(checkpoint=tmp_path / "ck"),
+                        cluster=cluster)
+    assert completed_units(tmp_path / "ck") == 6
+    again = gj.simulate(gas, state, saveat, realization_chunk=1,
+                        output=gj.Output(checkpoint=tmp_path / "ck", resume=True), cluster=cluster)
+    assert again is not None and again.attrs["resumed"] == "true"
+    np.testing.assert_array_equal(again["rho2"].values, first["rho2"].values)
+    np.testing.assert_array_equal(again["collisions"].values, first["collisions"].values)
 
 
 def wait_for(condition, what, seconds=120.0):
@@ -295,6 +312,21 @@ def test_merged_blocks_are_the_whole_run_bit_for_bit(tmp_path, blocks, capsys):
     assert "granjax merge" in merged.attrs["history"] and merged.attrs["merged_from"].count("block-") == 3
 
 
+def test_blocks_that_ran_differently_merge_and_say_so(tmp_path, blocks):
+    """How a block ran (its realization chunk, a resume) is not what it computed:
+    such blocks merge, and the merged run is resumed if any block was."""
+    whole, paths = blocks
+    chunked = tmp_path / "block-6.nc"
+    assert main(["simulate", *MERGE_RUN, "--realizations", "2", "--first-realization", "6", "--realization-chunk",
+                 "1", "--output", str(chunked)]) == 0
+    resumed = gj.open_dataset(paths[1])
+    resumed.attrs["resumed"] = "true"
+    gj.write_netcdf(resumed, tmp_path / "block-0-resumed.nc")
+    merged = gj.merge_runs([gj.open_dataset(p) for p in (paths[0], paths[2], chunked, tmp_path / "block-0-resumed.nc")])
+    assert list(merged.realization.values) == list(range(8))
+    assert merged.attrs["realizations"] == 8 and merged.attrs["resumed"] == "true"
+
+
 def refused(tmp_path, capsys, *inputs, flags=()):
     assert main(["merge", *map(str, inputs), *flags, "--output", str(tmp_path / "merged.nc")]) == 2
     assert not (tmp_path / "merged.nc").exists()
@@ -328,7 +360,9 @@ def test_merge_refuses_overlaps_gaps_and_other_files(tmp_path, blocks, capsys):
     assert "both hold realizations 0-1" in refused(tmp_path, capsys, paths[1], whole)
     assert "realizations 2-3 are missing" in refused(tmp_path, capsys, paths[0], paths[1])
     assert main(["merge", str(paths[0]), str(paths[1]), "--allow-gaps", "--output", str(tmp_path / "gap.nc")]) == 0
-    assert list(gj.open_dataset(tmp_path / "gap.nc").realization.values) == [0, 1, 4, 5]
+    gap = gj.open_dataset(tmp_path / "gap.nc")
+    assert list(gap.realization.values) == [0, 1, 4, 5]
+    assert gap.attrs["realizations"] == 4 and gap.attrs["first_realization"] == 0 and gap.attrs["resumed"] == "false"
     mean = tmp_path / "mean.nc"
     gj.write_netcdf(gj.ensemble_mean(gj.open_dataset(whole)), mean)
     assert "not a dataset of granjax simulate" in refused(tmp_path, capsys, paths[0], mean)
@@ -355,3 +389,18 @@ def test_dask_is_imported_only_for_a_cluster():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False"
     assert distributed.INSTALL_HINT == "pip install 'granjax[distributed]'"
+
+
+def test_a_worker_shares_only_its_own_host_between_the_task_slots_there(monkeypatch):
+    """_host_share divides this host's cores by the task slots of the workers on
+    this host (here 3 of the cluster's 3 + 64), never by the whole cluster's."""
+    worker = types.SimpleNamespace(ip="10.0.0.1", state=types.SimpleNamespace(nthreads=1))
+    workers = {"a": dict(host="10.0.0.1", nthreads=1), "b": dict(host="10.0.0.1", nthreads=2),
+               "c": dict(host="10.0.0.2", nthreads=64)}
+    client = types.SimpleNamespace(scheduler_info=lambda: dict(workers=workers))
+    fake = types.SimpleNamespace(get_worker=lambda: worker, get_client=lambda: client)
+    monkeypatch.setattr(distributed, "_dask", lambda: fake)
+    monkeypatch.setattr(distributed, "available_cores", lambda: 12)
+    assert distributed._host_share() == 4
+    worker.state.nthreads = 6  # a worker with more slots than the host's count
+    assert distributed._host_share() == 2

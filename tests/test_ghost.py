@@ -308,3 +308,56 @@ def test_a_pair_stuck_across_the_wrap_never_crosses():
     end, collisions = evolve(GhostEngine(switch=False), start, t, step(0.1, r0=0.0))
     assert int(collisions[0]) == 1 == reference.evolve(np.array(x), np.array(v), length, t, step(0.1, r0=0.0))[2]
     np.testing.assert_array_equal(np.asarray(end.velocity[0]), [(v[0] + v[1]) / 2] * 2)
+
+
+@pytest.mark.parametrize("x, v, t, collisions", [
+    ([0.0, 1.0], [0.5, -0.5], 1.0, 1),                  # a pair that meets exactly at the end time
+    ([0.0, 1.0, 2.0], [0.5, 0.0, -0.5], 2.0, 3),        # three ghosts at one point at the end time
+    ([0.0, 1.0, 9.0], [0.5, -0.5, 0.25], 1.0, 1),       # the same pair beside a ghost that is not there
+    ([9.0, 9.5], [0.25, -0.25], 1.0, 1),                 # a pair meeting at x = 9.75, near the wrap
+], ids=["pair", "three", "beside", "near the wrap"])
+def test_ghosts_that_meet_at_the_end_time_have_crossed(x, v, t, collisions):
+    """Inside one island (|v_rel| < delta = 2, elastic) ghosts that meet exactly
+    at the end time have collided there, as the reference processes a collision
+    at time t: the final order puts the faster ghost ahead at a tie, so the
+    crossing is counted (dyadic numbers: the meeting is exact)."""
+    start = granjax.state_from_arrays(x, v, 10.0)
+    expected = reference.evolve(np.array(x), np.array(v), 10.0, t, step(2.0))[2]
+    assert expected == collisions
+    for engine in (GhostEngine(switch=False), NativeEngine()):
+        end, count = evolve(engine, start, t, step(2.0))
+        assert int(count[0]) == collisions, engine
+
+
+C_ISLAND_SIZE = r"""
+#include <stdio.h>
+#include "island_core.h"
+int main(void) {
+    /* delta 0.5: greedy islands {0, 0.25} (0.5 spans delta: a new island), {0.5}, {2, 2}, {5} */
+    double v[6] = {0.0, 0.25, 0.5, 2.0, 2.0, 5.0}, same[4] = {1.0, 1.0, 1.0, 1.0};
+    printf("%.17g %.17g %.17g\n", ig_mean_island_size(6, v, 0.5), ig_mean_island_size(4, same, 0.5),
+           ig_mean_island_size(6, v, 100.0));
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_the_switch_reads_the_particle_weighted_mean_size_of_the_greedy_islands(tmp_path):
+    """The measure the switch compares with its threshold: sum of size^2 over N,
+    islands spanning less than delta (a span equal to delta starts a new one)."""
+    mixed, one, everything = (float(word) for word in run_c_program(tmp_path, C_ISLAND_SIZE))
+    assert mixed == (4 + 1 + 4 + 1) / 6 and one == 4.0 and everything == 6.0
+
+
+def test_a_pair_at_exactly_delta_apart_in_velocity_collides_inelastically():
+    """|v_rel| = delta is r0 in the step restitution: such neighbours are two
+    islands from the start, and their collision is the boundary's (dyadic
+    numbers: v_rel is exactly delta = 0.5, r0 0.25: v -> 0.1875, 0.3125)."""
+    start = granjax.state_from_arrays([0.0, 1.0], [0.5, 0.0], 10.0)
+    x_ref, v_ref, count = reference.evolve(np.array([0.0, 1.0]), np.array([0.5, 0.0]), 10.0, 3.0, step(0.5, 0.25))
+    assert count == 1 and sorted(v_ref.tolist()) == [0.1875, 0.3125]
+    for engine in (GhostEngine(switch=False), NativeEngine()):
+        end, collisions = evolve(engine, start, 3.0, step(0.5, 0.25))
+        assert int(collisions[0]) == 1
+        np.testing.assert_array_equal(np.sort(np.asarray(end.velocity[0])), [0.1875, 0.3125])

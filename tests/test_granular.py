@@ -651,6 +651,50 @@ def test_elastic_velocity_makes_slow_collisions_elastic(engine, speed, elastic):
         np.testing.assert_allclose(after.velocity, [[-speed / 2, speed / 2]], rtol=1e-15)
 
 
+@pytest.mark.parametrize("engine", ENGINES + ["reference"])
+@pytest.mark.parametrize("option, value, speed, after", [
+    ("elastic_velocity", 0.25, 0.125, -0.0625),    # |v_rel| = v_e: not below it, r0 = 0.5
+    ("elastic_velocity", 0.25, 0.0625, -0.0625),   # below: elastic, the pair swaps
+    ("elastic_tolerance", 0.25, 0.125, -0.09375),  # 1 - r = eps with r = 0.75: not below it
+    ("elastic_tolerance", 0.25 + 2**-20, 0.125, -0.125),
+])
+def test_each_threshold_is_strict_at_equality(engine, option, value, speed, after):
+    """A head-on pair at +-speed with r = 0.5 (v_e) or 0.75 (tolerance), dyadic
+    numbers: a collision exactly at a threshold is not made elastic."""
+    law = constant(0.5 if option == "elastic_velocity" else 0.75)
+    if engine == "reference":
+        _, v, count = reference.evolve(np.array([1.0, 2.0]), np.array([speed, -speed]), 100.0, 20.0,
+                                       CollisionLaw.of(law, **{option: value}))
+    else:
+        state = state_from_arrays([1.0, 2.0], [speed, -speed], length=100.0)
+        end, collisions = advance(state, 20.0, law, engine=engine, **{option: value})
+        v, count = np.asarray(end.velocity[0]), int(collisions[0])
+    assert count == 1
+    np.testing.assert_array_equal(v, [after, -after])
+
+
+TC_EQUALITY = dict(x=[0.0, 1.0, 3.25, 50.0], v=[1.0, 0.0, -1.25, 0.0], length=100.0)
+"""a hits b at t = 1 (r = 0.5: a moves on at 1/4, b at 3/4); b hits c (at -5/4)
+at t = 3/2 exactly, 1/2 after b's first collision; all dyadic."""
+
+
+@pytest.mark.parametrize("engine", ENGINES + ["reference"])
+@pytest.mark.parametrize("tc_time, elastic", [(0.5, False), (0.5 + 2**-20, True)])
+def test_the_tc_model_is_strict_at_equality(engine, tc_time, elastic):
+    """A collision exactly t_c after the last one of a particle is inelastic,
+    one a little sooner elastic."""
+    expected = [0.25, -1.25, 0.75, 0.0] if elastic else [0.25, -0.75, 0.25, 0.0]
+    if engine == "reference":
+        _, v, count = reference.evolve(TC_EQUALITY["x"], TC_EQUALITY["v"], 100.0, 1.625,
+                                       CollisionLaw.of(constant(0.5), tc_time=tc_time))
+    else:
+        end, collisions = advance(state_from_arrays(**TC_EQUALITY), 1.625, constant(0.5), engine=engine,
+                                  tc_time=tc_time)
+        v, count = np.asarray(end.velocity[0]), int(collisions[0])
+    assert count == 2
+    np.testing.assert_array_equal(v, expected)
+
+
 def test_reference_elastic_velocity_conserves_energy_below_the_floor():
     """v_e above every |v_rel|: the reference gas is elastic, r = 1 exchanges velocities."""
     state = initial_state(seed=3, n=50, length=50.0)

@@ -196,7 +196,8 @@ def test_work_space_that_cannot_be_allocated_is_no_memory_not_a_crash(tmp_path):
     huge, overflow, fine, collisions, x0, per_1000, too_many, negative = run_c_program(tmp_path, C_NO_MEMORY)
     assert int(huge) == int(overflow) == Status.NO_MEMORY and int(fine) == Status.OK
     assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone
-    assert int(per_1000) == 1000 * native.NATIVE_BYTES_PER_PARTICLE + native.THREAD_BYTES and int(too_many) == int(negative) == 0
+    assert int(per_1000) == 1000 * native.NATIVE_BYTES_PER_PARTICLE + native.THREAD_BYTES
+    assert int(too_many) == int(negative) == 0
 
 
 def test_no_memory_from_the_kernel_ends_a_run_with_a_resource_error(monkeypatch):

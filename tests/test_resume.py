@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import time
 
 import jax.numpy as jnp
 import numpy as np
@@ -114,6 +115,31 @@ def test_granular_resume_is_bit_identical(tmp_path, monkeypatch, model):
     assert reference.collisions[:, -1].min() > 0
 
 
+def test_a_resumed_run_counts_the_wall_time_before_the_interruption(tmp_path, monkeypatch, state):
+    """wall_time_s is the whole run's: the checkpoint's time before the crash
+    (two units of at least 0.5 s here) plus the resumed part."""
+    ck = tmp_path / "ck"
+
+    count = [0]
+
+    def slow_then_crash(*args):
+        count[0] += 1
+        if count[0] > 2:
+            raise Crash("killed in unit 2")
+        time.sleep(0.5)
+        return ADVANCE(*args)
+
+    monkeypatch.setattr(plan_module, "_evolve_chunk", slow_then_crash)
+    with pytest.raises(Crash):
+        sim.simulate(StickyGas(), state, SaveAt(TIMES), realization_chunk=CHUNK, output=Output(checkpoint=ck))
+    before = checkpoint.load(ck, parameters(state, save_state=False)).wall_time
+    assert before >= 1.0
+    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
+    resumed = sim.simulate(StickyGas(), state, SaveAt(TIMES), realization_chunk=CHUNK,
+                           output=Output(checkpoint=ck, resume=True))
+    assert resumed.attrs["wall_time_s"] >= before
+
+
 def test_two_crashes_then_resume(tmp_path, monkeypatch, state, reference):
     ck = tmp_path / "ck"
     kwargs = dict(realization_chunk=CHUNK, output=Output(checkpoint=ck, resume=True))
@@ -149,6 +175,7 @@ def test_checkpoint_of_another_run_is_refused(tmp_path, monkeypatch, state):
          "initial_state_sha256"),
         (dict(state=dataclasses.replace(state, last_collision=jnp.full(state.position.shape, -jnp.inf))),
          "initial_state_sha256"),
+        (dict(state=dataclasses.replace(state, time=state.time.at[R - 1].set(0.25))), "initial_state_sha256"),
     ]
     for change, differs in cases:
         kwargs = dict(saveat=SaveAt(TIMES, state=True), realization_chunk=CHUNK, state=state)
