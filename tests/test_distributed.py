@@ -137,7 +137,7 @@ def test_a_collapse_on_a_worker_stops_the_run_with_the_granjax_error(tmp_path, c
     assert caught.value.realization in (7, 8) and caught.value.collisions > 0
 
 
-def test_a_complete_cluster_checkpoint_resumes_to_its_dataset_without_computing(tmp_path, cluster):
+def test_a_complete_cluster_checkpoint_resumes_to_its_dataset(tmp_path, cluster):
     """Without an output file the cluster checkpoint stays when every unit is
     in; resuming it on the cluster returns the same dataset, marked resumed."""
     state = gj.initial_state(2, 40, 40.0, 3)
