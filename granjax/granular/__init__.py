@@ -1,8 +1,9 @@
 """The granular gas on a ring: N unit masses colliding with restitution r(v_rel),
 advanced by exact event-driven dynamics.
 
-:class:`GranularGas` is the model (restitution, the optional elastic tolerance,
-the engine and the collapse guard). Its engine is a strategy object, an
+:class:`GranularGas` is the model: its collision law (the restitution and the
+optional departures from the exact model, ``gas.law``), its engine and its
+collapse guard. The engine is a strategy object, an
 :class:`Engine` registered in :data:`ENGINES`: :class:`JaxEngine` (pure JAX,
 any device), :class:`NativeEngine` (C++ XLA FFI kernel, CPU),
 :class:`GhostEngine` (its island loop, sigma = inf) or :class:`AutoEngine` (the
