@@ -13,7 +13,7 @@ import pytest
 from granjax import (CollapseGuard, GranularGas, InelasticCollapseError, InputError, JaxEngine, NativeEngine,
                      ResourceError, Status, initial_state, state_from_arrays, sticky)
 from granjax import granular
-from granjax.granular import native
+from granjax.granular import COLLAPSE_PATIENCE, native
 from granjax.reference import granular as reference
 from granjax.restitution import (CollisionLaw, constant, elastic, elementary_exp, elementary_log, portable_coefficient,
                                  velocity_dependent)
@@ -515,10 +515,16 @@ def test_collapse_guard_fires_on_strongly_inelastic_gas(engine):
     with pytest.raises(InelasticCollapseError) as caught:
         advance(state, 10.0, constant(0.05), engine=engine)
     error = caught.value
-    assert error.realization in (0, 1) and 0 < error.time < 10.0 and error.collisions > 0
     assert f"realization {error.realization}" in str(error)
     result = run(state, 10.0, constant(0.05), engine=engine)
     assert np.all(np.asarray(result.status) != Status.OK)
+    # the error names the first stopped realization with the result's time and count
+    assert error.realization == 0
+    assert error.time == float(result.time_reached[0]) and error.collisions == int(result.collisions[0])
+    # stops come at the end of a full guard window, after at least stall_patience of them
+    window, stall_patience = CollapseGuard().window, COLLAPSE_PATIENCE[0]
+    assert np.all(np.asarray(result.collisions) % window == 0)
+    assert np.all(np.asarray(result.collisions) >= stall_patience * window)
     assert np.all(np.asarray(result.time_reached) < 10.0)
     assert np.all(np.isfinite(np.asarray(result.state.position)))
     assert_ordered_by_the_engine(state, result)
@@ -552,7 +558,7 @@ def test_each_signal_alone_stops_collapse(engine):
     contact = run(state, 10.0, constant(0.05), engine=engine, max_collision_rate=math.inf, stall_patience=math.inf,
                   window=10_000, patience=20)
     np.testing.assert_array_equal(contact.status, Status.CONTACT_COLLAPSE)
-    assert int(contact.collisions[0]) >= 20 * 10_000
+    assert int(contact.collisions[0]) >= 20 * 10_000 and int(contact.collisions[0]) % 10_000 == 0
 
 
 @pytest.mark.parametrize("name", list(DEFAULTS))

@@ -22,7 +22,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from granjax import GranularGas, JaxEngine, NativeEngine, Status, granular, observables, sticky
+from granjax import CollapseGuard, GranularGas, JaxEngine, NativeEngine, Status, granular, observables, sticky
 from granjax.granular import native
 from granjax.reference import granular as reference
 from granjax.restitution import CollisionLaw, constant, elastic, velocity_dependent
@@ -134,6 +134,15 @@ def systems(draw):
     return x, v, length, t, draw(restitutions())
 
 
+def assert_reached(result, t):
+    """The engine reached ``t`` where the reference did: the reference stops at
+    COLLISIONS_PER_PARTICLE * N <= 512 collisions, fewer than one guard window,
+    so no guard may stop the engine."""
+    assert COLLISIONS_PER_PARTICLE * max(SIZES) < CollapseGuard().window
+    np.testing.assert_array_equal(result.status, Status.OK)
+    np.testing.assert_array_equal(result.time_reached, t)
+
+
 def advance(engine, x, v, length, t, restitution, **regularization):
     gas = GranularGas(restitution, engine=engine_named(engine), **regularization)
     start = state_from_arrays(x, v, length)
@@ -196,7 +205,7 @@ def test_tied_systems_match_the_reference_on_a_stable_horizon(engine, system):
     x, v, length, t, restitution = system
     x_ref, v_ref, count = reference_on_a_stable_horizon(x, v, length, t, restitution)
     start, result = advance(engine, x, v, length, t, restitution)
-    assume(result.ok)  # a cascade at one instant that the guard stops is the guard's business
+    assert_reached(result, t)
     assert int(result.collisions[0]) == count
     wrapped = np.mod(np.asarray(result.state.position[0]) - x_ref + length / 2, length) - length / 2
     np.testing.assert_allclose(wrapped, 0.0, rtol=0, atol=1e-12)
@@ -247,7 +256,7 @@ def assert_matches_the_reference(engine, x, v, length, t, restitution, **regular
     """The same collisions, positions and velocities as the reference, where its horizon is stable."""
     x_ref, v_ref, count = reference_on_a_stable_horizon(x, v, length, t, restitution, **regularization)
     start, result = advance(engine, x, v, length, t, restitution, **regularization)
-    assume(result.ok)
+    assert_reached(result, t)
     assert int(result.collisions[0]) == count
     scale = np.abs(v).max()
     tolerance = 1e-9 * (length + scale * t)
