@@ -48,7 +48,7 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         if not chosen.own_threads:
             raise InputError(f"threads apply to an engine with threads of its own; engine {engine!r} runs "
                              f"{chosen.name!r}, which leaves them to XLA")
-        chosen = dataclasses.replace(chosen, threads=threads)
+        chosen = chosen.with_threads(threads)
     gas = dataclasses.replace(gas, engine=chosen)
     used = chosen.name
     state, start = start_state(n, realizations, r0, delta, sigma, seed, elastic_tolerance, warmup_t)

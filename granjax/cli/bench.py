@@ -29,8 +29,8 @@ def register(commands) -> None:
     granular.add_argument("--elastic-tolerance", type=float, default=None, metavar="TOL")
     granular.add_argument("--warmup-t", type=float, default=None, help="evolve to this time first (clustered state)")
     granular.add_argument("--threads", type=int, default=None, metavar="K",
-                          help="threads of an engine with threads of its own (default: every core); 1 gives the per-core "
-                               "figure")
+                          help="threads of an engine with threads of its own (default: every core); 1 gives "
+                               "the per-core figure")
     sticky.set_defaults(handler=run_sticky)
     granular.set_defaults(handler=run_granular)
 

@@ -39,8 +39,9 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     model.add_argument("--r0", type=_float, default=0.5, help="restitution at large v_rel (granular; default 0.5)")
     model.add_argument("--delta", type=_float, default=0.001, help="velocity scale of r(v_rel) (default 0.001)")
     model.add_argument("--sigma", type=_float, default=3.0, help="exponent of r(v_rel), 'inf' for the step (default 3)")
-    model.add_argument("--engine", default="auto", help=f"granular engine: {', '.join(engine_names())} (default auto: the "
-                       "fastest exact engine here; docs/physics.md#engines)")
+    model.add_argument("--engine", default="auto",
+                       help=f"granular engine: {', '.join(engine_names())} (default auto: the fastest exact engine "
+                            "here; docs/physics.md#engines)")
     model.add_argument("--threads", type=int, default=None, metavar="K",
                        help="engines with threads of their own: realizations run on K threads at once "
                             "(default: every core)")

@@ -60,6 +60,10 @@ class GranularGas:
     guard: CollapseGuard = CollapseGuard()
     elastic_velocity: float | None = None
     tc_time: float | None = None
+    law: CollisionLaw = dataclasses.field(init=False, repr=False, compare=False)
+    """The :class:`granjax.restitution.CollisionLaw` of this gas, built from the
+    fields above: the restitution and its departures from the exact model, as
+    every engine consumes them."""
 
     name = "granular"
 
@@ -71,10 +75,6 @@ class GranularGas:
             raise InputError(f"engine must be an Engine ({kinds}); got {self.engine!r}")
         if not isinstance(self.guard, CollapseGuard):
             raise InputError(f"guard must be a CollapseGuard; got {type(self.guard).__name__}")
-
-    law: CollisionLaw = dataclasses.field(init=False, repr=False, compare=False)
-    """The :class:`granjax.restitution.CollisionLaw` of this gas: the restitution
-    and its departures from the exact model, as every engine consumes them."""
 
     def describe(self) -> dict:
         """Plain scalars for dataset attributes (the exact model: elastic_tolerance

@@ -125,10 +125,17 @@ def engine_named(name: str, threads: int | None = None) -> Engine:
     return engine.with_threads(threads)
 
 
+def runnable_engines(gas) -> list[Engine]:
+    """The registered engines of preference > 0, with their default options,
+    that run here and support ``gas``, highest preference first."""
+    kinds = sorted((kind for kind in ENGINES.values() if kind.preference > 0), key=lambda kind: -kind.preference)
+    engines = [kind() for kind in kinds]
+    return [engine for engine in engines if engine.unavailable_reason() is None and engine.unsupported(gas) is None]
+
+
 def _alternatives(gas, refused: str) -> str:
     """The engines that run ``gas`` here, as a hint."""
-    fits = [name for name in engine_names() if name != refused and ENGINES[name].preference > 0
-            and ENGINES[name]().unavailable_reason() is None and ENGINES[name]().unsupported(gas) is None]
+    fits = [engine.name for engine in runnable_engines(gas) if engine.name != refused]
     return f"use {' or '.join(fits)} (engine=...)" if fits else "no engine here runs it"
 
 
@@ -155,13 +162,10 @@ class AutoEngine(Engine):
 
     def resolve(self, gas) -> Engine:
         """The engine this stands for here, for ``gas`` (building the native kernel if needed)."""
-        candidates = sorted((kind for kind in ENGINES.values() if kind.preference > 0),
-                            key=lambda kind: -kind.preference)
-        for kind in candidates:
-            engine = kind()
-            if engine.unavailable_reason() is None and engine.unsupported(gas) is None:
-                return engine
-        raise InputError("no registered engine runs this gas here")
+        engines = runnable_engines(gas)
+        if not engines:
+            raise InputError("no registered engine runs this gas here")
+        return engines[0]
 
 
-__all__ = ["ENGINES", "AutoEngine", "Engine", "engine_named", "engine_names", "register"]
+__all__ = ["ENGINES", "AutoEngine", "Engine", "engine_named", "engine_names", "register", "runnable_engines"]

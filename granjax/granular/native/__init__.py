@@ -189,8 +189,8 @@ class GhostEngine(NativeEngine):
 
 
 LAW_FIELDS = ("r0", "delta", "sigma", "elastic_tolerance", "elastic_velocity", "tc_time")
-"""The kernel's float64 law buffer, in the field order of the C ``gj_law``
-struct after its ``step`` flag (a test checks it against ``granular_core.h``)."""
+"""The kernel's float64 law buffer, in the order of ``enum gj_law_field`` of
+``granular_ffi.cc``, which reads each field by that name (a test checks the two agree)."""
 
 
 def law_buffer(law: CollisionLaw) -> jax.Array:
@@ -205,8 +205,8 @@ def law_buffer(law: CollisionLaw) -> jax.Array:
 
 GUARD_FIELDS = ("window", "patience", "max_contact_share", "max_collision_rate", "contact_rate_floor",
                 "stall_patience")
-"""The kernel's float64 guard buffer, in the field order of the C ``gj_guard``
-struct (a test checks it against ``granular_core.h``)."""
+"""The kernel's float64 guard buffer, in the order of ``enum gj_guard_field`` of
+``granular_ffi.cc``, which reads each field by that name (a test checks the two agree)."""
 
 
 def guard_buffer(guard: CollapseGuard) -> jax.Array:
