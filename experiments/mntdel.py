@@ -34,16 +34,23 @@ def run(config: dict, output_dir) -> list:
     for sigma in config["sigmas"]:
         cases[f"sigma = {sigma:g}"] = study.granular_gas(config["r0"], config["delta"], sigma)
     stacked = study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
+    return analyse(stacked, config, output_dir)
+
+
+def analyse(stacked, config: dict, output_dir) -> list:
+    """Growth exponents on granular_fit_from <= t <= t_1 and t_1 (every threshold) of a
+    run of :func:`run` (or of its published dataset); writes mntdel0.001.nc and the figure."""
+    stacked = analysis.with_crossover_times(stacked)
     times = stacked["time"].values
     t1 = analysis.crossover_times(stacked)
     exponents = {"sticky": analysis.fit_power_law(times, stacked["rho2"].sel(case="sticky").values, config["fit_from"],
                                             times[-1])}
     for case, crossing in t1.items():
-        end = crossing.mean if np.isfinite(crossing.mean) else times[-1]
+        end = crossing.value if np.isfinite(crossing.value) else times[-1]
         exponents[case] = analysis.fit_power_law(times, stacked["rho2"].sel(case=case).values,
                                            config["granular_fit_from"], end)
     suffix = {case: f" (slope {analysis.format_fit(*exponents[case][:2])}" + (
-        f", t_1 = {analysis.format_fit(t1[case].mean, t1[case].stderr)})" if case in t1 else ")") for case in exponents}
+        f", t_1 = {analysis.format_fit(t1[case].value, t1[case].stderr)})" if case in t1 else ")") for case in exponents}
     curves = study.rho2_curves(stacked, suffix)
     sticky_exponent, _, sticky_amplitude = exponents["sticky"]
     curves.append(study.rho2_guide(times, config["fit_from"], sticky_amplitude, sticky_exponent))
@@ -58,7 +65,8 @@ def run(config: dict, output_dir) -> list:
                     rho2_exponent_stderr=np.array([exponents[c][1] for c in cases]),
                     fit_window=f"granular: {config['granular_fit_from']:g} <= t <= t_1; "
                                f"sticky: t >= {config['fit_from']:g}",
-                    crossover_threshold=analysis.CROSSOVER_THRESHOLD,
-                    t1=np.array([t1[c].mean for c in t1]), t1_stderr=np.array([t1[c].stderr for c in t1]),
-                    t1_cases=", ".join(t1))
+                    **analysis.crossover_attrs(t1))
     return [data, plot.save(figure, output_dir / "mntdel0.001.png")]
+
+
+ANALYSES = {"mntdel0.001.nc": analyse}

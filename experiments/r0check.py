@@ -32,10 +32,17 @@ def run(config: dict, output_dir) -> list:
     for r0 in config["r0s"]:
         cases[f"r0 = {r0:g}"] = study.granular_gas(r0, config["delta"], config["sigma"])
     stacked = study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
+    return analyse(stacked, config, output_dir)
+
+
+def analyse(stacked, config: dict, output_dir) -> list:
+    """t_1 (every threshold) and the late spread of <rho^2> over r0 of a run of
+    :func:`run` (or of its published dataset); writes r0check.nc and the figure."""
+    stacked = analysis.with_crossover_times(stacked)
     times = stacked["time"].values
     sticky = stacked["rho2"].sel(case="sticky").values
     t1 = analysis.crossover_times(stacked)
-    t1_values = np.array([t1[case].mean for case in t1])
+    t1_values = np.array([t1[case].value for case in t1])
     mean_t1, std_t1 = analysis.mean_and_spread(t1_values)
     spread = std_t1 / mean_t1
     # r0 sets t_c (how fast clusters form) and so the threshold crossing; the claim is
@@ -43,7 +50,7 @@ def run(config: dict, output_dir) -> list:
     granular = stacked["rho2"].sel(case=[case for case in stacked["case"].values if case != "sticky"])
     late = granular.sel(time=times * config["delta"] >= LATE_T_DELTA)
     late_spread = float((late.std("case") / late.mean("case")).mean()) if late.sizes["time"] else float("nan")
-    curves = study.rho2_curves(stacked, {case: f", t_1 = {analysis.format_fit(value.mean, value.stderr)}" for case, value in t1.items()})
+    curves = study.rho2_curves(stacked, {case: f", t_1 = {analysis.format_fit(value.value, value.stderr)}" for case, value in t1.items()})
     ratios = [plot.Curve(times * config["delta"], stacked["rho2"].sel(case=case).values / sticky,
                          style=dict(color=f"C{index}"))
               for index, case in enumerate(stacked["case"].values) if case != "sticky"]
@@ -58,8 +65,9 @@ def run(config: dict, output_dir) -> list:
               f"which shifts them)",
         note=study.run_note(config, "L = 20000, delta = 0.004"),
     )
-    data = study.write(stacked, output_dir, "r0check.nc", crossover_threshold=analysis.CROSSOVER_THRESHOLD, t1=t1_values,
-                    t1_stderr=np.array([t1[case].stderr for case in t1]),
-                    t1_cases=", ".join(t1), t1_relative_spread=spread,
-                    late_rho2_relative_spread=late_spread, late_t_delta=LATE_T_DELTA)
+    data = study.write(stacked, output_dir, "r0check.nc", **analysis.crossover_attrs(t1), t1_relative_spread=spread,
+                       late_rho2_relative_spread=late_spread, late_t_delta=LATE_T_DELTA)
     return [data, plot.save(figure, output_dir / "r0check.png")]
+
+
+ANALYSES = {"r0check.nc": analyse}

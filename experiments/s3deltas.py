@@ -31,13 +31,20 @@ def run(config: dict, output_dir) -> list:
     for delta in config["deltas"]:
         cases[f"delta = {delta:g}"] = study.granular_gas(config["r0"], delta, config["sigma"])
     stacked = study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
+    return analyse(stacked, config, output_dir)
+
+
+def analyse(stacked, config: dict, output_dir) -> list:
+    """The sticky exponent, t_1 (every threshold) and the delta collapse of a run of
+    :func:`run` (or of its published dataset); writes S3deltas.nc and the figure."""
+    stacked = analysis.with_crossover_times(stacked)
     times = stacked["time"].values
     sticky = stacked["rho2"].sel(case="sticky").values
     exponent, error, amplitude = analysis.fit_power_law(times, sticky, config["fit_from"], times[-1])
     granular = [case for case in stacked["case"].values if case != "sticky"]
     deltas = {case: float(stacked["delta"].sel(case=case)) for case in granular}
     t1 = analysis.crossover_times(stacked)
-    t1_delta = {case: (t1[case].mean * deltas[case], t1[case].stderr * deltas[case]) for case in granular}
+    t1_delta = {case: (t1[case].value * deltas[case], t1[case].stderr * deltas[case]) for case in granular}
     collapsed = {case: theory.rho2_delta_collapse(times, stacked["rho2"].sel(case=case).values, deltas[case])
                  for case in granular}
     quality = theory.collapse_quality(list(collapsed.values())) if len(granular) > 1 else float("nan")
@@ -55,10 +62,10 @@ def run(config: dict, output_dir) -> list:
         note=study.run_note(config, "L = 20000, delta = 0.001-0.004 (quick: larger delta, so t_1 ~ 1/delta is reached)"),
     )
     data = study.write(stacked, output_dir, "S3deltas.nc", sticky_rho2_exponent=exponent,
-                    sticky_rho2_exponent_stderr=error, expected_rho2_exponent=theory.STICKY_RHO2_EXPONENT,
-                    crossover_threshold=analysis.CROSSOVER_THRESHOLD, t1_cases=", ".join(granular),
-                    t1=np.array([t1[case].mean for case in granular]),
-                    t1_stderr=np.array([t1[case].stderr for case in granular]),
-                    t1_times_delta=np.array([t1_delta[case][0] for case in granular]),
-                    collapse_quality=quality)
+                       sticky_rho2_exponent_stderr=error, expected_rho2_exponent=theory.STICKY_RHO2_EXPONENT,
+                       **analysis.crossover_attrs(t1), t1_times_delta=np.array([t1_delta[c][0] for c in granular]),
+                       collapse_quality=quality)
     return [data, plot.save(figure, output_dir / "S3deltas.png")]
+
+
+ANALYSES = {"S3deltas.nc": analyse}

@@ -104,7 +104,7 @@ def _converge(config: dict, plan: dict, delta: float, sigma: float, until: float
                          effect_over_error=_max_ratio(mean, error),
                          paired_effect_over_error=_max_ratio(mean, spread),
                          relative_effect=float(np.max(np.abs(mean) / stacked["rho2"].sel(case="exact").values)),
-                         collision_ratio=float(collisions), t1=t1[case].mean, t1_exact=t1["exact"].mean))
+                         collision_ratio=float(collisions), t1=t1[case].value, t1_exact=t1["exact"].value))
     return stacked, rows
 
 
@@ -142,12 +142,13 @@ def study_run(config: dict, output_dir) -> list:
         for delta in config["deltas"]:
             for sigma in config["sigmas"]:
                 cases[_label(delta, sigma, rule)] = gas(config, delta, sigma, rule)
-    stacked = study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir)
+    stacked = analysis.with_crossover_times(
+        study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir))
     times = stacked["time"].values
     t1 = analysis.crossover_times(stacked)
     exponents = {}
     for case, crossing in t1.items():
-        end = crossing.mean if np.isfinite(crossing.mean) else times[-1]
+        end = crossing.value if np.isfinite(crossing.value) else times[-1]
         exponents[case] = analysis.fit_power_law(times, stacked["rho2"].sel(case=case).values, config["fit_from"], end)
     granular = list(t1)
     data = study.write(
@@ -155,9 +156,7 @@ def study_run(config: dict, output_dir) -> list:
         rho2_exponent=np.array([exponents[c][0] for c in granular]),
         rho2_exponent_stderr=np.array([exponents[c][1] for c in granular]),
         fit_window=f"{config['fit_from']:g} <= t <= t_1 (t_1: the last output time where t_1 is not reached)",
-        crossover_threshold=analysis.CROSSOVER_THRESHOLD,
-        t1=np.array([t1[c].mean for c in granular]), t1_stderr=np.array([t1[c].stderr for c in granular]),
-        t1_crossed=np.array([t1[c].crossed for c in granular]), t1_cases=", ".join(granular),
+        **analysis.crossover_attrs(t1),
         regularizations="; ".join(_rule_label(rule) for rule in config["studied"]))
     return [data, plot.save(_figure(stacked, t1, exponents, config), output_dir / "smallsigma.png")]
 
@@ -186,7 +185,7 @@ def _figure(stacked, t1: dict, exponents: dict, config: dict) -> Figure:
             label = f"delta = {delta:g}, {_rule_label(rule)}"
             style = dict(color=f"C{index}", marker="os^v"[kind % 4], markersize=4, capsize=3,
                          linestyle=("-", "--", ":", "-.")[kind % 4], linewidth=1.0)
-            means = np.array([t1[c].mean for c in cases])
+            means = np.array([t1[c].value for c in cases])
             errors = np.array([t1[c].stderr for c in cases])
             crossover.errorbar(x, means, yerr=np.where(np.isfinite(errors), errors, np.nan), label=label, **style)
             missing = ~np.isfinite(means)

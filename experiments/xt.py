@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from granjax import plot, theory
+from granjax import plot
 from granjax.paper import analysis, study
 
 NAME = "xt"
@@ -15,7 +15,7 @@ ORDER = 1
 # window starts scale as 1 / delta: the paper's (0, 600, 8000) at delta 0.004 (t_1 ~ 1500);
 # tiny keeps t delta with delta 0.1.
 # crossover: <rho^2>(t) of this gas against the sticky gas from the same initial states, for the caption's
-# t_1 ~ 1500 (t_1 at several thresholds of the ratio, since the paper does not say how it reads t_1).
+# t_1 ~ 1500 (t_1 at every threshold of analysis.CROSSOVER_THRESHOLDS: the paper does not define t_1).
 TINY = dict(length=200, realizations=1, delta=0.1, r0=0.5, sigma=math.inf, starts=(0.0, 24.0, 320.0),
             duration=7.0, step=1.0, window=100, seed=0,
             crossover=dict(length=200, realizations=3, times=tuple(np.geomspace(1, 400, 10)), seed=5))
@@ -27,10 +27,6 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=1, delta=0.004, r0=0.5, sigm
             starts=(0.0, 600.0, 8000.0), duration=7.0, step=0.1, window=500, seed=0,
             crossover=dict(length=study.PAPER_LENGTH, realizations=10, times=tuple(np.geomspace(10, 1e4, 25)),
                            seed=5))
-THRESHOLDS = (0.9, 0.8, 0.7, 0.5)
-"""t_1 is read where <rho^2>_granular / <rho^2>_sticky falls below each of these."""
-JOINED = 30.0  # t_1 is looked for after the granular gas has joined the sticky curve
-
 expected_cost = (
     "one realization, N = 20000, sigma inf, delta 0.004 to t = 8007: ~1.7e8 collisions (counted with a "
     "sequential C heap code), and 10 realizations to t = 1e4 for t_1 (~2e9): ~3 min at 1e7 collisions/s"
@@ -70,22 +66,29 @@ def run(config: dict, output_dir) -> list:
 
 
 def crossover(config: dict, output_dir) -> list:
-    """t_1 of this gas at each threshold of <rho^2> / <rho^2>_sticky, with its error bar."""
+    """<rho^2> of this gas against the sticky gas from the same initial states."""
     run_config = {**config["crossover"], "mode": config["mode"]}
     cases = {"sticky": study.sticky_gas(),
              "granular": study.granular_gas(config["r0"], config["delta"], config["sigma"])}
     stacked = study.run_cases(cases, run_config, run_config["times"], observables=("rho2",), output_dir=output_dir)
+    return crossover_analysis(stacked, config, output_dir)
+
+
+def crossover_analysis(stacked, config: dict, output_dir) -> list:
+    """t_1 at each threshold of <rho^2> / <rho^2>_sticky, with its error bar, of a run of
+    :func:`crossover` (or of its published dataset); writes xt_crossover.nc and its figure."""
+    run_config = {**config["crossover"], "mode": config["mode"]}
+    stacked = analysis.with_crossover_times(stacked)
     times = stacked["time"].values
-    per_realization = stacked["rho2_per_realization"]
-    found = {threshold: theory.crossover_time(times, per_realization.sel(case="granular").values,
-                                              per_realization.sel(case="sticky").values, threshold, after=JOINED)
-             for threshold in THRESHOLDS}
+    thresholds = stacked["threshold"].values
     ratio = stacked["rho2"].sel(case="granular").values / stacked["rho2"].sel(case="sticky").values
     curves = [plot.Curve(times, ratio, "granular / sticky <rho^2>")]
-    for index, (threshold, t1) in enumerate(found.items()):
+    granular = stacked.sel(case="granular")
+    for index, threshold in enumerate(thresholds):
+        row = granular.sel(threshold=threshold)
         curves.append(plot.Curve(np.array([times[0], times[-1]]), np.array([threshold, threshold]),
-                                 f"{threshold:g}: t_1 = {analysis.format_fit(t1.mean, t1.stderr)} "
-                                 f"({t1.crossed}/{len(t1.per_realization)} cross)",
+                                 f"{threshold:g}: t_1 = {analysis.format_fit(float(row.t1), float(row.t1_stderr))} "
+                                 f"({int(row.t1_crossed)}/{stacked.sizes['realization']} cross)",
                                  style=dict(color=f"C{index + 1}", linestyle=":", marker="none")))
     figure = plot.scaling_figure(
         curves, xlabel="t", ylabel=r"$\langle\rho^2\rangle / \langle\rho^2\rangle_{sticky}$", scale=("log", "linear"),
@@ -93,14 +96,14 @@ def crossover(config: dict, output_dir) -> list:
         title=f"xt crossover: r0 = {config['r0']:g}, delta = {config['delta']:g}, sigma = inf; "
               "paper (Fig. 1): t_1 ~ 1500",
         note=study.run_note(run_config, "L = 20000"))
-    data = study.write(stacked, output_dir, "xt_crossover.nc", thresholds=np.asarray(THRESHOLDS),
-                       t1=np.array([found[h].mean for h in THRESHOLDS]),
-                       t1_stderr=np.array([found[h].stderr for h in THRESHOLDS]),
-                       t1_crossed=np.array([found[h].crossed for h in THRESHOLDS]), paper_t1=1500.0,
-                       t1_definition=f"first downward crossing of the threshold by the per-realization ratio "
-                                     f"after t = {JOINED:g}, log-interpolated; mean and standard error over the "
-                                     "realizations that cross")
+    data = study.write(stacked, output_dir, "xt_crossover.nc", thresholds=thresholds,
+                       t1=granular["t1"].values, t1_stderr=granular["t1_stderr"].values,
+                       t1_crossed=granular["t1_crossed"].values, paper_t1=1500.0,
+                       t1_definition=analysis.CROSSOVER_DEFINITION)
     return [data, plot.save(figure, output_dir / "xt_crossover.png")]
+
+
+ANALYSES = {"xt_crossover.nc": crossover_analysis}
 
 
 def densest_window(counts: np.ndarray, window: int) -> int:

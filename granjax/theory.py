@@ -149,27 +149,45 @@ def measured_correlation_laplace(c_nn, s) -> np.ndarray:
 
 
 class CrossoverTime(NamedTuple):
-    """t_1 per realization (NaN where the ratio never crossed), the mean and standard
-    error (ddof = 1; inf for one crossing) over the realizations that crossed, and
-    how many did."""
+    """t_1 of an ensemble, from every realization (none is left out for not crossing).
 
-    per_realization: np.ndarray
-    mean: float
+    ``value`` is the downward crossing of the threshold by the ratio of the ensemble
+    means <rho^2>_granular / <rho^2>_sticky and ``stderr`` its delete-one jackknife
+    error over realizations (inf when a leave-one-out ensemble does not cross).
+    ``value`` is NaN when the mean ratio has not fallen below the threshold by the
+    last time (``lower_bound`` is then that time) or never rose to it (``lower_bound``
+    NaN). ``per_realization`` holds each realization's own crossing (NaN: censored,
+    not crossed by the last time), ``crossed`` counts them, and ``survival_median``
+    is their median with the censored ones counted as later than the last time
+    (the Kaplan-Meier median, the first time where at most half have not crossed,
+    for one common censoring time; NaN when more than half are censored). ``joined``
+    is the time after which crossings count."""
+
+    value: float
     stderr: float
     crossed: int
+    realizations: int
+    survival_median: float
+    lower_bound: float
+    joined: float
+    per_realization: np.ndarray
 
 
 def crossover_time(t, rho2_granular, rho2_sticky, threshold: float = 0.9,
                    after: Optional[float] = None) -> CrossoverTime:
-    """The time t_1 where the granular gas leaves the sticky gas.
+    """The time t_1 where the granular gas leaves the sticky gas, as a
+    :class:`CrossoverTime`.
 
-    Per realization (rows of (R, T) arrays, or one (T,) curve; granular and sticky
-    started from the same initial state), ratio = rho2_granular / rho2_sticky; t_1 is
-    the first downward crossing of ``threshold``: the first pair of output times
-    t_(j-1) < t_j (t_j > ``after`` if given) with ratio(t_(j-1)) >= threshold >
-    ratio(t_j), interpolated linearly in log t. Early times where the granular gas has
-    not yet joined the sticky curve do not count unless the ratio was above the
-    threshold before them.
+    Rows of the (R, T) arrays (or one (T,) curve) are realizations, granular and
+    sticky started from the same initial state. The granular gas first falls behind
+    the sticky one (t < t_c, before clusters form), joins it, and leaves it at t_1:
+    crossings count after ``joined``, which is ``after`` if given, else the output
+    time where the mean ratio is largest. A crossing is the first output time t_j
+    after ``joined`` with ratio(t_j) < ``threshold`` following one at or above it,
+    interpolated linearly in log t between t_(j-1) and t_j. A realization below the
+    threshold at every time from ``joined`` on left before the join: its crossing is
+    ``joined`` (an upper bound). Where the mean ratio never reaches the threshold
+    from ``joined`` on, nothing crosses (every field NaN but the counts).
     """
     t = validate.vector("t", t)
     if t.size < 2 or np.any(t <= 0) or np.any(np.diff(t) <= 0):
@@ -181,23 +199,45 @@ def crossover_time(t, rho2_granular, rho2_sticky, threshold: float = 0.9,
     if np.any(~(sticky > 0)):
         raise InputError("rho2_sticky must be positive")
     threshold = validate.positive_number("threshold", threshold)
-    ratio = granular / sticky
-    down = (ratio[:, :-1] >= threshold) & (ratio[:, 1:] < threshold)
-    if after is not None:
-        down &= t[1:] > after
-    crossed = down.any(axis=1)
-    j = np.argmax(down, axis=1) + 1
+    mean_ratio = granular.mean(axis=0) / sticky.mean(axis=0)
+    if after is None:
+        joined = float(t[int(np.argmax(mean_ratio))])
+    else:
+        joined = validate.positive_number("after", after)
+    count = granular.shape[0]
+    if not np.any(mean_ratio[t >= joined] >= threshold):
+        return CrossoverTime(np.nan, np.nan, 0, count, np.nan, np.nan, joined, np.full(count, np.nan))
+    per_realization = _first_crossing(t, granular / sticky, threshold, joined)
+    value = float(_first_crossing(t, mean_ratio[None], threshold, joined)[0])
+    stderr = np.nan
+    if count > 1 and np.isfinite(value):
+        totals_g, totals_s = granular.sum(axis=0), sticky.sum(axis=0)
+        partial = _first_crossing(t, (totals_g - granular) / (totals_s - sticky), threshold, joined)
+        stderr = (float(np.sqrt((count - 1) / count * np.sum((partial - partial.mean()) ** 2)))
+                  if np.all(np.isfinite(partial)) else np.inf)
+    lower_bound = float(t[-1]) if np.isnan(value) else np.nan
+    ordered = np.sort(np.where(np.isnan(per_realization), np.inf, per_realization))
+    median = float(ordered[(count + 1) // 2 - 1])
+    return CrossoverTime(value, stderr, int(np.isfinite(per_realization).sum()), count,
+                         median if np.isfinite(median) else np.nan, lower_bound, joined, per_realization)
+
+
+def _first_crossing(t, ratio, threshold: float, joined: float) -> np.ndarray:
+    """Per row of ``ratio`` (R, T): the first fall below ``threshold`` at t_j > ``joined``
+    after a time at or above it (see :func:`crossover_time`); ``joined`` for a row below
+    the threshold at every time from ``joined`` on; NaN where the row has not fallen
+    below by the last time."""
+    after = t >= joined
+    above = np.cumsum((ratio >= threshold) & after, axis=1) > 0
+    fallen = (ratio < threshold) & after & np.concatenate([np.zeros_like(above[:, :1]), above[:, :-1]], axis=1)
+    j = np.argmax(fallen, axis=1)
     rows = np.arange(ratio.shape[0])
     r_before, r_after = ratio[rows, j - 1], ratio[rows, j]
     log_t = np.log(t)
-    fraction = (r_before - threshold) / (r_before - r_after)
-    t1 = np.exp(log_t[j - 1] + fraction * (log_t[j] - log_t[j - 1]))
-    t1 = np.where(crossed, t1, np.nan)
-    count = int(crossed.sum())
-    values = t1[crossed]
-    mean = float(values.mean()) if count else np.nan
-    stderr = float(values.std(ddof=1) / np.sqrt(count)) if count > 1 else (np.inf if count else np.nan)
-    return CrossoverTime(t1, mean, stderr, count)
+    fraction = (r_before - threshold) / np.where(fallen.any(axis=1), r_before - r_after, 1.0)
+    crossing = np.exp(log_t[j - 1] + fraction * (log_t[j] - log_t[j - 1]))
+    left_before = ~above[:, -1] & np.any((ratio < threshold) & after, axis=1)
+    return np.where(fallen.any(axis=1), crossing, np.where(left_before, joined, np.nan))
 
 
 def collapse_quality(curves: Sequence[tuple], points: int = 64) -> float:

@@ -169,3 +169,53 @@ def test_reproduction_page_matches_the_published_data():
         pytest.skip("no published full-size data (docs/data/full)")
     assert REPRODUCTION_PAGE.read_text(encoding="utf-8") == reproduction_page(FULL_DATA), (
         "docs/reproduction.md is stale: run `python -m granjax.paper.docs reproduction`")
+
+
+def _analysed_names():
+    from granjax.paper import experiments
+    from granjax.paper.docs import FULL_DATA
+
+    return sorted(name for experiment in experiments.discover().values()
+                  for name in getattr(experiment.module, "ANALYSES", {}) if (FULL_DATA / name).exists())
+
+
+@pytest.mark.parametrize("name", _analysed_names())
+def test_published_datasets_hold_their_current_analysis(tmp_path, name):
+    """The analysis of each published dataset, rerun on it, gives its published attributes
+    (else `python -m granjax.paper.docs reanalyse` is due), and reanalyse keeps the run's
+    provenance."""
+    import numpy as np
+
+    from granjax.dataset import open_dataset
+    from granjax.paper.docs import FULL_DATA, reanalyse
+
+    docs = tmp_path / "docs"
+    (docs / "data" / "full").mkdir(parents=True)
+    shutil.copy(FULL_DATA / name, docs / "data" / "full" / name)
+    with open_dataset(FULL_DATA / name) as published:
+        before = dict(published.attrs)
+    written = reanalyse([Path(name).stem], docs)
+    assert docs / "data" / "full" / name in written
+    assert any(path.suffix == ".png" and path.parent == docs / "figures" / "full" for path in written)
+    with open_dataset(docs / "data" / "full" / name) as again:
+        after = dict(again.attrs)
+    for key in ("experiment_command", "experiment_wall_time_s", "published_from", "thinned"):
+        assert after[key] == before[key], key
+    assert "reanalysed" in after
+    fitted = [key for key in before if key.startswith("t1") or key.endswith("exponent")]
+    assert fitted, name
+    for key in fitted:
+        if isinstance(before[key], str):
+            assert after[key] == before[key], key
+        else:
+            np.testing.assert_allclose(np.asarray(after[key], float), np.asarray(before[key], float), rtol=1e-9,
+                                       equal_nan=True, err_msg=f"{name} {key}: run `python -m granjax.paper.docs "
+                                                               "reanalyse`")
+
+
+def test_reanalyse_refuses_an_unknown_name(tmp_path):
+    from granjax.errors import InputError
+    from granjax.paper.docs import reanalyse
+
+    with pytest.raises(InputError, match="no published dataset with an analysis for nope"):
+        reanalyse(["nope"], tmp_path)

@@ -1,7 +1,11 @@
 """Scaling forms, the independent interval approximation, t_1 and the collapse measure."""
 
+import math
+
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from granjax import observables, theory
 from granjax.errors import InputError
@@ -103,23 +107,112 @@ def synthetic_ratio(t, slope):
     return np.where(t <= 30, rising, 1 - slope * (log_t - np.log(30)))
 
 
-def test_crossover_time_on_synthetic_curves():
-    t = np.unique(np.concatenate([np.geomspace(1, 1e4, 41), [30.0]]))
-    slopes = np.array([0.05, 0.1, 0.2])
-    sticky = t ** (2 / 3) * np.ones((4, 1))
-    granular = sticky[:3] * synthetic_ratio(t, slopes[:, None])
-    granular = np.vstack([granular, sticky[3] * synthetic_ratio(t, 0.0)])  # never leaves
-    result = theory.crossover_time(t, granular, sticky)
-    exact = 30 * np.exp(0.1 / slopes)
-    np.testing.assert_allclose(result.per_realization[:3], exact, rtol=1e-12)
-    assert np.isnan(result.per_realization[3]) and result.crossed == 3
-    np.testing.assert_allclose(result.mean, exact.mean())
-    np.testing.assert_allclose(result.stderr, exact.std(ddof=1) / np.sqrt(3))
-    late = theory.crossover_time(t, granular[:3], sticky[:3], after=100.0)
-    assert np.all(np.isnan(late.per_realization[1:])) and late.crossed == 1  # 30 e, 30 e^0.5 < 100
-    one = theory.crossover_time(t, granular[0], sticky[0], threshold=0.8)
+T_SYNTHETIC = np.unique(np.concatenate([np.geomspace(1, 1e4, 41), [30.0]]))
+
+
+def synthetic_ensemble(slopes):
+    """(granular, sticky) rho2 rows with the same sticky curve, so that the mean ratio
+    is synthetic_ratio with the mean slope: it crosses h at 30 exp((1 - h) / mean slope)."""
+    sticky = T_SYNTHETIC ** (2 / 3) * np.ones((len(slopes), 1))
+    return sticky * synthetic_ratio(T_SYNTHETIC, np.asarray(slopes, float)[:, None]), sticky
+
+
+def test_crossover_time_counts_every_realization():
+    slopes = np.array([0.05, 0.1, 0.2, 0.0])  # the last one never leaves the sticky gas: censored
+    granular, sticky = synthetic_ensemble(slopes)
+    result = theory.crossover_time(T_SYNTHETIC, granular, sticky)
+    own = 30 * np.exp(0.1 / slopes[:3])
+    np.testing.assert_allclose(result.per_realization[:3], own, rtol=1e-12)
+    assert np.isnan(result.per_realization[3]) and result.crossed == 3 and result.realizations == 4
+    # the censored realization is in the mean ratio: t_1 is that of the mean of all four slopes
+    np.testing.assert_allclose(result.value, 30 * np.exp(0.1 / slopes.mean()), rtol=1e-12)
+    assert result.value > 30 * np.exp(0.1 / slopes[:3].mean()) * 1.3
+    assert result.joined == 30.0 and np.isnan(result.lower_bound)
+    # Kaplan-Meier median with the censored one last: the second of [30e^0.5, 30e, 30e^2, > 1e4]
+    np.testing.assert_allclose(result.survival_median, 30 * np.e, rtol=1e-12)
+    # delete-one jackknife of the mean-ratio crossing, by hand
+    partial = np.array([30 * np.exp(0.1 / np.delete(slopes, i).mean()) for i in range(4)])
+    np.testing.assert_allclose(result.stderr, np.sqrt(3 / 4 * np.sum((partial - partial.mean()) ** 2)), rtol=1e-12)
+
+
+def test_crossover_time_censoring_and_thresholds():
+    granular, sticky = synthetic_ensemble([0.0, 0.0, 0.01])
+    censored = theory.crossover_time(T_SYNTHETIC, granular, sticky)  # mean slope 1/300: 30 e^30 > 1e4
+    assert np.isnan(censored.value) and censored.lower_bound == 1e4 and censored.crossed == 0
+    assert np.isnan(censored.survival_median)
+    half = theory.crossover_time(T_SYNTHETIC, *synthetic_ensemble([0.05, 0.0]))
+    assert half.crossed == 1 and half.survival_median == half.per_realization[0]  # S(t) <= 1/2 from there
+    most = theory.crossover_time(T_SYNTHETIC, *synthetic_ensemble([0.05, 0.0, 0.0]))
+    assert most.crossed == 1 and np.isnan(most.survival_median)  # more than half censored: no median
+    never = theory.crossover_time(T_SYNTHETIC, *synthetic_ensemble([0.1, 0.2]), threshold=1.5)
+    assert never.crossed == 0 and np.isnan(never.value) and np.isnan(never.lower_bound)
+    assert np.all(np.isnan(never.per_realization))
+    # threshold equal to the ratio at an output time: the first time strictly below counts
+    one = theory.crossover_time(T_SYNTHETIC, *synthetic_ensemble([0.05]), threshold=0.8)
     np.testing.assert_allclose(one.per_realization, [30 * np.exp(0.2 / 0.05)], rtol=1e-12)
-    assert one.stderr == np.inf
+    np.testing.assert_allclose(one.value, one.per_realization[0], rtol=1e-12)
+    assert np.isnan(one.stderr) and one.survival_median == one.value
+
+
+def test_crossover_time_ignores_the_early_dip():
+    """Before t_c the granular gas falls behind the sticky one and joins it later: the
+    crossing counts after the mean ratio's maximum, not in that early dip."""
+    t = np.geomspace(1, 1e4, 61)
+    log_t = np.log10(t)
+    dip = 1 - 0.4 * np.exp(-((log_t - 0.8) / 0.3) ** 2)  # down to 0.6 at t ~ 6, back to ~1 by t ~ 30
+    leave = np.where(log_t > 2.5, 0.25 * (log_t - 2.5), 0.0)  # leaves after t ~ 316
+    ratio = dip - leave
+    sticky = t ** (2 / 3)
+    result = theory.crossover_time(t, ratio * sticky, sticky, threshold=0.8)
+    assert result.joined > 30 and 316 < result.value < 1e4
+    np.testing.assert_allclose(result.value, 10 ** (2.5 + 0.2 / 0.25), rtol=1e-3)
+    forced = theory.crossover_time(t, ratio * sticky, sticky, threshold=0.8, after=1.0)
+    assert forced.value < 10 and forced.joined == 1.0  # from t = 1 on, the dip is the first fall
+
+
+def test_crossover_time_realization_below_at_the_join():
+    """A realization already below the threshold wherever the ensemble has joined left
+    earlier: its crossing is the join time (a bound), and it is not censored."""
+    granular, sticky = synthetic_ensemble([0.1, 0.1, 0.1])
+    granular[2] *= 0.8
+    result = theory.crossover_time(T_SYNTHETIC, granular, sticky)
+    assert result.per_realization[2] == result.joined == 30.0 and result.crossed == 3
+
+
+def crossing_by_loop(t, ratio, threshold, joined):
+    """One realization's t_1 as crossover_time defines it, by a plain loop."""
+    was_above = False
+    for j in range(len(t)):
+        if t[j] < joined:
+            continue
+        if ratio[j] >= threshold:
+            was_above = True
+        elif was_above and t[j] > joined:
+            fraction = (ratio[j - 1] - threshold) / (ratio[j - 1] - ratio[j])
+            return math.exp(math.log(t[j - 1]) + fraction * (math.log(t[j]) - math.log(t[j - 1])))
+    return math.nan if was_above or all(r >= threshold for r, u in zip(ratio, t) if u >= joined) else joined
+
+
+@given(st.lists(st.lists(st.sampled_from([0.5, 0.7, 0.8, 0.85, 0.9, 1.0]), min_size=6, max_size=6),
+                min_size=1, max_size=4),
+       st.sampled_from([0.7, 0.8, 0.9]), st.sampled_from([None, 1.0, 3.0, 4.0]))
+def test_crossover_time_matches_a_loop(rows, threshold, after):
+    """Ratios on a coarse grid that holds every threshold, so that equality, the join
+    and realizations below the threshold at the join all occur."""
+    t = np.array([1.0, 2.0, 3.0, 4.0, 6.0, 8.0])
+    ratio = np.array(rows)
+    sticky = np.outer(np.arange(1, ratio.shape[0] + 1), t ** (2 / 3))
+    result = theory.crossover_time(t, ratio * sticky, sticky, threshold, after=after)
+    mean_ratio = (ratio * sticky).mean(axis=0) / sticky.mean(axis=0)
+    joined = t[np.argmax(mean_ratio)] if after is None else after
+    assert result.joined == joined
+    if not np.any(mean_ratio[t >= joined] >= threshold):
+        assert result.crossed == 0 and np.all(np.isnan(result.per_realization))
+        return
+    want = np.array([crossing_by_loop(t, row, threshold, joined) for row in ratio])
+    np.testing.assert_allclose(result.per_realization, want, rtol=1e-12)
+    np.testing.assert_allclose(result.value, crossing_by_loop(t, mean_ratio, threshold, joined), rtol=1e-12)
+    assert result.crossed == np.isfinite(want).sum()
 
 
 def test_rho2_delta_collapse_and_collapse_quality():

@@ -9,6 +9,7 @@ import math
 from typing import Callable
 
 import numpy as np
+import xarray as xr
 
 from ..ensemble import log_bin, power_law_fit
 from ..errors import InputError
@@ -106,17 +107,65 @@ def format_fit(value: float, error: float = math.nan) -> str:
 
 CROSSOVER_THRESHOLD = 0.9
 """t_1: where granular <rho^2> falls below this fraction of the sticky one."""
+CROSSOVER_THRESHOLDS = (0.9, 0.8, 0.7, 0.6)
+"""The thresholds at which t_1 is also reported: the paper does not define t_1."""
+CROSSOVER_FIELDS = dict(
+    t1=("value", "t_1: the ensemble-mean ratio <rho^2>/<rho^2>_sticky falls below the threshold"),
+    t1_stderr=("stderr", "delete-one jackknife error of t1 over realizations"),
+    t1_crossed=("crossed", "realizations whose own ratio falls below the threshold by the last time"),
+    t1_survival_median=("survival_median", "median of the realizations' own t_1, the censored ones counted as "
+                                          "later than the last time (NaN: more than half censored)"),
+    t1_lower_bound=("lower_bound", "the last time, where the mean ratio has not fallen below the threshold by "
+                                   "then (t_1 is later)"),
+    t1_joined=("joined", "crossings count after this time: where the mean ratio is largest"),
+)
+"""Dataset variables (case, threshold) of :func:`with_crossover_times`: the
+:class:`granjax.theory.CrossoverTime` field each holds and its long_name."""
 
 
 def crossover_times(stacked, threshold: float = CROSSOVER_THRESHOLD) -> dict:
     """{case: :class:`granjax.theory.CrossoverTime`} of each granular case of
-    :func:`granjax.paper.study.run_cases`: where its <rho^2> falls below ``threshold`` times the
-    sticky one, realization by realization (mean NaN if it never does)."""
+    :func:`granjax.paper.study.run_cases`: where the ratio of its ensemble-mean <rho^2>
+    to the sticky one falls below ``threshold``, from every realization."""
     times = stacked["time"].values
     rho2 = stacked["rho2_per_realization"]
     sticky = rho2.sel(case="sticky").values
     return {case: crossover_time(times, rho2.sel(case=case).values, sticky, threshold)
             for case in stacked["case"].values if case != "sticky"}
+
+
+CROSSOVER_DEFINITION = (
+    "t_1: where the ratio of the ensemble means <rho^2>_granular / <rho^2>_sticky (same initial states) first "
+    "falls below the threshold after its maximum, log-interpolated between output times; error: delete-one "
+    "jackknife over realizations (inf where a leave-one-out ensemble does not cross); every realization counts")
+
+
+def crossover_attrs(found: dict, threshold: float = CROSSOVER_THRESHOLD) -> dict:
+    """The attributes t1, t1_stderr, t1_crossed, t1_realizations, t1_survival_median,
+    t1_lower_bound (one entry per case of ``found``, :func:`crossover_times` at
+    ``threshold``), t1_cases, crossover_threshold and t1_definition."""
+    cases = list(found)
+    attrs = {name: np.array([float(getattr(found[case], field)) for case in cases])
+             for name, (field, _) in CROSSOVER_FIELDS.items() if name != "t1_joined"}
+    return dict(attrs, t1_realizations=np.array([found[case].realizations for case in cases]),
+                t1_cases=", ".join(cases), crossover_threshold=threshold, t1_definition=CROSSOVER_DEFINITION)
+
+
+def with_crossover_times(stacked, thresholds=CROSSOVER_THRESHOLDS):
+    """``stacked`` with the variables of :data:`CROSSOVER_FIELDS` over (case, threshold):
+    t_1 of every granular case at every threshold (NaN for the sticky case)."""
+    found = {threshold: crossover_times(stacked, threshold) for threshold in thresholds}
+    cases = stacked["case"].values
+    variables = {}
+    for name, (field, long_name) in CROSSOVER_FIELDS.items():
+        values = np.array([[float(getattr(found[h][case], field)) if case in found[h] else math.nan
+                            for h in thresholds] for case in cases])
+        units = "1" if field == "crossed" else "t0"
+        variables[name] = (("case", "threshold"), values, dict(long_name=long_name, units=units))
+    threshold = xr.Variable("threshold", np.asarray(thresholds, float),
+                            dict(long_name="threshold of <rho^2>_granular / <rho^2>_sticky", units="1"))
+    return stacked.drop_vars(list(CROSSOVER_FIELDS), errors="ignore").assign_coords(threshold=threshold).assign(
+        variables)
 
 
 def jackknife(estimate: Callable[..., float], *samples) -> tuple[float, float]:

@@ -11,6 +11,9 @@ figures in SRC into DEST (``make figures`` uses it for ``docs/figures``).
 ``python -m granjax.paper.docs reproduction`` rewrites ``docs/reproduction.md`` from
 the datasets in ``docs/data/full`` (:mod:`granjax.paper.reproduction`).
 
+``python -m granjax.paper.docs reanalyse [NAME ...]`` reruns the experiments'
+analyses on the published datasets themselves (no simulation) and republishes them.
+
 ``python -m granjax.paper.docs publish RUN [--log LOG]`` copies the results of a
 ``granjax run NAME --full --output RUN`` into ``docs/figures/full`` (thumbnails)
 and ``docs/data/full`` (the experiments' ensemble-mean datasets, compressed,
@@ -21,8 +24,10 @@ command and wall time from the runner's LOG in the attributes.
 from __future__ import annotations
 
 import argparse
+import datetime
 import re
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +35,7 @@ import numpy as np
 from .. import observables
 from .reproduction import reproduction_page
 from ..dataset import attribute_value, open_dataset, write_netcdf
+from ..errors import InputError
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 OBSERVABLES_PAGE = REPOSITORY / "docs" / "observables.md"
@@ -115,9 +121,10 @@ sticky-gas exponents, the discrete independent interval approximation
 `iia_correlation_laplace(s, O, E)` of sum_(x>=0) C(x) e^(-s x) with
 C(x) = P(occupied at x | occupied at 0), to compare with
 `measured_correlation_laplace(C_nn, s)`, the crossover time
-`crossover_time(t, rho2_granular, rho2_sticky, threshold=0.9)` (the first time the granular
-`rho2` falls below 0.9 of the sticky gas's from the same initial state, per realization)
-and `collapse_quality(curves)`.
+`crossover_time(t, rho2_granular, rho2_sticky, threshold=0.9)` (where the ratio of the
+ensemble means of the granular and sticky `rho2`, from the same initial states, falls below
+0.9 after its maximum, with a jackknife error; every realization counts) and
+`collapse_quality(curves)`.
 """
 
 
@@ -223,17 +230,47 @@ def publish(run: Path, docs: Path = REPOSITORY / "docs", log: Path | None = None
                 ds = ds.isel({dim: keep.astype(int)})
                 thinned.append(f"{dim}: {keep.size} of {size} (0 and log-spaced indices)")
         experiment = next((name for name in walls if path.stem == name or path.stem.startswith(name + "_")), None)
-        ds.attrs.update(
-            published_from=f"{path.name} of a full run",
-            thinned="; ".join(thinned) if thinned else "none",
-            experiment_command=f"granjax run {experiment} --full" if experiment else "none",
-            experiment_wall_time_s=attribute_value(walls.get(experiment)),
-        )
+        provenance = dict(published_from=f"{path.name} of a full run",
+                          thinned="; ".join(thinned) if thinned else "none",
+                          experiment_command=f"granjax run {experiment} --full" if experiment else "none",
+                          experiment_wall_time_s=attribute_value(walls.get(experiment)))
+        if "published_from" in ds.attrs and experiment is None:
+            provenance = {key: ds.attrs[key] for key in provenance}
+        ds.attrs.update(provenance)
         encoding = {name: dict(zlib=True, complevel=6) for name in ds.data_vars}
         out = target / path.name
         write_netcdf(ds, out, overwrite=True, encoding=encoding)
         written.append(out)
     return written
+
+
+def reanalyse(names=None, docs: Path = REPOSITORY / "docs") -> list[Path]:
+    """Rerun the analyses of the published full-size datasets on the datasets
+    themselves: every experiment's ``ANALYSES`` entry {file name: analyse(dataset,
+    config, output_dir)} whose file is in ``docs/data/full`` (only ``names``, file stems,
+    if given), with the experiment's FULL configuration; the results replace the
+    published files and figures (:func:`publish`), keeping their provenance
+    attributes, with ``reanalysed`` added."""
+    from . import experiments
+    from .. import __version__
+
+    target = Path(docs) / "data" / "full"
+    known = {name: (experiment, analyse) for experiment in experiments.discover().values()
+             for name, analyse in getattr(experiment.module, "ANALYSES", {}).items()}
+    chosen = [name for name in known if (target / name).exists() and (names is None or Path(name).stem in names)]
+    unknown = sorted(set(names or ()) - {Path(name).stem for name in chosen})
+    if unknown:
+        raise InputError(f"no published dataset with an analysis for {', '.join(unknown)}; "
+                         f"known: {', '.join(sorted(Path(name).stem for name in known if (target / name).exists()))}")
+    with tempfile.TemporaryDirectory() as scratch:
+        for name in chosen:
+            experiment, analyse = known[name]
+            with open_dataset(target / name) as published:
+                dataset = published.load()
+            dataset.attrs["reanalysed"] = (f"python -m granjax.paper.docs reanalyse (granjax {__version__}, "
+                                           f"{datetime.date.today().isoformat()})")
+            analyse(dataset, experiment.config("full"), Path(scratch))
+        return publish(Path(scratch), docs) if chosen else []
 
 
 def _wall_times(log: Path) -> dict:
@@ -255,10 +292,16 @@ def main(argv: list[str] | None = None) -> int:
     published.add_argument("run", metavar="RUN", type=Path)
     published.add_argument("--log", type=Path, help="runner log with '=== NAME rc=0 wall=S s' lines")
     commands.add_parser("reproduction", help="rewrite docs/reproduction.md from docs/data/full")
+    again = commands.add_parser("reanalyse", help="rerun the analyses of the published datasets on themselves")
+    again.add_argument("names", metavar="NAME", nargs="*", help="dataset file stems (default: every one)")
     args = parser.parse_args(argv)
     if args.command == "reproduction":
         REPRODUCTION_PAGE.write_text(reproduction_page(FULL_DATA), encoding="utf-8")
         print(f"wrote {REPRODUCTION_PAGE}")
+        return 0
+    if args.command == "reanalyse":
+        for path in reanalyse(args.names or None):
+            print(f"wrote {path} ({path.stat().st_size // 1024} KB)")
         return 0
     if args.command == "publish":
         for path in publish(args.run, log=args.log):

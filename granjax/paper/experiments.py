@@ -8,7 +8,11 @@ checkout next to the package, or in ``$GRANJAX_EXPERIMENTS``) that defines
 - ``TINY``, ``QUICK``, ``FULL``: configuration dicts (seconds for the test
   suite; minutes on a laptop; the paper's sizes),
 - ``expected_cost``: a sentence on the cost of the ``FULL`` run,
-- ``run(config, output_dir) -> list[Path]``: writes netCDF files and PNGs.
+- ``run(config, output_dir) -> list[Path]``: writes netCDF files and PNGs,
+- optionally ``ANALYSES``: {file name: ``analyse(dataset, config, output_dir)``}, the
+  part of ``run`` that turns the simulated data into that file and its figure, for
+  files whose published dataset holds everything it reads
+  (``python -m granjax.paper.docs reanalyse``).
 
 The runner adds ``config["mode"]`` ("tiny", "quick" or "full") so figures can
 say what kind of run they show. Files whose name starts with ``_`` are skipped.

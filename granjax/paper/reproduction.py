@@ -21,7 +21,7 @@ from .analysis import format_fit
 from ..dataset import open_dataset
 from ..theory import collapse_quality, rho2_delta_collapse
 
-REPRODUCED, NOT_REPRODUCED, UNDECIDED = "reproduced", "not reproduced", "not decidable at this size"
+REPRODUCED, NOT_REPRODUCED, UNDECIDED = "reproduced", "not reproduced", "not decidable at this statistics"
 TOLERANCE_SIGMAS = 2.0
 """A number agrees with the paper when it is within 2 standard errors (plus the paper's reading precision)."""
 
@@ -115,62 +115,196 @@ def _delta_collapse(data: Path) -> Finding:
                    f"deviation {'<=' if agrees else '>'} 2 x the statistical level")
 
 
-def _t1_delta(data: Path) -> Finding:
-    s3 = _attrs(data, "S3deltas")
-    values = np.asarray(s3["t1_times_delta"], float)
-    deltas = np.asarray([float(case.split("=")[1]) for case in str(s3["t1_cases"]).split(",")])
-    errors = np.asarray(s3["t1_stderr"], float) * deltas
-    chi2, dof = _chi2_constant(values, errors)
-    shown = ", ".join(f"{format_fit(v, e)}" for v, e in zip(values, errors))
+@dataclasses.dataclass(frozen=True)
+class CrossoverTime:
+    """A published t_1: the mean-ratio crossing, its jackknife error, the systematic
+    spread against the survival median, and the last time where it is censored."""
+
+    value: float
+    stderr: float
+    systematic: float
+    lower_bound: float
+    crossed: int
+    realizations: int
+
+    @property
+    def error(self) -> float:
+        """Statistical and systematic errors in quadrature."""
+        return math.hypot(self.stderr, self.systematic) if math.isfinite(self.stderr) else math.inf
+
+    @property
+    def censored(self) -> bool:
+        return not math.isfinite(self.value)
+
+    def lowest(self) -> float:
+        """The smallest t_1 the data allow (2 errors below; the lower bound if censored)."""
+        return self.lower_bound if self.censored else self.value - TOLERANCE_SIGMAS * self.error
+
+    def highest(self) -> float:
+        return math.inf if self.censored else self.value + TOLERANCE_SIGMAS * self.error
+
+    def __str__(self) -> str:
+        counted = f" [{self.crossed}/{self.realizations}]"
+        if self.censored:
+            return (f"> {self.lower_bound:g}" if math.isfinite(self.lower_bound) else "never joined") + counted
+        statistical = format_fit(self.value, self.stderr) if math.isfinite(self.stderr) else format_fit(
+            self.value) + " ± inf"
+        digits = 0 if abs(self.value) >= 100 else 2
+        return f"{statistical} ± {self.systematic:.{digits}f} (sys){counted}"
+
+    def scaled(self, factor: float) -> "CrossoverTime":
+        return dataclasses.replace(self, value=self.value * factor, stderr=self.stderr * factor,
+                                   systematic=self.systematic * factor, lower_bound=self.lower_bound * factor)
+
+
+def _crossover_times(data: Path, name: str) -> tuple[dict, tuple[float, ...]]:
+    """{case: {threshold: CrossoverTime}} of a published run, and its thresholds."""
+    ds = open_dataset(data / f"{name}.nc")
+    thresholds = tuple(float(h) for h in ds["threshold"].values)
+    realizations = ds.sizes["realization"]
+    found = {}
+    for case in ds["case"].values:
+        if case == "sticky":
+            continue
+        row = ds.sel(case=case)
+        found[str(case)] = {}
+        for h in thresholds:
+            at = row.sel(threshold=h)
+            value, median, bound = (float(at[k]) for k in ("t1", "t1_survival_median", "t1_lower_bound"))
+            if not math.isfinite(median) and math.isfinite(value):
+                median = float(ds["time"].values[-1])  # the median is later than the last time
+            systematic = abs(median - value) if math.isfinite(value) else math.nan
+            found[str(case)][h] = CrossoverTime(value, float(at["t1_stderr"]), systematic, bound,
+                                                int(at["t1_crossed"]), realizations)
+    return found, thresholds
+
+
+FIG1_INSIDE, FIG1_AFTER, SEC4_INSIDE = 607.0, 8000.0, 1600.0
+MUCH_LATER = 2.0
+"""t >> t_1 read as t >= 2 t_1."""
+
+
+def _t1_definitions(data: Path) -> tuple[list[float], str]:
+    """The thresholds whose t_1 agrees with every use of t_1 in the paper: Fig. 1 (B)
+    puts t = 600-607 inside t_c < t < t_1 and (C) t = 8000 at t >> t_1 (sigma inf,
+    delta 0.004), and Sec. IV compares the gases at t = 200-1600 inside t_c < t < t_1
+    (sigma 3, delta 0.001)."""
+    xt, thresholds = _crossover_times(data, "xt_crossover")
+    mnt, _ = _crossover_times(data, "mntdel0.001")
+    consistent, notes = [], []
+    for h in thresholds:
+        fig1, sec4 = xt["granular"][h], mnt["sigma = 3"][h]
+        uses = dict(B=fig1.highest() >= FIG1_INSIDE, C=fig1.lowest() * MUCH_LATER <= FIG1_AFTER,
+                    IV=sec4.highest() >= SEC4_INSIDE)
+        failed = [use for use, ok in uses.items() if not ok]
+        if not failed:
+            consistent.append(h)
+        notes.append(f"{h:g}{' (fails ' + ', '.join(failed) + ')' if failed else ''}")
+    return consistent, ", ".join(notes)
+
+
+def _over_definitions(data: Path, decide: Callable[[float], tuple[str, str]], shown: Callable[[float], str],
+                      method: str) -> Finding:
+    """A t_1 row decided at every threshold consistent with the paper's usage:
+    reproduced if one of them reproduces it, not reproduced only if every one decides
+    against it, else not decidable."""
+    consistent, _ = _t1_definitions(data)
+    _, thresholds = _crossover_times(data, "xt_crossover")
+    decided = {h: decide(h) for h in thresholds}
+    if any(decided[h][0] == REPRODUCED for h in consistent):
+        verdict = REPRODUCED
+    elif consistent and all(decided[h][0] == NOT_REPRODUCED for h in consistent):
+        verdict = NOT_REPRODUCED
+    else:
+        verdict = UNDECIDED
+    value = "; ".join(f"{h:g}: {shown(h)}" for h in thresholds)
+    reason = "; ".join(f"{h:g}{'' if h in consistent else ' (not paper-consistent)'}: {decided[h][0]} ({decided[h][1]})"
+                       for h in thresholds)
+    return Finding(value, f"{method}; paper-consistent thresholds: {', '.join(f'{h:g}' for h in consistent) or 'none'} "
+                   "(see [t_1](#what-t_1-is))", verdict, reason)
+
+
+def _constant(values: list[CrossoverTime], last_time: float) -> tuple[str, str]:
+    """Whether t_1 values are one constant: chi^2/dof < 3 with the errors in quadrature;
+    a censored value against a finite one decides only when the finite one is 2 errors
+    below the censoring time."""
+    finite = [v for v in values if not v.censored]
+    censored = [v for v in values if v.censored]
+    if censored and any(v.highest() < v_c.lower_bound for v in finite for v_c in censored):
+        return NOT_REPRODUCED, f"a finite t_1 lies 2 errors below another's censoring time {last_time:g}"
+    if censored:
+        return UNDECIDED, f"{len(censored)} of {len(values)} not crossed by t = {last_time:g}"
+    chi2, dof = _chi2_constant([v.value for v in values], [v.error for v in values])
     if not math.isfinite(chi2):
-        return Finding(shown, "t_1 delta per delta", UNDECIDED, "fewer than two finite t_1")
-    return Finding(f"t_1 delta = {shown} (delta 0.001, 0.002, 0.004)",
-                   f"t_1: first fall of <rho^2>/<rho^2>_sticky below {s3['crossover_threshold']:g} per realization; "
-                   f"mean and standard error; {_size(s3)}",
-                   REPRODUCED if chi2 < 3 else NOT_REPRODUCED,
-                   f"t_1 delta constant over delta: chi^2/dof = {chi2:.2f} ({dof} dof) {'<' if chi2 < 3 else '>='} 3")
+        return UNDECIDED, "fewer than two finite errors"
+    return (REPRODUCED if chi2 < 3 else NOT_REPRODUCED), f"chi^2/dof = {chi2:.2f} ({dof} dof) vs 3"
+
+
+def _t1_delta(data: Path) -> Finding:
+    found, _ = _crossover_times(data, "S3deltas")
+    s3 = open_dataset(data / "S3deltas.nc")
+    deltas = {case: float(s3["delta"].sel(case=case)) for case in found}
+    last = float(s3["time"].values[-1])
+
+    def scaled(h):
+        return [found[case][h].scaled(deltas[case]) for case in found]
+
+    return _over_definitions(
+        data, lambda h: _constant(scaled(h), last), lambda h: "t_1 delta = " + ", ".join(map(str, scaled(h))),
+        f"t_1 delta at delta = {', '.join(f'{d:g}' for d in deltas.values())}, sigma 3; {_T1_METHOD}; "
+        f"{_size(s3.attrs)}")
 
 
 def _t1_sigma(data: Path) -> Finding:
-    mnt = _attrs(data, "mntdel0.001")
-    cases = [c.strip() for c in str(mnt["t1_cases"]).split(",")]
-    t1, error = np.asarray(mnt["t1"], float), np.asarray(mnt["t1_stderr"], float)
-    shown = ", ".join(f"{c.split('=')[1].strip()}: {format_fit(v, e)}" for c, v, e in zip(cases, t1, error))
-    ordered = all(t1[i] + TOLERANCE_SIGMAS * math.hypot(error[i], error[i + 1]) >= t1[i + 1]
-                  for i in range(len(t1) - 1))
-    finite = math.isfinite(t1[-1]) and t1[-1] > 0
-    return Finding(f"t_1 by sigma {shown}", f"delta 0.001, r0 0.5; t_1 as in S3deltas; {_size(mnt)}",
-                   REPRODUCED if ordered and finite else NOT_REPRODUCED,
-                   f"non-increasing in sigma within 2 errors: {ordered}; finite at sigma = inf: {finite}")
+    found, _ = _crossover_times(data, "mntdel0.001")
+    mnt = open_dataset(data / "mntdel0.001.nc")
+    cases = list(found)
+
+    def decide(h):
+        t1 = [found[case][h] for case in cases]
+        ordered = all(t1[i].highest() >= (t1[i + 1].lower_bound if t1[i + 1].censored else t1[i + 1].value)
+                      for i in range(len(t1) - 1))
+        grows = t1[0].lowest() > t1[-1].highest()
+        finite = not t1[-1].censored
+        ok = ordered and grows and finite
+        return (REPRODUCED if ok else NOT_REPRODUCED,
+                f"non-increasing in sigma within 2 errors: {ordered}; sigma 3 above sigma inf by 2 errors: "
+                f"{grows}; finite at sigma inf: {finite}")
+
+    return _over_definitions(
+        data, decide, lambda h: ", ".join(f"{c.split('=')[1].strip()}: {found[c][h]}" for c in cases),
+        f"t_1 by sigma, delta 0.001, r0 0.5; {_T1_METHOD}; {_size(mnt.attrs)}")
 
 
 def _t1_r0(data: Path) -> Finding:
-    r0 = _attrs(data, "r0check")
-    t1, error = np.asarray(r0["t1"], float), np.asarray(r0["t1_stderr"], float)
-    chi2, dof = _chi2_constant(t1, error)
-    shown = ", ".join(format_fit(v, e) for v, e in zip(t1, error))
-    return Finding(f"t_1 = {shown} (r0 0.1, 0.5, 0.8); late <rho^2> spread {float(r0['late_rho2_relative_spread']):.1%}",
-                   f"sigma 3, delta 0.004; {_size(r0)}", REPRODUCED if chi2 < 3 else NOT_REPRODUCED,
-                   f"chi^2/dof = {chi2:.2f} ({dof} dof) against one t_1")
+    found, _ = _crossover_times(data, "r0check")
+    r0 = open_dataset(data / "r0check.nc")
+    last = float(r0["time"].values[-1])
+    return _over_definitions(
+        data, lambda h: _constant([found[case][h] for case in found], last),
+        lambda h: ", ".join(f"{c.split('=')[1].strip()}: {found[c][h]}" for c in found),
+        f"t_1 by r0 (0.1, 0.5, 0.8), sigma 3, delta 0.004; late <rho^2> spread over r0 "
+        f"{float(r0.attrs['late_rho2_relative_spread']):.1%}; {_T1_METHOD}; {_size(r0.attrs)}")
 
 
 def _t1_fig1(data: Path) -> Finding:
-    xt = _attrs(data, "xt_crossover")
-    thresholds, t1, error = (np.asarray(xt[k], float) for k in ("thresholds", "t1", "t1_stderr"))
-    shown = ", ".join(f"{h:g}: {format_fit(v, e)}" for h, v, e in zip(thresholds, t1, error))
-    standard = int(np.argmin(np.abs(thresholds - 0.9)))
-    agrees = _agrees(t1[standard], error[standard], 1500.0, 150.0)
-    matching = [f"{h:g}" for h, v, e in zip(thresholds, t1, error) if _agrees(v, e, 1500.0, 150.0)]
-    ds = open_dataset(data / "xt_crossover.nc")
-    ratio = ds["rho2"].sel(case="granular").values / ds["rho2"].sel(case="sticky").values
-    at_1500 = float(np.interp(math.log(1500.0), np.log(ds["time"].values), ratio))
-    return Finding(f"t_1 by threshold {shown}", f"sigma inf, delta 0.004, r0 0.5; {xt['t1_definition']}; "
-                   f"{_size(xt)}", REPRODUCED if agrees else NOT_REPRODUCED,
-                   "at the 0.9 threshold used for every other t_1 here; "
-                   + (f"1500 +- 10% is met at threshold(s) {', '.join(matching)}" if matching
-                      else "no threshold tried gives 1500 +- 10%")
-                   + f"; at t = 1500 the ratio is {at_1500:.2f}, so the paper's t_1 reads the crossover where "
-                     f"the granular <rho^2> is ~{at_1500:.0%} of the sticky one")
+    found, _ = _crossover_times(data, "xt_crossover")
+    xt = open_dataset(data / "xt_crossover.nc")
+
+    def decide(h):
+        t1 = found["granular"][h]
+        if t1.censored:
+            return UNDECIDED, "not crossed"
+        agrees = _agrees(t1.value, t1.error, 1500.0, 150.0)
+        return _verdict(agrees, t1.value, t1.error, 1500.0, 150.0)
+
+    return _over_definitions(data, decide, lambda h: str(found["granular"][h]),
+                             f"sigma inf, delta 0.004, r0 0.5; {_T1_METHOD}; {_size(xt.attrs)}")
+
+
+_T1_METHOD = ("t_1 at each threshold h: the ratio of the ensemble means <rho^2>/<rho^2>_sticky falls below h, "
+              "jackknife error, ± the systematic spread against the survival median of the realizations' own "
+              "crossings, [realizations crossed / R]; '> T': not crossed by the last time T")
 
 
 def _pmass(data: Path) -> Finding:
@@ -352,6 +486,30 @@ realizations' mean or of a fit (a lower bound: points of one run are correlated)
 """
 
 
+_T1_SECTION = """
+
+## What t_1 is
+
+The paper does not define t_1. Here t_1(h) is where the ratio of the ensemble means
+<rho^2>_granular / <rho^2>_sticky (same initial states) falls below h after its maximum
+(the granular gas first falls behind the sticky one before t_c, then joins it), for
+h = {thresholds}. Every realization counts: one that has not crossed by the last output
+time T is in the mean ratio, and t_1 is reported as "> T" when the mean ratio has not
+crossed. The statistical error is the delete-one jackknife over realizations; the
+systematic one is the distance to the second estimator, the survival (Kaplan-Meier)
+median of the realizations' own crossings (T where more than half are censored); a
+verdict uses both in quadrature.
+
+The paper uses t_1 three times: Fig. 1 (B) puts t = 600-607 inside t_c < t < t_1 and
+(C) t = 8000 at t >> t_1 (read as t >= {much_later:g} t_1; sigma inf, delta 0.004), and Sec. IV
+compares the gases at t = 200-1600 inside t_c < t < t_1 (sigma 3, delta 0.001). A
+threshold is consistent with the paper when its t_1 meets all three within 2 errors:
+{uses}. Rows 3-6 are decided at every consistent threshold: reproduced if one of them
+reproduces the claim, not reproduced only if every one decides against it, else not
+decidable.
+"""
+
+
 def reproduction_page(data: Path) -> str:
     """The markdown of docs/reproduction.md from the datasets in ``data``."""
     data = Path(data)
@@ -366,4 +524,10 @@ def reproduction_page(data: Path) -> str:
         cells = [cell.replace("|", "\\|") for cell in cells]
         reason = finding.reason.replace("|", "\\|")
         rows.append("| " + " | ".join(cells) + f" | **{finding.verdict}** ({reason}) |")
-    return _HEADER.format(sigmas=TOLERANCE_SIGMAS) + "\n".join(rows) + "\n"
+    page = _HEADER.format(sigmas=TOLERANCE_SIGMAS) + "\n".join(rows) + "\n"
+    if all((data / f"{name}.nc").exists() for name in ("xt_crossover", "mntdel0.001")):
+        _, thresholds = _crossover_times(data, "xt_crossover")
+        _, uses = _t1_definitions(data)
+        page += _T1_SECTION.format(thresholds=", ".join(f"{h:g}" for h in thresholds), much_later=MUCH_LATER,
+                                   uses=uses)
+    return page
