@@ -7,7 +7,7 @@ import pytest
 import xarray as xr
 from matplotlib.figure import Figure
 
-from granjax import SaveAt, StickyGas, initial_state, simulate
+from granjax import SaveAt, StickyGas, initial_state, simulate, state_from_arrays
 from granjax.paper import experiments as ex
 from granjax.paper import study
 from granjax import plot
@@ -18,7 +18,7 @@ from granjax.errors import GranjaxError, InputError
 
 PAPER_FIGURES = ("xt", "S3deltas", "mntdel0.001", "r0check", "pmass", "epgp", "opgp", "crho", "dcorr", "cvb",
                  "iia", "latetime")
-BEYOND_THE_PAPER = ("smallsigma",)
+BEYOND_THE_PAPER = ("smallsigma", "boxlength")
 EXPERIMENTS = PAPER_FIGURES + BEYOND_THE_PAPER
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -91,6 +91,7 @@ EXPECTED_FILES = {
     "opgp": ["opgp_sticky.nc", "opgp_granular.nc", "opgp.png"],
     "latetime": ["latetime.nc", "latetime.png", "latetime_theta.png"],
     "smallsigma": ["smallsigma.nc", "smallsigma.png", "smallsigma_convergence.nc"],
+    "boxlength": ["boxlength.nc", "boxlength.png"],
     **{name: [f"{name}_{gas}.{ext}" for gas in ("sticky", "granular") for ext in ("nc", "png")]
        for name in ("pmass", "epgp", "crho", "dcorr", "cvb", "iia")},
 }
@@ -141,7 +142,27 @@ FITTED = {
                     "theta_occupation_correlation_per_time"),
     "xt_crossover.nc": ("t1", "t1_stderr", "thresholds"),
     "smallsigma.nc": ("t1", "t1_stderr", "t1_crossed", "rho2_exponent", "rho2_exponent_stderr", "regularizations"),
+    "boxlength.nc": ("fit_from", "t1_definition"),
 }
+
+
+def test_box_counts_of_every_box_length_match_the_rho2_observable():
+    """boxlength's <rho^2> from stored positions is the rho2 observable at M boxes,
+    for box counts that do and do not divide L, with particles on box edges and at 0."""
+    from granjax import observables
+
+    module = ex.discover()["boxlength"].module
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 48.0, (2, 64))
+    x[0, :6] = [0.0, 6.0, 12.0, 47.999, 24.0, 24.0]  # box edges at M = 8 and M = 4, two particles at one point
+    x = np.sort(x, axis=1)
+    state = state_from_arrays(x, rng.normal(size=x.shape), 48.0)
+    boxes = [1, 4, 7, 8, 48, 192]
+    got = module.box_rho2(x[:, None, :], 48.0, boxes)
+    for index, m in enumerate(boxes):
+        want = np.asarray(observables.measure(state, "rho2", boxes=m)["rho2"])
+        np.testing.assert_allclose(got.values[index, :, 0], want, rtol=1e-12)
+    assert [module.box_count(20000, b) for b in (0.25, 1.0, 64.0)] == [80000, 20000, 312]
 
 
 @pytest.mark.parametrize("filename", FITTED)
