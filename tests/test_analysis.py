@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from granjax.errors import InputError
 from granjax.paper import analysis
 
 X = np.arange(1.0, 200.0)
@@ -93,3 +94,59 @@ def test_structure_factor_of_a_correlation():
     peaked = c.copy()
     peaked[0] += 10.0  # a self term at x = 0 only: the replacement removes it
     np.testing.assert_allclose(analysis.structure_factor(peaked, 1.0), analysis.structure_factor(c, 1.0), atol=1e-12)
+
+
+def test_cluster_lengths_of_known_correlations():
+    # C_nn of an occupied fraction phi with g(x) = exp(-x / 4): half decay at 4 ln 2
+    x = np.arange(400, dtype=float)
+    phi = 0.2
+    c_nn = phi**2 + (phi - phi**2) * np.exp(-x / 4)
+    assert analysis.half_decay_length(c_nn) == pytest.approx(4 * np.log(2), abs=0.03)  # linear between integers
+    c_nn_exact = c_nn.copy()
+    c_nn_exact[3] = phi**2 + (phi - phi**2) * 0.5  # equality at an integer: that x exactly
+    assert analysis.half_decay_length(np.minimum.accumulate(c_nn_exact)) == 3.0
+    assert np.isnan(analysis.half_decay_length(np.full(400, phi)))  # never decays on the half ring
+    # C_rhorho - 1 = cos(pi x / 10) e^(-x/50): first zero at x = 5
+    c_rr = 1 + np.cos(np.pi * x / 10) * np.exp(-x / 50)
+    assert analysis.first_zero_length(c_rr) == pytest.approx(5.0, abs=0.05)
+    assert analysis.first_zero_length(np.r_[1.5, 1.0, 0.5], background=1.0) == 1.0
+    # gap-weighted length: runs of 1 (count 90) and 100 (count 10): (90 + 1e5) / (90 + 1000)
+    lengths = np.arange(1, 101, dtype=float)
+    e = np.zeros(100)
+    e[0], e[99] = 90, 10
+    assert analysis.gap_weighted_length(e, lengths) == pytest.approx((90 + 10 * 100**2) / (90 + 10 * 100))
+    assert analysis.gap_weighted_length(e / e.sum(), lengths) == pytest.approx(analysis.gap_weighted_length(e, lengths))
+    assert np.isnan(analysis.gap_weighted_length(np.zeros(100), lengths))
+
+
+def test_flat_fit_finds_the_power_law_range_and_nothing_where_there_is_none():
+    x = np.geomspace(1, 1e4, 41)
+    # slope -1 up to x = 100, then -3: the flat ranges are below and above the bend
+    y = np.where(x <= 100, x**-1.0, 1e-2 * (x / 100) ** -3.0)
+    widest = analysis.flat_fit(x, y, 1, 1e4)
+    assert widest.exponent == pytest.approx(-1.0) or widest.exponent == pytest.approx(-3.0)
+    assert widest.hi / widest.lo == pytest.approx(100, rel=1e-9)
+    lowest = analysis.flat_fit(x, y, 1, 1e4, pick="lowest")
+    assert lowest.exponent == pytest.approx(-1.0) and lowest.lo == 1.0 and lowest.hi == pytest.approx(100)
+    highest = analysis.flat_fit(x, y, 1, 1e4, pick="highest")
+    assert highest.exponent == pytest.approx(-3.0) and highest.hi == pytest.approx(1e4)
+    inside = analysis.flat_fit(x, y, 2, 50)  # the window bounds the range
+    assert inside.exponent == pytest.approx(-1.0) and inside.lo >= 2 and inside.hi <= 50
+    curved = analysis.flat_fit(x, np.exp(-np.log(x) ** 2), 1, 1e4)  # local slope -2 ln x: never flat
+    assert np.isnan(curved.exponent) and curved.slope.size == x.size - 1
+    short = analysis.flat_fit(x, x**-1.0, 1, 2.5)  # fewer than 4 points, span below 3
+    assert np.isnan(short.exponent)
+    with pytest.raises(InputError, match="pick"):
+        analysis.flat_fit(x, y, 1, 10, pick="best")
+
+
+def test_tail_exponent_of_a_discrete_power_law():
+    l = np.arange(1, 20001, dtype=float)
+    d = l ** -2.2
+    found = analysis.tail_exponent(d / d.sum(), 10, 1000)
+    assert found.exponent == pytest.approx(-2.2, abs=0.02)
+    assert np.all(np.abs(found.slope[(found.slope_x > 10) & (found.slope_x < 1000)] + 2.2) < 0.06)
+    at, tail = analysis.cumulative_tail(np.array([0.5, 0.25, 0.25]))
+    np.testing.assert_allclose(tail, [1.0, 0.5, 0.25][: at.size])
+    binned = analysis.binned_exponent(l, d, 10, 1000)
+    assert binned.exponent == pytest.approx(-2.2, abs=0.02)

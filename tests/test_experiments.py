@@ -89,7 +89,7 @@ EXPECTED_FILES = {
     "mntdel0.001": ["mntdel0.001.nc", "mntdel0.001.png"],
     "r0check": ["r0check.nc", "r0check.png"],
     "opgp": ["opgp_sticky.nc", "opgp_granular.nc", "opgp.png"],
-    "latetime": ["latetime.nc", "latetime.png", "latetime_theta.png"],
+    "latetime": ["latetime.nc", "latetime.png", "latetime_theta.png", "latetime_lengths.png", "latetime_slopes.png"],
     "smallsigma": ["smallsigma.nc", "smallsigma.png", "smallsigma_convergence.nc"],
     "boxlength": ["boxlength.nc", "boxlength.png"],
     **{name: [f"{name}_{gas}.{ext}" for gas in ("sticky", "granular") for ext in ("nc", "png")]
@@ -139,7 +139,9 @@ FITTED = {
     "iia_sticky.nc": ("mean_abs_log_deviation",),
     "latetime.nc": ("E_exponent", "O_exponent", "cusp_theta", "cusp_theta_mean", "E_exponent_stderr_per_time",
                     "theta_density_per_time", "theta_occupation_per_time", "theta_velocity_per_time",
-                    "theta_occupation_correlation_per_time"),
+                    "theta_occupation_correlation_per_time", "E_exponent_systematic_per_time",
+                    "theta_density_raw_per_time", "theta_velocity_raw_per_time", "E_exponent_convergence",
+                    "E_exponent_limit", "convergence_rule", "systematic_variants"),
     "xt_crossover.nc": ("t1", "t1_stderr", "thresholds"),
     "smallsigma.nc": ("t1", "t1_stderr", "t1_crossed", "rho2_exponent", "rho2_exponent_stderr", "regularizations"),
     "boxlength.nc": ("fit_from", "t1_definition"),
@@ -163,6 +165,21 @@ def test_box_counts_of_every_box_length_match_the_rho2_observable():
         want = np.asarray(observables.measure(state, "rho2", boxes=m)["rho2"])
         np.testing.assert_allclose(got.values[index, :, 0], want, rtol=1e-12)
     assert [module.box_count(20000, b) for b in (0.25, 1.0, 64.0)] == [80000, 20000, 312]
+
+
+def test_late_time_convergence_rule():
+    converge = ex.discover()["latetime"].module.converge
+    times = 2000.0 * 2 ** np.arange(6)
+    errors = np.full(6, 0.01)
+    flat = converge(times, -2.0 + 0.001 * np.arange(6), errors)
+    assert flat[0] == "converged" and flat[1] == pytest.approx(-1.995)
+    geometric = -2.2 + 0.5 * 0.5 ** np.arange(6)  # Aitken's extrapolation is exact for a geometric approach
+    verdict, limit, error = converge(times, geometric, errors)
+    assert verdict == "converging" and limit == pytest.approx(-2.2) and error > 0.01
+    assert converge(times, -1.0 - 0.2 * np.arange(6), errors)[0] == "not converged"
+    assert converge(times[:2], geometric[:2], errors[:2])[0] == "too few times"
+    with_gaps = np.where(np.arange(6) == 3, np.nan, geometric)  # a time without a fit is left out
+    assert converge(times, with_gaps, errors)[0] in ("converging", "too short a run")
 
 
 @pytest.mark.parametrize("filename", FITTED)

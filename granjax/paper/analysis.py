@@ -6,12 +6,12 @@ realizations, and the formatting of a fitted number with its error."""
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import xarray as xr
 
-from ..ensemble import log_bin, power_law_fit
+from ..ensemble import local_slope, log_bin, power_law_fit
 from ..errors import InputError
 from ..theory import crossover_time
 
@@ -208,6 +208,142 @@ def scaled_tail_theta(k, structure_factor, lengths, window: tuple[float, float])
     if z.size < 3:
         return math.nan
     return -fit_power_law(z, y, *window)[0]
+
+
+def half_decay_length(occupation_correlation) -> float:
+    """The clusters' width from the occupation correlation C_nn(x) (x = 0..M-1 boxes):
+    the first x where g(x) = (C_nn(x) - phi^2) / (phi - phi^2) falls to 1/2
+    (phi = C_nn(0), the occupied fraction; g(0) = 1, g -> 0 far apart), linearly
+    interpolated; NaN if it does not on the half ring."""
+    c = np.asarray(occupation_correlation, float)
+    phi = c[0]
+    if not 0 < phi < 1:
+        return math.nan
+    return _first_fall(((c - phi**2) / (phi - phi**2))[: c.size // 2 + 1], 0.5)
+
+
+def first_zero_length(density_correlation, background: float = 1.0) -> float:
+    """The first x where C_rhorho(x) - ``background`` (rho_mean^2) reaches 0, linearly
+    interpolated: the distance over which a box's excess density stays correlated
+    (the clusters' width); NaN if it does not on the half ring."""
+    c = np.asarray(density_correlation, float)
+    return _first_fall((c - background)[: c.size // 2 + 1], 0.0)
+
+
+def gap_weighted_length(empty_runs, run_length) -> float:
+    """The mean empty run length weighted by length, sum l^2 E(l) / sum l E(l): the
+    gap a randomly chosen empty box lies in, which the large gaps between clusters
+    dominate (the plain mean M / runs is dominated by the many short gaps inside
+    spread clusters). NaN without empty boxes."""
+    e, l = np.asarray(empty_runs, float), np.asarray(run_length, float)
+    weight = np.sum(l * e)
+    return float(np.sum(l * l * e) / weight) if weight > 0 else math.nan
+
+
+def _first_fall(values: np.ndarray, level: float) -> float:
+    """First x (index, linearly interpolated) where ``values`` falls to ``level``."""
+    below = np.nonzero(values <= level)[0]
+    if below.size == 0 or below[0] == 0:
+        return math.nan if below.size == 0 else 0.0
+    j = below[0]
+    return float(j - 1 + (values[j - 1] - level) / (values[j - 1] - values[j]))
+
+
+class FlatFit(NamedTuple):
+    """A power law fitted where its local slope is flat: the exponent, its fit error
+    (a lower bound), the window [lo, hi] it used (NaNs if there is no flat range) and
+    the local slopes (midpoints, slopes) of the points it was given."""
+
+    exponent: float
+    stderr: float
+    lo: float
+    hi: float
+    slope_x: np.ndarray
+    slope: np.ndarray
+
+
+FLAT_TOLERANCE = 0.15
+"""A local slope is flat where it stays within this of the median over the range."""
+FLAT_MINIMUM_POINTS = 4
+FLAT_MINIMUM_SPAN = 3.0
+"""A flat range holds at least 4 points and spans at least a factor 3 in x."""
+
+
+FLAT_PICKS = ("widest", "lowest", "highest")
+
+
+def flat_fit(x, y, lo: float, hi: float, tolerance: float = FLAT_TOLERANCE, pick: str = "widest") -> FlatFit:
+    """The exponent of y ~ x^a fitted on the widest range inside [lo, hi] (``pick``
+    "lowest" / "highest": the widest of those that start at the smallest x / end at
+    the largest x, the asymptotic tail of a structure factor) where the local slope
+    d log y / d log x between consecutive points is flat: every local slope in it within
+    ``tolerance`` of their median, at least :data:`FLAT_MINIMUM_POINTS` points spanning
+    a factor :data:`FLAT_MINIMUM_SPAN`. ``x`` increasing, ``y`` already smooth
+    (log-binned or cumulative). NaNs when there is no such range: the curve is not a
+    power law there, and no exponent is reported."""
+    x, y = np.ravel(np.asarray(x, float)), np.ravel(np.asarray(y, float))
+    keep = (x > 0) & (y > 0) & np.isfinite(y)
+    x, y = x[keep], y[keep]
+    if x.size < 2:
+        return FlatFit(math.nan, math.nan, math.nan, math.nan, np.empty(0), np.empty(0))
+    if pick not in FLAT_PICKS:
+        raise InputError(f"pick must be one of {', '.join(FLAT_PICKS)}; got {pick!r}")
+    mid, slope = local_slope(x, y)
+    inside = np.nonzero((x >= lo) & (x <= hi))[0]
+    flat = []
+    for first in range(inside.size):
+        for last in range(inside.size - 1, first, -1):
+            i, j = inside[first], inside[last]
+            if j - i + 1 < FLAT_MINIMUM_POINTS or x[j] / x[i] < FLAT_MINIMUM_SPAN:
+                break
+            slopes = slope[i:j]
+            if np.all(np.abs(slopes - np.median(slopes)) <= tolerance):
+                flat.append((i, j))
+                break
+    best = None
+    if flat:
+        if pick == "lowest":
+            flat = [r for r in flat if r[0] == min(i for i, _ in flat)]
+        elif pick == "highest":
+            flat = [r for r in flat if r[1] == max(j for _, j in flat)]
+        best = max(flat, key=lambda r: x[r[1]] / x[r[0]])
+    if best is None:
+        return FlatFit(math.nan, math.nan, math.nan, math.nan, mid, slope)
+    i, j = best
+    exponent, error, _ = fit_power_law(x[i:j + 1], y[i:j + 1], x[i], x[j])
+    return FlatFit(exponent, error, float(x[i]), float(x[j]), mid, slope)
+
+
+def cumulative_tail(distribution, points_per_decade: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """(l, F(l)) of F(l) = sum_(l' >= l) D(l') for a distribution D at l = 1, 2, ...,
+    at about ``points_per_decade`` log-spaced integers: smooth where D is noisy, and
+    D ~ l^a gives F ~ l^(a + 1)."""
+    d = np.asarray(distribution, float)
+    tail = np.cumsum(d[::-1])[::-1]
+    count = max(2, int(points_per_decade * math.log10(max(d.size, 10))) + 1)
+    at = np.unique(np.round(np.geomspace(1, d.size, count)).astype(int))
+    return at.astype(float), tail[at - 1]
+
+
+def tail_exponent(distribution, lo: float, hi: float) -> FlatFit:
+    """The exponent a of a run-length distribution D(l) ~ l^a from its cumulative tail
+    (:func:`cumulative_tail`) on its flat range inside [lo, hi] (:func:`flat_fit`); the
+    local slopes are those of F minus 1, i.e. local values of a."""
+    l, tail = cumulative_tail(distribution)
+    found = flat_fit(l, tail, lo, hi)
+    return found._replace(exponent=found.exponent - 1, slope=found.slope - 1)
+
+
+def binned_exponent(x, y, lo: float, hi: float, bins_per_decade: int = 5) -> FlatFit:
+    """The exponent of y ~ x^a from y averaged over logarithmic bins
+    (:func:`granjax.ensemble.log_bin`; positive bins only) on its flat range inside
+    [lo, hi] (:func:`flat_fit`)."""
+    x, y = np.ravel(np.asarray(x, float)), np.ravel(np.asarray(y, float))
+    keep = (x > 0) & np.isfinite(y)
+    if keep.sum() < 2:
+        return flat_fit([], [], lo, hi)
+    binned = log_bin(x[keep], y[keep], bins_per_decade)
+    return flat_fit(binned.x, binned.y, lo, hi)
 
 
 def structure_factor(correlation, background: float = 0.0, replace_origin: bool = True) -> np.ndarray:
