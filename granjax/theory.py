@@ -148,6 +148,12 @@ def measured_correlation_laplace(c_nn, s) -> np.ndarray:
     return laplace_transform(half, s) + tail
 
 
+JOIN_RISE = 0.02
+"""How far the mean ratio must rise after a time for that time to be in the early dip
+(t < t_c): a few times the statistical error of the ratio (0.5-1% at N = 20000 with 10
+realizations)."""
+
+
 class CrossoverTime(NamedTuple):
     """t_1 of an ensemble, from every realization (none is left out for not crossing).
 
@@ -182,7 +188,9 @@ def crossover_time(t, rho2_granular, rho2_sticky, threshold: float = 0.9,
     sticky started from the same initial state. The granular gas first falls behind
     the sticky one (t < t_c, before clusters form), joins it, and leaves it at t_1:
     crossings count after ``joined``, which is ``after`` if given, else the output
-    time where the mean ratio is largest. A crossing is the first output time t_j
+    time where the mean ratio is largest after that early dip (from the first time from
+    which the mean ratio later rises by :data:`JOIN_RISE`; after the first time if it
+    never does). A crossing is the first output time t_j
     after ``joined`` with ratio(t_j) < ``threshold`` following one at or above it,
     interpolated linearly in log t between t_(j-1) and t_j. A realization below the
     threshold at every time from ``joined`` on left before the join: its crossing is
@@ -201,7 +209,10 @@ def crossover_time(t, rho2_granular, rho2_sticky, threshold: float = 0.9,
     threshold = validate.positive_number("threshold", threshold)
     mean_ratio = granular.mean(axis=0) / sticky.mean(axis=0)
     if after is None:
-        joined = float(t[int(np.argmax(mean_ratio))])
+        later_max = np.maximum.accumulate(mean_ratio[::-1])[::-1]
+        rises = np.nonzero(later_max - mean_ratio >= JOIN_RISE)[0]
+        dip = int(rises[0]) if rises.size else 0
+        joined = float(t[dip + int(np.argmax(mean_ratio[dip:]))])
     else:
         joined = validate.positive_number("after", after)
     count = granular.shape[0]

@@ -170,6 +170,21 @@ def test_crossover_time_ignores_the_early_dip():
     assert forced.value < 10 and forced.joined == 1.0  # from t = 1 on, the dip is the first fall
 
 
+def test_crossover_time_joins_after_the_dip_when_it_starts_highest():
+    """Coarse boxes: the ratio starts at 1 (same initial states), dips below t_c and
+    rejoins lower; the join is the maximum after the dip, not the first time."""
+    t = np.geomspace(1, 1e4, 61)
+    log_t = np.log10(t)
+    ratio = 0.95 - 0.15 * np.exp(-((log_t - 0.8) / 0.3) ** 2) - np.where(log_t > 2.5, 0.25 * (log_t - 2.5), 0.0)
+    ratio[0] = 1.0
+    sticky = t ** (2 / 3)
+    result = theory.crossover_time(t, ratio * sticky, sticky, threshold=0.9)
+    assert result.joined > 10 and result.value > 316
+    np.testing.assert_allclose(result.value, 10 ** (2.5 + 0.05 / 0.25), rtol=1e-3)
+    noisy = ratio + np.where(np.arange(t.size) % 2, 0.01, 0.0) * (log_t > 1.5)  # wiggles below JOIN_RISE
+    assert theory.crossover_time(t, noisy * sticky, sticky, threshold=0.9).joined < 10 ** 2.6
+
+
 def test_crossover_time_realization_below_at_the_join():
     """A realization already below the threshold wherever the ensemble has joined left
     earlier: its crossing is the join time (a bound), and it is not censored."""
@@ -204,7 +219,8 @@ def test_crossover_time_matches_a_loop(rows, threshold, after):
     sticky = np.outer(np.arange(1, ratio.shape[0] + 1), t ** (2 / 3))
     result = theory.crossover_time(t, ratio * sticky, sticky, threshold, after=after)
     mean_ratio = (ratio * sticky).mean(axis=0) / sticky.mean(axis=0)
-    joined = t[np.argmax(mean_ratio)] if after is None else after
+    dip = next((j for j in range(len(t)) if max(mean_ratio[j:]) - mean_ratio[j] >= theory.JOIN_RISE), 0)
+    joined = t[dip + int(np.argmax(mean_ratio[dip:]))] if after is None else after
     assert result.joined == joined
     if not np.any(mean_ratio[t >= joined] >= threshold):
         assert result.crossed == 0 and np.all(np.isnan(result.per_realization))
