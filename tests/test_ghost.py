@@ -3,8 +3,12 @@ multiset and collision counts to rounding, on a non-chaotic horizon, against the
 native ordered engine and the reference; the same statistics over long runs;
 the engine auto picks; the gases it refuses."""
 
+import json
 import math
+import os
 import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -361,3 +365,37 @@ def test_a_pair_at_exactly_delta_apart_in_velocity_collides_inelastically():
         end, collisions = evolve(engine, start, 3.0, step(0.5, 0.25))
         assert int(collisions[0]) == 1
         np.testing.assert_array_equal(np.sort(np.asarray(end.velocity[0])), [0.1875, 0.3125])
+
+
+def _address_sanitizer_works(tmp_path) -> bool:
+    probe = tmp_path / "probe.c"
+    probe.write_text("int main(void) { return 0; }\n")
+    done = subprocess.run(["cc", "-fsanitize=address", "-o", str(tmp_path / "probe"), str(probe)],
+                          capture_output=True)
+    return done.returncode == 0 and subprocess.run([str(tmp_path / "probe")], capture_output=True).returncode == 0
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_three_ghosts_meeting_at_one_point_stay_inside_their_arrays(tmp_path):
+    """Ghosts that meet at one point in exact arithmetic differ by rounding, so a leaving
+    ghost can be its island's other end too; the island engine then read past an island's
+    arrays in a merge. Realization 9 of seed 0 (N = L = 20000, sigma inf, delta 0.001,
+    r0 0.5) meets it between t = 68.1 and 100, run here under AddressSanitizer."""
+    if not _address_sanitizer_works(tmp_path):
+        pytest.skip("the C compiler cannot build with AddressSanitizer")
+    gas = GranularGas(step(delta=0.001), engine=GhostEngine(threads=1))
+    state = granjax.initial_state(seed=0, n=20000, length=20000.0, realizations=1, first_realization=9)
+    times = np.geomspace(1, 1e4, 25)[:12]  # the output times of the run that met it
+    for t in times:
+        state, _ = granjax.evolve(gas, state, float(t))
+    path = tmp_path / "state.bin"
+    np.concatenate([np.asarray(state.position)[0], np.asarray(state.velocity)[0]]).astype("<f8").tofile(path)
+    harness = Path(__file__).resolve().parents[1] / "benchmarks" / "c" / "island_engine.c"
+    binary = tmp_path / "island_engine"
+    subprocess.run(["cc", "-O1", "-g", "-fsanitize=address", "-fno-omit-frame-pointer", "-o", str(binary),
+                    str(harness), "-lm"], check=True)
+    done = subprocess.run([str(binary), "--n", "20000", "--delta", "0.001", "--state", str(path), "--t",
+                           repr(100.0 - float(times[-1])), "--switch-t", "-1"], capture_output=True, text=True,
+                          timeout=300, env={**os.environ, "ASAN_OPTIONS": "detect_leaks=0"})
+    assert "AddressSanitizer" not in done.stderr, done.stderr[:2000]
+    assert done.returncode == 0 and json.loads(done.stdout)["island_collisions"] > 0

@@ -359,11 +359,16 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
         A->lead_by = A->trail_by = -1;
         A->lead_until = A->trail_until = INFINITY;
     } else {
+        /* ghosts that meet at one point in exact arithmetic differ by rounding, so
+         * an island's other end can be the leaving ghost too: it is found again */
+        const int a_trail_leaves = A->trail == ga, b_lead_leaves = B->lead == hb;
         w->collisions += ig_crossed(A, A->rank[ga], +1) + ig_crossed(B, B->rank[hb], -1);
         if (A->trail_by == ga) A->trail_by = -1;
         if (B->lead_by == hb) B->lead_by = -1;
         ig_remove(A, ga);
         ig_remove(B, hb);
+        if (a_trail_leaves && A->count > 0) ig_find_trail(A, s), ig_trail_cert(A, s);
+        if (b_lead_leaves && B->count > 0) ig_find_lead(B, s), ig_lead_cert(B, s);
     }
     ia = ig_arrive(w, a, in_a_x0, in_a_v, va, +1, s);
     ib = ig_arrive(w, b, in_b_x0, in_b_v, vb, -1, s);
