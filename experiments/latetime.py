@@ -182,28 +182,20 @@ class Estimator:
 
 def interval_exponent(distribution, bound, run_length, k, x, what, scale=1.0, lo=INTERVAL_FIT_FROM,
                       cumulative=True, pick="widest", window=None):
-    """Exponent of E or O ~ x^a: from the cumulative tail (or log-binned) on the flat range of
-    lo <= x <= scale * bound[what] (``pick`` of :func:`granjax.paper.analysis.flat_fit`),
-    or exactly on ``window``."""
-    hi = scale * bound[what]
-    if window is not None:
-        lo, hi = window
-        flat = False
-    else:
-        flat = True
+    """Exponent of E or O ~ x^a: from the cumulative tail (or the log-binned distribution) on
+    the flat range of lo <= x <= scale * bound[what] (``pick`` of
+    :func:`granjax.paper.analysis.flat_fit`), or exactly on ``window``."""
     if cumulative:
-        points = analysis.cumulative_tail(distribution)
-        shift = 1.0
+        points, shift = analysis.cumulative_tail(distribution), 1.0
     else:
-        binned = ensemble.log_bin(run_length[distribution > 0], distribution[distribution > 0], 5) if np.any(
-            distribution > 0) else None
-        points = (binned.x, binned.y) if binned is not None else (np.empty(0), np.empty(0))
-        shift = 0.0
-    if flat:
-        found = analysis.flat_fit(*points, lo, hi, pick=pick)
+        occupied = distribution > 0
+        binned = ensemble.log_bin(run_length[occupied], distribution[occupied], 5) if occupied.any() else None
+        points, shift = ((binned.x, binned.y) if binned else (np.empty(0), np.empty(0))), 0.0
+    if window is None:
+        found = analysis.flat_fit(*points, lo, scale * bound[what], pick=pick)
     else:
-        exponent, error, _ = analysis.fit_power_law(*points, lo, hi)
-        found = analysis.FlatFit(exponent, error, lo, hi, np.empty(0), np.empty(0))
+        exponent, error, _ = analysis.fit_power_law(*points, *window)
+        found = analysis.FlatFit(exponent, error, *window, np.empty(0), np.empty(0))
     return found._replace(exponent=found.exponent - shift, slope=found.slope - shift)
 
 
