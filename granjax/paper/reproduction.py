@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from .analysis import format_fit
+from .analysis import fit_power_law, format_fit
 from ..dataset import open_dataset
 from ..theory import collapse_quality, rho2_delta_collapse
 
@@ -60,11 +60,30 @@ def _verdict(agrees: bool, value: float, error: float, expected: float, precisio
     return (REPRODUCED if agrees else NOT_REPRODUCED), gap
 
 
-def _exponent_claim(value, error, expected, precision, method) -> Finding:
-    if not (math.isfinite(value) and math.isfinite(error)):
-        return Finding(format_fit(value, error), method, UNDECIDED, "no finite fit or error bar")
-    verdict, reason = _verdict(_agrees(value, error, expected, precision), value, error, expected, precision)
-    return Finding(format_fit(value, error), method, verdict, reason)
+def _judged(value: float, error: float, systematic: float, expected: float, precision: float,
+            resolution: float | None = None) -> tuple[str, str]:
+    """A number against the paper's: not decidable when its error (statistical and
+    systematic in quadrature) exceeds the distance it is judged by (``resolution``: the
+    distance to the competing answer, e.g. Porod's theta = 2 against 0.8; else the
+    paper's precision), else reproduced within 2 errors plus the precision."""
+    total = math.hypot(error, systematic)
+    distance = precision if resolution is None else resolution
+    if not (math.isfinite(value) and math.isfinite(total)):
+        return UNDECIDED, "no finite value or error bar"
+    if total > distance:
+        return UNDECIDED, f"error {total:.2g} > the distance {distance:g} it is judged by"
+    return _verdict(_agrees(value, total, expected, precision), value, total, expected, precision)
+
+
+THETA_RESOLUTION = 1.2
+"""A theta is judged by the distance between Porod's 2 and the 2007 PRL's 0.8."""
+
+
+def _exponent_claim(value, error, expected, precision, method, systematic: float = 0.0,
+                    resolution: float | None = None) -> Finding:
+    verdict, reason = _judged(value, error, systematic, expected, precision, resolution)
+    shown = format_fit(value, error) + (f" ± {systematic:.2f} (sys)" if systematic else "")
+    return Finding(shown, method, verdict, reason)
 
 
 def _chi2_constant(values, errors) -> tuple[float, int]:
@@ -359,7 +378,7 @@ def _dcorr(data: Path) -> Finding:
     finding = _exponent_claim(float(granular["theta"]), float(granular["theta_stderr"]), 2.0, 0.1,
                               f"{granular['theta_definition']}; window {granular['fit_window']}; sticky "
                               f"{format_fit(float(sticky['theta']), float(sticky['theta_stderr']))}; "
-                              f"{_size(granular)}")
+                              f"{_size(granular)}", resolution=THETA_RESOLUTION)
     return dataclasses.replace(finding, value=f"granular theta = {finding.value}")
 
 
@@ -391,51 +410,116 @@ def _iia(data: Path) -> Finding:
                    "within 5% on average over 0.1 <= sL <= 100")
 
 
-def _late_runs(data: Path) -> list[tuple[dict, str]]:
-    """(attributes, output times) of the late-time datasets: the paper's ring, and
-    the 5x longer one where it was run."""
-    runs = []
-    for name in ("latetime", "latetime_large"):
-        if (data / f"{name}.nc").exists():
-            ds = open_dataset(data / f"{name}.nc")
-            runs.append((ds.attrs, ", ".join(f"{t:g}" for t in ds["time"].values)))
-    return runs
+def _t1_box_length(data: Path) -> Finding:
+    """t_1 against the box length b of <rho^2>: constant over b at each paper-consistent
+    threshold, for every (sigma, delta), if t_1 is the gas's and not the coarse graining's."""
+    ds = open_dataset(data / "boxlength.nc")
+    consistent, _ = _t1_definitions(data)
+    b = ds["box_length"].values
+    last = float(ds["time"].values[-1])
+    cases = [str(case) for case in ds["case"].values if case != "sticky"]
+    parts, verdicts, reasons, slopes = [], [], [], []
+    for case in cases:
+        row = ds.sel(case=case)
+        shown = []
+        for h in ds["threshold"].values:
+            at = row.sel(threshold=h)
+            values = [CrossoverTime(float(v), float(e), 0.0, float(lb), int(c), ds.sizes["realization"])
+                      for v, e, lb, c in zip(at["t1"].values, at["t1_stderr"].values, at["t1_lower_bound"].values,
+                                             at["t1_crossed"].values)]
+            verdict, reason = _constant(values, last)
+            finite = np.array([(length, v.value) for length, v in zip(b, values) if not v.censored])
+            spread = f"{finite[:, 1].min():.0f}-{finite[:, 1].max():.0f}" if finite.size else f"> {last:g}"
+            if finite.shape[0] >= 3:
+                slope = fit_power_law(finite[:, 0], finite[:, 1], 0, math.inf)[0]
+                slopes.append(slope)
+                spread += f" (~ b^{slope:.2f})"
+            shown.append(f"{float(h):g}: {spread}")
+            if float(h) in consistent:
+                verdicts.append(verdict)
+                reasons.append(f"{case}, {float(h):g}: {verdict} ({reason})")
+        exponents = row["rho2_exponent"].values
+        parts.append(f"{case}: t_1 over b = {b[0]:.3g}-{b[-1]:.3g}: " + ", ".join(shown)
+                     + f"; growth exponent {np.nanmin(exponents):.2f}-{np.nanmax(exponents):.2f}")
+    if NOT_REPRODUCED in verdicts:
+        verdict = NOT_REPRODUCED
+    elif verdicts and all(v == REPRODUCED for v in verdicts):
+        verdict = REPRODUCED
+    else:
+        verdict = UNDECIDED
+    shown_reasons = [r for r in reasons if r.split(": ", 1)[1].startswith(verdict)] or reasons
+    typical = f"; median d log t_1 / d log b over cases and thresholds {np.median(slopes):.2f}" if slopes else ""
+    return Finding(" / ".join(parts) + typical,
+                   f"one run, <rho^2> in boxes of b = {', '.join(f'{v:.3g}' for v in b)} mean spacings from the "
+                   f"same positions; t_1 as in rows 3-6, ~ b^a: a power-law fit over the b where it is reached; "
+                   f"{_size(ds.attrs)}; what it means: [t_1 and the box](#t_1-and-the-box-length)", verdict,
+                   f"t_1 constant over b (chi^2/dof < 3, censored as in row 5) at every paper-consistent threshold "
+                   f"for every case; {len(shown_reasons)} of {len(reasons)}: " + "; ".join(shown_reasons[:4]))
+
+
+LATE_RUNS = ("latetime", "latetime_large", "latetime_long")
+"""The late-time datasets: the paper's ring, and the 5x and 10x longer ones where they were run."""
+
+
+def _late_runs(data: Path) -> list:
+    return [open_dataset(data / f"{name}.nc") for name in LATE_RUNS if (data / f"{name}.nc").exists()]
+
+
+def _late_value(attrs: dict, name: str) -> str:
+    """One exponent at the last time it was fitted, with its errors, and its limit in t."""
+    values = np.asarray(attrs[f"{name}_per_time"], float)
+    finite = np.nonzero(np.isfinite(values))[0]
+    if finite.size == 0:
+        return "no flat range at any time"
+    j = finite[-1]
+    error, systematic = (float(np.asarray(attrs[f"{name}{s}_per_time"], float)[j]) for s in ("_stderr", "_systematic"))
+    verdict = attrs[f"{name}_convergence"]
+    limit = float(attrs[f"{name}_limit"])
+    tail = f": {format_fit(limit, float(attrs[f'{name}_limit_error']))}" if math.isfinite(limit) else ""
+    return f"{format_fit(float(values[j]), error)} ± {systematic:.2f} (sys) at the last fitted time; {verdict}{tail}"
+
+
+def _late_decision(attrs: dict, names, expected: float, precision: float,
+                   resolution: float | None = None) -> tuple[str, str]:
+    """The verdict of late-time exponents from their limits in t: reproduced if every one
+    has settled (converged, or converging with an extrapolated limit) and agrees with
+    ``expected``; not reproduced if one disagrees; else not decidable."""
+    verdicts, reasons = [], []
+    for name in names:
+        limit, error = float(attrs[f"{name}_limit"]), float(attrs[f"{name}_limit_error"])
+        if not math.isfinite(limit):
+            verdicts.append(UNDECIDED)
+            reasons.append(f"{name}: {attrs[f'{name}_convergence']}")
+            continue
+        verdict, reason = _judged(limit, error, 0.0, expected, precision, resolution)
+        verdicts.append(verdict)
+        reasons.append(f"{name}: {reason}")
+    if all(v == REPRODUCED for v in verdicts):
+        return REPRODUCED, "; ".join(reasons)
+    return (NOT_REPRODUCED if NOT_REPRODUCED in verdicts else UNDECIDED), "; ".join(reasons)
+
+
+def _late_row(data: Path, names, expected: float, precision: float, decided_by,
+              resolution: float | None = None) -> Finding:
+    runs = _late_runs(data)
+    parts = [f"{_size(ds.attrs)}, t to {float(ds['time'].values[-1]):g}: "
+             + "; ".join(f"{name}: {_late_value(ds.attrs, name)}" for name in names) for ds in runs]
+    longest = max(runs, key=lambda ds: (float(ds["time"].values[-1]), int(ds.attrs["n"]))).attrs
+    verdict, reason = _late_decision(longest, decided_by, expected, precision, resolution)
+    windows = "; ".join(f"{name}: {longest[name + '_window']}" for name in names)
+    return Finding(" / ".join(parts), f"{windows}; flat ranges, errors and convergence as in "
+                   "[late times](#late-times); jackknife errors", verdict,
+                   f"decided on the longest run ({_size(longest)}): {reason}")
 
 
 def _late_intervals(data: Path) -> Finding:
-    parts, verdicts, sizes = [], [], []
-    runs = _late_runs(data)
-    for late, times in runs:
-        found = []
-        for variable in ("E", "O"):
-            values = np.asarray(late[f"{variable}_exponent_per_time"], float)
-            errors = np.asarray(late[f"{variable}_exponent_stderr_per_time"], float)
-            found.append(f"{variable}: " + ", ".join(format_fit(v, e) for v, e in zip(values, errors)))
-            verdicts.append(_agrees(values[-1], errors[-1], -2.2, 0.2))
-        parts.append(f"{_size(late)}: " + "; ".join(found) + f" (t = {times})")
-        sizes.append(_size(late))
-    return Finding(" / ".join(parts), f"{runs[0][0]['fit_windows'].split(';')[0]}; jackknife; {' and '.join(sizes)}",
-                   REPRODUCED if all(verdicts) else NOT_REPRODUCED,
-                   "exponent at the last time within 2 errors + 0.2 of -2.2 for both E and O, at every size")
+    return _late_row(data, ("E_exponent", "O_exponent"), -2.2, 0.2, ("E_exponent", "O_exponent"))
 
 
 def _late_theta(data: Path) -> Finding:
-    names = ("theta_density", "theta_velocity", "theta_occupation", "theta_occupation_correlation")
-    parts, verdicts, sizes = [], [], []
-    runs = _late_runs(data)
-    for late, _ in runs:
-        found = []
-        for name in names:
-            value, error = (float(np.asarray(late[f"{name}{suffix}_per_time"], float)[-1])
-                            for suffix in ("", "_stderr"))
-            found.append(f"{name.removeprefix('theta_')}: {format_fit(value, error)}")
-            if name in names[:2]:
-                verdicts.append(_agrees(value, error, 0.8, 0.1))
-        parts.append(f"{_size(late)}: " + "; ".join(found))
-        sizes.append(_size(late))
-    return Finding(" / ".join(parts) + " (last output time)", f"{runs[0][0]['theta_definitions']}; jackknife; "
-                   f"{' and '.join(sizes)}", REPRODUCED if all(verdicts) else NOT_REPRODUCED,
-                   "density and velocity theta within 2 errors + 0.1 of 0.8, at every size")
+    names = ("theta_density", "theta_density_raw", "theta_velocity", "theta_velocity_raw", "theta_occupation",
+             "theta_occupation_correlation")
+    return _late_row(data, names, 0.8, 0.1, ("theta_density", "theta_velocity"), THETA_RESOLUTION)
 
 
 CLAIMS = (
@@ -465,6 +549,8 @@ CLAIMS = (
     Claim("Sec. IV B (2007 PRL)", "t >> t_1: E and O ~ x^-2.2", "-2.2", _late_intervals, ("latetime",)),
     Claim("Sec. II (2007 PRL)", "t >> t_1: theta ~ 0.8 in the density and velocity structure functions", "0.8",
           _late_theta, ("latetime",)),
+    Claim("Sec. III (beyond the paper)", "t_1 is the gas's: it does not depend on the box length b of <rho^2> "
+          "(the paper uses b = 1)", "b = 1 only", _t1_box_length, ("boxlength", "xt_crossover", "mntdel0.001")),
 )
 
 _HEADER = """\
@@ -477,7 +563,10 @@ this paper states it), in the paper's order, measured at the paper's size (N = L
 unless a row says otherwise) from the datasets in [data/full](data/full) (figures in
 [figures/full](figures/full); the experiments of [experiments.md](experiments.md)). A
 number agrees with the paper when it is within {sigmas:g} standard errors plus the
-paper's reading precision, as each row's rule says; the error bars are delete-one
+paper's reading precision, as each row's rule says, and is not decidable at this
+statistics when its error (statistical and systematic in quadrature) exceeds that
+precision; "(sys)" marks a systematic error, half the spread of the value over other
+windows and estimators where a row states them. The error bars are delete-one
 jackknife errors over realizations where a row says so, else the standard error of the
 realizations' mean or of a fit (a lower bound: points of one run are correlated).
 
@@ -510,6 +599,77 @@ decidable.
 """
 
 
+_LATE_SECTION = """
+
+## Late times
+
+Rows 14 and 15 are measured at every output time of the late-time runs. Each exponent is
+fitted on the widest range of its window where its local slope is flat (the local slopes
+are in the figures `latetime*_slopes.png`); the windows are bounded by the length that
+follows the clusters (`latetime*_lengths.png`), not by M / occupied runs, which decreases
+at t >> t_1. The systematic error is half the spread over other windows and estimators:
+{variants}. A claim is decided from the limit of its exponent in t: {rule}. A value is
+not decidable when its error, statistical and systematic in quadrature, exceeds the
+precision it is judged by.
+"""
+
+
+_BOX_SECTION = """
+
+## t_1 and the box length
+
+<rho^2> counts particles in boxes of b mean spacings (the paper: b = 1). From the same
+realizations, t_1 grows with b: over the cases and thresholds of row 16 the median of
+d log t_1 / d log b is {slope:.2f}, and at b = {smallest:.3g} the mean ratio to the sticky gas
+peaks at {lowest:.2f} ({low_case}) to {highest:.2f} ({high_case}), at b = {unit:.3g} at {unit_low:.2f}
+to {unit_high:.2f}. A sticky cluster is a point; a granular cluster
+has a width that grows with time (particles inside it separate at relative velocities
+of order delta, where the restitution is close to 1), and <rho^2> in boxes smaller than
+that width splits it{width}. So t_1 ~ b / delta marks when the clusters' width reaches
+the box, and t_1 ~ 1/delta (row 3) at b = 1 follows from it. The departure from the sticky gas at
+t_1 that the paper reads from <rho^2> is then a departure of the clusters' inner
+structure at the box scale; on coarser boxes the granular <rho^2> follows the sticky one
+longer ([figure](figures/full/boxlength.png)), and the late-time rows (14, 15) measure the
+clusters on their own scales.
+"""
+
+
+def _box_section(data: Path) -> str:
+    ds = open_dataset(data / "boxlength.nc")
+    slopes = []
+    for case in ds["case"].values:
+        if case == "sticky":
+            continue
+        for h in ds["threshold"].values:
+            values = ds["t1"].sel(case=case, threshold=h).values
+            finite = np.isfinite(values)
+            if finite.sum() >= 3:
+                slopes.append(fit_power_law(ds["box_length"].values[finite], values[finite], 0, math.inf)[0])
+    smallest = ds["box_length"].values[0]
+    unit = ds["box_length"].values[int(np.argmin(np.abs(np.log(ds["box_length"].values))))]
+
+    def peaks(b):
+        return {str(case): float((ds["rho2"].sel(case=case, box_length=b)
+                                  / ds["rho2"].sel(case="sticky", box_length=b)).max())
+                for case in ds["case"].values if case != "sticky"}
+
+    ratios, at_unit = peaks(smallest), peaks(unit)
+    high_case, low_case = max(ratios, key=ratios.get), min(ratios, key=ratios.get)
+    width = ""
+    runs = _late_runs(data)
+    if runs:
+        late = max(runs, key=lambda ds: float(ds["time"].values[-1]))
+        times, half = late["time"].values, late["C_nn_half_length"].values
+        growth = fit_power_law(times, half, times[0], times[-1])[0]
+        width = (f" (in the late-time run at sigma inf, delta {float(late.attrs['delta']):g}, the half-decay length "
+                 f"of C_nn grows from {half[0]:.1f} boxes at t = {times[0]:g} to {half[-1]:.1f} at t = "
+                 f"{times[-1]:g}, ~ t^{growth:.2f})")
+    return _BOX_SECTION.format(slope=float(np.median(slopes)) if slopes else math.nan, smallest=smallest,
+                               highest=ratios[high_case], high_case=high_case, lowest=ratios[low_case],
+                               low_case=low_case, unit=unit, unit_low=min(at_unit.values()),
+                               unit_high=max(at_unit.values()), width=width)
+
+
 def reproduction_page(data: Path) -> str:
     """The markdown of docs/reproduction.md from the datasets in ``data``."""
     data = Path(data)
@@ -530,4 +690,10 @@ def reproduction_page(data: Path) -> str:
         _, uses = _t1_definitions(data)
         page += _T1_SECTION.format(thresholds=", ".join(f"{h:g}" for h in thresholds), much_later=MUCH_LATER,
                                    uses=uses)
+    if (data / "boxlength.nc").exists():
+        page += _box_section(data)
+    runs = _late_runs(data)
+    if runs:
+        page += _LATE_SECTION.format(variants=runs[0].attrs["systematic_variants"],
+                                     rule=runs[0].attrs["convergence_rule"])
     return page
