@@ -564,8 +564,9 @@ unless a row says otherwise) from the datasets in [data/full](data/full) (figure
 [figures/full](figures/full); the experiments of [experiments.md](experiments.md)). A
 number agrees with the paper when it is within {sigmas:g} standard errors plus the
 paper's reading precision, as each row's rule says, and is not decidable at this
-statistics when its error (statistical and systematic in quadrature) exceeds that
-precision; "(sys)" marks a systematic error, half the spread of the value over other
+statistics when its error (statistical and systematic in quadrature) exceeds the distance
+it is judged by: that precision, or for theta the distance {resolution:g} between Porod's 2
+and the 2007 PRL's 0.8; "(sys)" marks a systematic error, half the spread of the value over other
 windows and estimators where a row states them. The error bars are delete-one
 jackknife errors over realizations where a row says so, else the standard error of the
 realizations' mean or of a fit (a lower bound: points of one run are correlated).
@@ -684,7 +685,7 @@ def reproduction_page(data: Path) -> str:
         cells = [cell.replace("|", "\\|") for cell in cells]
         reason = finding.reason.replace("|", "\\|")
         rows.append("| " + " | ".join(cells) + f" | **{finding.verdict}** ({reason}) |")
-    page = _HEADER.format(sigmas=TOLERANCE_SIGMAS) + "\n".join(rows) + "\n"
+    page = _HEADER.format(sigmas=TOLERANCE_SIGMAS, resolution=THETA_RESOLUTION) + "\n".join(rows) + "\n"
     if all((data / f"{name}.nc").exists() for name in ("xt_crossover", "mntdel0.001")):
         _, thresholds = _crossover_times(data, "xt_crossover")
         _, uses = _t1_definitions(data)
