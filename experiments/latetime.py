@@ -142,7 +142,8 @@ def measure(raw, label: str, config: dict, run_config: dict, output_dir) -> list
                       f"factor >= {analysis.FLAT_MINIMUM_SPAN:g}; NaN if none); errors: delete-one jackknife over "
                       "realizations on that range; _systematic: half the spread over the other windows and "
                       "estimators (listed per estimator)",
-        systematic_variants="; ".join(f"{name}: {estimator.variants}" for name, estimator in ESTIMATORS.items()),
+        systematic_variants="; ".join(f"{name}: {estimator.describe_variants()}"
+                                      for name, estimator in ESTIMATORS.items()),
         convergence_rule=CONVERGENCE_RULE,
         theta_definitions="; ".join(f"{name}: {estimator.definition}" for name, estimator in ESTIMATORS.items()
                                     if name.startswith("theta")),
@@ -151,33 +152,31 @@ def measure(raw, label: str, config: dict, run_config: dict, output_dir) -> list
 
 
 class Estimator:
-    """One exponent measured at one output time: ``estimate(means, window) -> FlatFit``
-    on the ensemble means of the samples it reads, at the standard window and at the
-    variants whose spread is the systematic error."""
+    """One exponent measured at one output time: ``estimate(means, ..., **variant) ->
+    FlatFit`` on the ensemble means of the samples it reads, at its standard window and
+    at the ``variants`` whose spread is the systematic error."""
 
-    def __init__(self, reads: str, estimate, standard: dict, variants: list, window: str, definition: str = ""):
-        self.reads, self.estimate, self.standard, self.variants_list = reads, estimate, standard, variants
+    def __init__(self, reads: str, estimate, variants: list, window: str, definition: str = ""):
+        self.reads, self.estimate, self.variants = reads, estimate, variants
         self.window, self.definition = window, definition
 
-    @property
-    def variants(self) -> str:
-        return ", ".join(", ".join(f"{key} {value}" for key, value in variant.items()) for variant in self.variants_list)
+    def describe_variants(self) -> str:
+        return ", ".join(", ".join(f"{key} {value}" for key, value in variant.items()) for variant in self.variants)
 
     def measure(self, samples, bound, k, x, run_length):
-        """(value, jackknife error, systematic, (lo, hi), FlatFit of the standard choice)."""
+        """(value, jackknife error, systematic, (lo, hi), FlatFit of the standard choice);
+        the jackknife refits on the standard choice's range."""
         data = samples[self.reads]
         context = dict(bound=bound, k=k, x=x, run_length=run_length)
-        standard = self.estimate(data.mean(axis=0), **context, **self.standard)
+        standard = self.estimate(data.mean(axis=0), **context)
         if not np.isfinite(standard.exponent):
             return math.nan, math.nan, math.nan, (math.nan, math.nan), standard
-        fixed = dict(self.standard, window=(standard.lo, standard.hi))
-        _, error = analysis.jackknife(lambda d: self.estimate(d, **context, **fixed).exponent, data)
-        others = [self.estimate(data.mean(axis=0), **context, **dict(self.standard, **variant)).exponent
-                  for variant in self.variants_list]
+        window = (standard.lo, standard.hi)
+        _, error = analysis.jackknife(lambda d: self.estimate(d, **context, window=window).exponent, data)
+        others = [self.estimate(data.mean(axis=0), **context, **variant).exponent for variant in self.variants]
         values = np.array([standard.exponent, *others])
         values = values[np.isfinite(values)]
-        systematic = float((values.max() - values.min()) / 2)
-        return standard.exponent, error, systematic, (standard.lo, standard.hi), standard
+        return standard.exponent, error, float((values.max() - values.min()) / 2), window, standard
 
 
 def interval_exponent(distribution, bound, run_length, k, x, what, scale=1.0, lo=INTERVAL_FIT_FROM,
@@ -233,8 +232,8 @@ def _theta_estimator(reads: str, structure, definition: str) -> Estimator:
     def estimate(correlation, bound, k, x, run_length, **options):
         return tail_theta(structure(correlation), bound["theta"], k, x, **options)
 
-    return Estimator(reads, estimate, dict(), [dict(scale=0.5), dict(scale=2.0), dict(shortest=8.0), dict(bins=10),
-                                               dict(pick="widest")],
+    return Estimator(reads, estimate, [dict(scale=0.5), dict(scale=2.0), dict(shortest=8.0), dict(bins=10),
+                                       dict(pick="widest")],
                      f"S ~ k^-theta, 2 pi / {BOUNDS['theta']} <= k <= 2 pi / {SHORTEST_WAVELENGTH:g}, beyond S's "
                      "half maximum and above the noise floor", definition)
 
@@ -243,8 +242,8 @@ def _interval_estimator(what: str) -> Estimator:
     def estimate(distribution, bound, k, x, run_length, **options):
         return interval_exponent(distribution, bound, run_length, k, x, what, **options)
 
-    return Estimator(what, estimate, dict(), [dict(scale=0.5), dict(scale=2.0), dict(lo=4.0), dict(cumulative=False),
-                                              dict(pick="lowest")],
+    return Estimator(what, estimate, [dict(scale=0.5), dict(scale=2.0), dict(lo=4.0), dict(cumulative=False),
+                                      dict(pick="lowest")],
                      f"{INTERVAL_FIT_FROM:g} <= x <= {BOUNDS[what]}, cumulative tail")
 
 
@@ -271,7 +270,7 @@ ESTIMATORS = dict(
         "C_nn", lambda c: analysis.structure_factor(c, background=c[0] ** 2, replace_origin=False),
         "transform of C_nn - C_nn(0)^2 (n_i = box i occupied)"),
     theta_occupation_correlation=Estimator(
-        "C_nn", _occupation_correlation, dict(), [dict(scale=0.5), dict(scale=2.0)],
+        "C_nn", _occupation_correlation, [dict(scale=0.5), dict(scale=2.0)],
         f"C_nn/C_nn(0) = a + b x^(theta-1) on {CORRELATION_WINDOW[0]:g} <= x <= {CORRELATION_WINDOW[1]:g} "
         f"{BOUNDS['cusp']}", "the small-x power form of C_nn"),
 )
