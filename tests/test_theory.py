@@ -185,6 +185,21 @@ def test_crossover_time_joins_after_the_dip_when_it_starts_highest():
     assert theory.crossover_time(t, noisy * sticky, sticky, threshold=0.9).joined < 10 ** 2.6
 
 
+def test_crossover_time_dip_at_exactly_the_join_rise():
+    """A rise of exactly JOIN_RISE after a time makes it the dip (2^-16 and 2^-16 + JOIN_RISE
+    differ by JOIN_RISE exactly in float64)."""
+    dip = 2.0**-16
+    top = dip + theory.JOIN_RISE
+    assert top - dip == theory.JOIN_RISE
+    t = np.array([1.0, 2.0, 4.0, 8.0, 16.0])
+    ratio = np.array([0.03, dip, top, 0.019, 0.001])
+    result = theory.crossover_time(t, ratio, np.ones_like(t), threshold=0.0195)
+    assert result.joined == 4.0 and 4.0 < result.value < 8.0
+    short = ratio.copy()
+    short[2] = np.nextafter(top, 0.0)  # just below the rise: no dip, the join is the first time
+    assert theory.crossover_time(t, short, np.ones_like(t), threshold=0.0195).joined == 1.0
+
+
 def test_crossover_time_realization_below_at_the_join():
     """A realization already below the threshold wherever the ensemble has joined left
     earlier: its crossing is the join time (a bound), and it is not censored."""
