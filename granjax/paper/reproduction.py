@@ -410,6 +410,22 @@ def _iia(data: Path) -> Finding:
                    "within 5% on average over 0.1 <= sL <= 100")
 
 
+def _box_slopes(ds) -> dict:
+    """{(case, threshold): a} of t_1 ~ b^a fitted over the box lengths b where t_1 is
+    reached (at least three) in a boxlength dataset."""
+    b = ds["box_length"].values
+    slopes = {}
+    for case in ds["case"].values:
+        if case == "sticky":
+            continue
+        for h in ds["threshold"].values:
+            values = ds["t1"].sel(case=case, threshold=h).values
+            reached = np.isfinite(values)
+            if reached.sum() >= 3:
+                slopes[str(case), float(h)] = fit_power_law(b[reached], values[reached], 0, math.inf)[0]
+    return slopes
+
+
 def _t1_box_length(data: Path) -> Finding:
     """t_1 against the box length b of <rho^2>: constant over b at each paper-consistent
     threshold, for every (sigma, delta), if t_1 is the gas's and not the coarse graining's."""
@@ -418,7 +434,8 @@ def _t1_box_length(data: Path) -> Finding:
     b = ds["box_length"].values
     last = float(ds["time"].values[-1])
     cases = [str(case) for case in ds["case"].values if case != "sticky"]
-    parts, verdicts, reasons, slopes = [], [], [], []
+    slopes = _box_slopes(ds)
+    parts, verdicts, reasons = [], [], []
     for case in cases:
         row = ds.sel(case=case)
         shown = []
@@ -428,12 +445,10 @@ def _t1_box_length(data: Path) -> Finding:
                       for v, e, lb, c in zip(at["t1"].values, at["t1_stderr"].values, at["t1_lower_bound"].values,
                                              at["t1_crossed"].values)]
             verdict, reason = _constant(values, last)
-            finite = np.array([(length, v.value) for length, v in zip(b, values) if not v.censored])
-            spread = f"{finite[:, 1].min():.0f}-{finite[:, 1].max():.0f}" if finite.size else f"> {last:g}"
-            if finite.shape[0] >= 3:
-                slope = fit_power_law(finite[:, 0], finite[:, 1], 0, math.inf)[0]
-                slopes.append(slope)
-                spread += f" (~ b^{slope:.2f})"
+            reached = [v.value for v in values if not v.censored]
+            spread = f"{min(reached):.0f}-{max(reached):.0f}" if reached else f"> {last:g}"
+            if (case, float(h)) in slopes:
+                spread += f" (~ b^{slopes[case, float(h)]:.2f})"
             shown.append(f"{float(h):g}: {spread}")
             if float(h) in consistent:
                 verdicts.append(verdict)
@@ -448,7 +463,8 @@ def _t1_box_length(data: Path) -> Finding:
     else:
         verdict = UNDECIDED
     shown_reasons = [r for r in reasons if r.split(": ", 1)[1].startswith(verdict)] or reasons
-    typical = f"; median d log t_1 / d log b over cases and thresholds {np.median(slopes):.2f}" if slopes else ""
+    typical = (f"; median d log t_1 / d log b over cases and thresholds {np.median(list(slopes.values())):.2f}"
+               if slopes else "")
     return Finding(" / ".join(parts) + typical,
                    f"one run, <rho^2> in boxes of b = {', '.join(f'{v:.3g}' for v in b)} mean spacings from the "
                    f"same positions; t_1 as in rows 3-6, ~ b^a: a power-law fit over the b where it is reached; "
@@ -637,15 +653,7 @@ clusters on their own scales.
 
 def _box_section(data: Path) -> str:
     ds = open_dataset(data / "boxlength.nc")
-    slopes = []
-    for case in ds["case"].values:
-        if case == "sticky":
-            continue
-        for h in ds["threshold"].values:
-            values = ds["t1"].sel(case=case, threshold=h).values
-            finite = np.isfinite(values)
-            if finite.sum() >= 3:
-                slopes.append(fit_power_law(ds["box_length"].values[finite], values[finite], 0, math.inf)[0])
+    slopes = list(_box_slopes(ds).values())
     smallest = ds["box_length"].values[0]
     unit = ds["box_length"].values[int(np.argmin(np.abs(np.log(ds["box_length"].values))))]
 
