@@ -412,13 +412,8 @@ def slopes_figure(mean, attrs, slopes, config, run_config):
     for axes, name, reference, xlabel in zip(panels, ("E_exponent", "O_exponent", "theta_density"),
                                              (-2.2, -2.2, 0.8), ("x (boxes)", "x (boxes)", "k (rad / box)")):
         for color, index in enumerate(shown(times)):
-            local = slopes[index][name]
-            if not local.slope.size:
-                continue
-            axes.plot(local.slope_x, local.slope, color=f"C{color}", linewidth=0.8,
-                      label=f"t = {times[index]:g}: {_fitted(attrs, name, index)}")
-            inside = (local.slope_x >= local.lo) & (local.slope_x <= local.hi)
-            axes.plot(local.slope_x[inside], local.slope[inside], color=f"C{color}", linewidth=2.5)
+            plot.draw_local_slopes(axes, slopes[index][name], f"C{color}",
+                                   f"t = {times[index]:g}: {_fitted(attrs, name, index)}")
         axes.axhline(reference, color="gray", linestyle="--", linewidth=0.8)
         if name == "theta_density":
             axes.axhline(2.0, color="gray", linestyle=":", linewidth=0.8)

@@ -122,6 +122,17 @@ def draw(axes, curves: Sequence[Curve], scale=("log", "log"), legend_size: float
         axes.legend(fontsize=legend_size, frameon=False, loc=legend_position)
 
 
+def draw_local_slopes(axes, local, color: str, label: str, dashed: bool = False) -> None:
+    """The local slopes of a :class:`granjax.paper.analysis.FlatFit` against x, its
+    fitted flat range drawn thick (nothing where it has no slopes)."""
+    if not local.slope.size:
+        return
+    style = dict(color=color, linestyle="--" if dashed else "-")
+    axes.plot(local.slope_x, local.slope, linewidth=0.8, label=label, **style)
+    inside = (local.slope_x >= local.lo) & (local.slope_x <= local.hi)
+    axes.plot(local.slope_x[inside], local.slope[inside], linewidth=2.5, **style)
+
+
 def _visible(x, y, scale) -> np.ndarray:
     """Mask of the points a (log) axis can show."""
     keep = np.isfinite(x) & np.isfinite(y)

@@ -150,3 +150,30 @@ def test_tail_exponent_of_a_discrete_power_law():
     np.testing.assert_allclose(tail, [1.0, 0.5, 0.25][: at.size])
     binned = analysis.binned_exponent(l, d, 10, 1000)
     assert binned.exponent == pytest.approx(-2.2, abs=0.02)
+
+
+def test_log_binned_rows_are_log_bin_of_each_row():
+    from granjax.ensemble import log_bin
+
+    rng = np.random.default_rng(3)
+    x = np.arange(0, 300, dtype=float)  # x = 0 is dropped, as by log_bin
+    rows = rng.random((2, 3, x.size))
+    centres, binned = analysis.log_binned_rows(x, rows, 7)
+    for index in np.ndindex(2, 3):
+        one = log_bin(x, rows[index], 7)
+        np.testing.assert_allclose(centres, one.x, rtol=1e-14)
+        np.testing.assert_allclose(binned[index], one.y, rtol=1e-13)
+
+
+def test_collapse_chi2_measures_the_offset_in_units_of_the_errors():
+    x = np.geomspace(1, 100, 9)
+    reference = (x, 3.0 * x**-0.5, np.full(x.size, 0.01))
+    between = np.sqrt(x[1:] * x[:-1])  # a power law interpolates exactly in log-log
+    same = (between, 3.0 * between**-0.5, np.full(between.size, 0.01))
+    assert analysis.collapse_chi2(reference, same) == pytest.approx(0.0, abs=1e-20)
+    shifted = (between, 3.0 * 1.05 * between**-0.5, np.full(between.size, 0.02))
+    assert analysis.collapse_chi2(reference, shifted) == pytest.approx(math.log(1.05) ** 2 / (0.01**2 + 0.02**2))
+    outside = (np.array([0.5, 200.0]), np.ones(2), np.full(2, 0.1))  # no point inside the reference's range
+    assert math.isnan(analysis.collapse_chi2(reference, outside))
+    partly = (np.array([0.5, 10.0]), np.array([1.0, 3.0 * 1.05 * 10**-0.5]), np.full(2, 0.02))
+    assert analysis.collapse_chi2(reference, partly) == pytest.approx(math.log(1.05) ** 2 / (0.01**2 + 0.02**2))

@@ -11,7 +11,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 import xarray as xr
 
-from ..ensemble import local_slope, log_bin, power_law_fit
+from ..ensemble import local_slope, log_bin, log_bin_index, power_law_fit
 from ..errors import InputError
 from ..theory import crossover_time
 
@@ -312,6 +312,41 @@ def flat_fit(x, y, lo: float, hi: float, tolerance: float = FLAT_TOLERANCE, pick
     i, j = best
     exponent, error, _ = fit_power_law(x[i:j + 1], y[i:j + 1], x[i], x[j])
     return FlatFit(exponent, error, float(x[i]), float(x[j]), mid, slope)
+
+
+def log_binned_rows(x, rows, bins_per_decade: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """(centres, binned) of ``rows`` (..., X) sampled at ``x`` averaged over the
+    logarithmic bins of :func:`granjax.ensemble.log_bin` (x <= 0 dropped): the same
+    bins and means, for every row at once."""
+    x, rows = np.asarray(x, float), np.asarray(rows, float)
+    positive = x > 0
+    index = log_bin_index(x[positive], bins_per_decade)
+    count = np.bincount(index)
+    average = np.zeros((positive.sum(), count.size))
+    average[np.arange(index.size), index] = 1.0 / count[index]
+    return np.exp(np.bincount(index, np.log(x[positive])) / count), rows[..., positive] @ average
+
+
+COLLAPSE_CHI2 = 3.0
+"""Curves collapse when chi^2 per point of their difference is at most this."""
+
+
+def collapse_chi2(reference, curve) -> float:
+    """chi^2 per point of log ``curve`` against log ``reference``, each (x, y, relative
+    error of y), the reference interpolated linearly in log x - log y at the curve's x
+    inside its range, the two errors added in quadrature: about 1 when two scaled curves
+    agree within their statistics. NaN with no common point."""
+    rx, ry, re = (np.asarray(a, float) for a in reference)
+    cx, cy, ce = (np.asarray(a, float) for a in curve)
+    keep = (rx > 0) & (ry > 0)
+    rx, ry, re = rx[keep], ry[keep], re[keep]
+    inside = (cx >= rx.min()) & (cx <= rx.max()) & (cy > 0) if rx.size else np.zeros(cx.shape, bool)
+    if not inside.any():
+        return math.nan
+    at = np.log(cx[inside])
+    difference = np.log(cy[inside]) - np.interp(at, np.log(rx), np.log(ry))
+    variance = ce[inside] ** 2 + np.interp(at, np.log(rx), re) ** 2
+    return float(np.mean(difference**2 / variance))
 
 
 def cumulative_tail(distribution, points_per_decade: int = 12) -> tuple[np.ndarray, np.ndarray]:
