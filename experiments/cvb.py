@@ -13,6 +13,8 @@ TINY, QUICK, FULL = study.COMPARISON["tiny"], study.COMPARISON["quick"], study.C
 expected_cost = study.COMPARISON_COST
 MAX_SCALED = 3.0
 FIT_WINDOW = (0.1, 1.5)  # in x / L, at the last time
+WINDOW_VARIANTS = ((0.1, 1.0), (0.2, 1.5), (0.1, 2.0), (0.3, 2.0))
+"""Other x / L windows, whose spread is the systematic error of the amplitude and rate."""
 LENGTHS = ("coarsening_length", "coarsening_length_empty", "coarsening_length_mass")
 """The coarsening lengths granjax measures; the figure scales with the first."""
 
@@ -29,6 +31,9 @@ def run(config: dict, output_dir) -> list:
         curves, collapsed = study.time_curves(mean, "C_vv", "x", collapse, minimum=1.0,
                                            maximum=MAX_SCALED * length, log_binned=True)
         a, a_error, b, b_error = analysis.fit_exponential(collapsed[-1].x, collapsed[-1].y, *FIT_WINDOW)
+        variants = np.array([analysis.fit_exponential(collapsed[-1].x, collapsed[-1].y, *w) for w in WINDOW_VARIANTS])
+        a_systematic, b_systematic = ((np.nanmax(np.append(variants[:, i], v)) - np.nanmin(np.append(variants[:, i], v)))
+                                      / 2 for i, v in ((0, a), (2, b)))
         fitted = f"fit (t = {times[-1]:g}): ({analysis.format_fit(a, a_error)}) exp(-({analysis.format_fit(b, b_error)}) x/L)"
         collapsed.append(plot.function_guide([0, MAX_SCALED], lambda z: a * np.exp(-b * z), fitted))
         if gas == "granular":
@@ -54,6 +59,9 @@ def run(config: dict, output_dir) -> list:
                                f"f4_rate_{name}": fit[2], f"f4_rate_stderr_{name}": fit[3]})
         written.append(study.write(mean[["C_vv", "C_vv_stderr", *LENGTHS]], output_dir, f"cvb_{gas}.nc",
                                 f4_amplitude=a, f4_amplitude_stderr=a_error, f4_rate=b, f4_rate_stderr=b_error,
+                                f4_amplitude_systematic=a_systematic, f4_rate_systematic=b_systematic,
+                                fit_window_variants="; ".join(f"{lo:g} <= x / L <= {hi:g}"
+                                                              for lo, hi in WINDOW_VARIANTS),
                                 **per_length, figure_coarsening_length="coarsening_length",
                                 fit_window="0.1 <= x / L <= 1.5 at the last time, log-binned in x",
                                 paper_granular_fit="3.0 exp(-1.25 x / L)"))

@@ -14,6 +14,8 @@ expected_cost = study.COMPARISON_COST
 # in k L, and k <= 1 (a box): the tail where S/L stays above its noise; at the paper's size (sticky R = 50,
 # granular R = 20) S/L falls from ~0.3 at k L = 1.5 to ~0.01 at k L = 5, the level of its scatter beyond
 FIT_WINDOW = (1.0, 5.0)
+WINDOW_VARIANTS = ((1.0, 3.0), (1.5, 5.0), (1.0, 8.0), (2.0, 8.0))
+"""Other k L windows, whose spread is the systematic error of theta."""
 # S_rhorho is the transform of rho_mean^2 - C' (C' = C_rhorho with C'(0) = 2 C(1) - C(2)), as the paper
 # defines it; its negative is the connected structure factor (the transform of C' - rho_mean^2). theta is
 # fitted on whichever of the two is positive in the window, per realization ensemble (jackknife errors).
@@ -24,14 +26,20 @@ def collapse(k, s, t, length):
 
 
 def tail_theta(raw, sign: float):
-    """theta of sign * S_rhorho with all output times pooled, and its jackknife error."""
+    """theta of sign * S_rhorho with all output times pooled, its jackknife error, and half
+    its spread over :data:`WINDOW_VARIANTS` (the systematic error)."""
     k = raw["k"].values
     keep = (k > 0) & (k <= 1.0)
 
-    def estimate(s, lengths):
-        return analysis.scaled_tail_theta(k[keep], sign * s[:, keep], lengths, FIT_WINDOW)
+    def estimate(s, lengths, window=FIT_WINDOW):
+        return analysis.scaled_tail_theta(k[keep], sign * s[:, keep], lengths, window)
 
-    return analysis.jackknife(estimate, raw["S_rhorho"].values, raw["coarsening_length"].values)
+    samples = raw["S_rhorho"].values, raw["coarsening_length"].values
+    theta, error = analysis.jackknife(estimate, *samples)
+    means = [sample.mean(axis=0) for sample in samples]
+    values = np.array([theta, *(estimate(*means, window) for window in WINDOW_VARIANTS)])
+    values = values[np.isfinite(values)]
+    return theta, error, float((values.max() - values.min()) / 2) if values.size else float("nan")
 
 
 def run(config: dict, output_dir) -> list:
@@ -39,8 +47,8 @@ def run(config: dict, output_dir) -> list:
     raws = [raw for raw, _ in study.comparison_runs(config, output_dir)]
     for gas, (mean, gas_config), raw in zip(("sticky", "granular"), study.comparison_ensembles(config, output_dir),
                                             raws):
-        theta_paper, theta_paper_error = tail_theta(raw, 1.0)
-        theta_connected, theta_connected_error = tail_theta(raw, -1.0)
+        theta_paper, theta_paper_error, theta_paper_systematic = tail_theta(raw, 1.0)
+        theta_connected, theta_connected_error, theta_connected_systematic = tail_theta(raw, -1.0)
         curves, collapsed = study.time_curves(mean, "S_rhorho", "k", collapse, minimum=1e-12, maximum=1.0,
                                            log_binned=True)
         scaled_k = np.concatenate([c.x for c in collapsed])
@@ -60,8 +68,12 @@ def run(config: dict, output_dir) -> list:
         written.append(study.write(mean[["S_rhorho", "S_rhorho_stderr", "S_rhorho_raw", "coarsening_length"]],
                                 output_dir, f"dcorr_{gas}.nc", S_rhorho_exponent=exponent,
                                 S_rhorho_exponent_stderr=error, expected_exponent=-2.0,
-                                theta=theta_paper, theta_stderr=theta_paper_error, theta_connected=theta_connected,
-                                theta_connected_stderr=theta_connected_error, expected_theta=2.0,
+                                theta=theta_paper, theta_stderr=theta_paper_error,
+                                theta_systematic=theta_paper_systematic, theta_connected=theta_connected,
+                                theta_connected_stderr=theta_connected_error,
+                                theta_connected_systematic=theta_connected_systematic, expected_theta=2.0,
+                                theta_window_variants="; ".join(f"{lo:g} <= k L <= {hi:g}"
+                                                                for lo, hi in WINDOW_VARIANTS),
                                 theta_definition="S/L ~ (kL)^-theta on the window, output times pooled, log-binned "
                                                  "in kL; theta: S_rhorho as defined (rho_mean^2 - C'); "
                                                  "theta_connected: -S_rhorho (C' - rho_mean^2); errors: "

@@ -308,3 +308,51 @@ def test_run_and_demo_parsers():
     with pytest.raises(SystemExit):
         parser.parse_args(["run", "xt", "--full", "--tiny"])
     assert parser.parse_args(["demo"]).output == "results/demo"
+
+
+def _f1_samples(times, rho, exponent, realizations=12, seed=0, excess=None, shifted=None):
+    """Binned P(rho, t) of realizations whose f1(z) = z^exponent exp(-z^3) carries 2% noise,
+    with a steep excess ~ rho^-3, ``excess`` times f1 at rho = 1, and one time ``shifted`` by 30%."""
+    rng = np.random.default_rng(seed)
+    samples = np.empty((realizations, len(times), rho.size))
+    for i, t in enumerate(times):
+        z = rho / t ** (2 / 3)
+        p = t ** (-4 / 3) * z**exponent * np.exp(-(z**3))
+        if excess:
+            p = p + excess * t ** (-4 / 3) * z[0] ** exponent * rho**-3.0
+        if shifted == i:
+            p = 1.3 * p
+        samples[:, i] = p * (1 + 0.02 * rng.standard_normal((realizations, rho.size)))
+    return samples
+
+
+def test_pmass_fit_keeps_the_small_z_law_and_pools_only_collapsing_times():
+    module = ex.discover()["pmass"].module
+    times = np.array([200.0, 400.0, 800.0, 1600.0, 3200.0])
+    rho = np.unique(np.round(np.geomspace(1, 2000, 40)))
+    found = module.small_density_fit(_f1_samples(times, rho, -0.5), rho, times, z_max=0.3)
+    # f1 = z^-1/2 e^(-z^3): the local slope -1/2 - 3 z^3 is flat within the tolerance below z = 0.3
+    assert found["exponent"] == pytest.approx(-0.5, abs=0.03) and found["stderr"] < 0.01
+    assert found["pooled"].all() and np.all(found["hi"][np.isfinite(found["hi"])] <= 0.3)
+    # the excess of boxes with a few particles stays below the fitted window
+    steep = module.small_density_fit(_f1_samples(times, rho, -0.5, excess=5.0), rho, times)
+    assert steep["exponent"] == pytest.approx(-0.5, abs=0.1)
+    assert np.nanmin(steep["lo"] * times ** (2 / 3)) > 3.0  # the window starts above rho = 3
+    # a time whose curve sits 30% above the others does not collapse and is not pooled
+    odd = module.small_density_fit(_f1_samples(times, rho, -0.5, shifted=1), rho, times)
+    assert not odd["pooled"][1] and odd["pooled"][[0, 2, 3, 4]].all()
+    assert odd["chi2"][1] > 100 * np.nanmax(odd["chi2"][[0, 2, 3, 4]])
+
+
+def test_epgp_growth_exponent_on_the_flat_range_of_its_local_slope():
+    module = ex.discover()["epgp"].module
+    times = 200.0 * 2 ** (np.arange(9) / 2)
+    rng = np.random.default_rng(1)
+    # t^0.9 up to t = 400, then t^(2/3): the flat range is the later one
+    law = np.where(times <= 400, (times / 400) ** 0.9, (times / 400) ** (2 / 3))
+    samples = 10 * law * (1 + 0.01 * rng.standard_normal((10, times.size)))
+    found, error = module.growth_exponent(samples, times)
+    assert found.exponent == pytest.approx(2 / 3, abs=0.02) and found.lo == 400.0 and found.hi == times[-1]
+    assert 0 < error < 0.02
+    lowest, _ = module.growth_exponent(samples, times, "lowest")
+    assert lowest.lo == times[0]

@@ -102,36 +102,46 @@ def _growth(data: Path) -> Finding:
     s3 = _attrs(data, "S3deltas")
     mnt = _attrs(data, "mntdel0.001")
     cases = [c.strip() for c in str(mnt["fit_cases"]).split(",")]
-    granular = float(np.asarray(mnt["rho2_exponent"])[cases.index("sigma = 3")])
-    granular_error = float(np.asarray(mnt["rho2_exponent_stderr"])[cases.index("sigma = 3")])
+    granular, granular_error, systematic = (float(np.asarray(mnt[key])[cases.index("sigma = 3")]) for key in (
+        "rho2_exponent", "rho2_exponent_jackknife_stderr", "rho2_exponent_systematic"))
     sticky, sticky_error = float(s3["sticky_rho2_exponent"]), float(s3["sticky_rho2_exponent_stderr"])
-    finding = _exponent_claim(granular, granular_error, 2 / 3, 0.03,
-                              f"granular sigma 3, delta 0.001: power-law fit of <rho^2> on {mnt['fit_window']} "
-                              f"(fit error); sticky {format_fit(sticky, sticky_error)}; {_size(mnt)}")
-    return finding
+    return _exponent_claim(granular, granular_error, 2 / 3, 0.03,
+                           f"granular sigma 3, delta 0.001: power-law fit of <rho^2> on {mnt['fit_window']} "
+                           f"(jackknife error; (sys): half the spread over the windows {mnt['fit_window_variants']}); "
+                           f"sticky {format_fit(sticky, sticky_error)} (fit error); {_size(mnt)}",
+                           systematic=systematic)
+
+
+COLLAPSE_FROM = (0.05, 0.1, 0.2, 0.5)
+"""Row 2 compares the curves on t delta >= each of these; 0.1 is the standard one."""
 
 
 def _delta_collapse(data: Path) -> Finding:
     ds = open_dataset(data / "S3deltas.nc")
     times = ds["time"].values
     cases = [c for c in ds["case"].values if c != "sticky"]
-    scaled, noise = [], []
-    for case in cases:
-        delta = float(ds["delta"].sel(case=case))
-        late = times * delta >= 0.1
-        rho2 = ds["rho2"].sel(case=case).values
-        x, y = rho2_delta_collapse(times, rho2, delta)
-        scaled.append((x[late], y[late]))
-        noise.append((ds["rho2_stderr"].sel(case=case).values / rho2)[late] ** 2)
-    quality = collapse_quality(scaled)
-    expected = 2 * float(np.mean(np.concatenate(noise)))  # two curves' independent errors
-    agrees = quality <= 2 * expected
-    return Finding(f"{quality:.4f} (statistical level {expected:.4f})",
+
+    def measured(start):
+        scaled, noise = [], []
+        for case in cases:
+            delta = float(ds["delta"].sel(case=case))
+            late = times * delta >= start
+            rho2 = ds["rho2"].sel(case=case).values
+            x, y = rho2_delta_collapse(times, rho2, delta)
+            scaled.append((x[late], y[late]))
+            noise.append((ds["rho2_stderr"].sel(case=case).values / rho2)[late] ** 2)
+        return collapse_quality(scaled), 2 * float(np.mean(np.concatenate(noise)))  # two curves' errors
+
+    found = {start: measured(start) for start in COLLAPSE_FROM}
+    passed = {start: quality <= 2 * level for start, (quality, level) in found.items()}
+    quality, level = found[0.1]
+    verdict = (REPRODUCED if all(passed.values()) else NOT_REPRODUCED if not any(passed.values()) else UNDECIDED)
+    others = ", ".join(f"t delta >= {start:g}: {q:.4f} ({l:.4f})" for start, (q, l) in found.items() if start != 0.1)
+    return Finding(f"{quality:.4f} (statistical level {level:.4f}); {others}",
                    f"mean squared log deviation between the delta^(2/3) <rho^2>(t delta) curves of delta = "
-                   f"0.001, 0.002, 0.004 on t delta >= 0.1, against twice the mean squared relative standard "
-                   f"error of <rho^2>; {_size(ds.attrs)}",
-                   REPRODUCED if agrees else NOT_REPRODUCED,
-                   f"deviation {'<=' if agrees else '>'} 2 x the statistical level")
+                   f"0.001, 0.002, 0.004 on t delta >= 0.1 (and from the other starts shown), against twice the mean "
+                   f"squared relative standard error of <rho^2>; {_size(ds.attrs)}", verdict,
+                   f"deviation <= 2 x the statistical level from {sum(passed.values())} of {len(passed)} starts")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -330,17 +340,31 @@ def _pmass(data: Path) -> Finding:
     sticky, granular = _attrs(data, "pmass_sticky"), _attrs(data, "pmass_granular")
     s = (float(sticky["P_rho_exponent"]), float(sticky["P_rho_exponent_jackknife_stderr"]))
     g = (float(granular["P_rho_exponent"]), float(granular["P_rho_exponent_jackknife_stderr"]))
-    finding = _exponent_claim(*g, -0.5, 0.05, f"slope of t^(4/3) P against rho/t^(2/3) on {granular['fit_window']}; "
-                              f"jackknife errors; sticky {format_fit(*s)}; granular {_size(granular)}")
+    pooled = ", ".join(f"{t:g}" for t in np.atleast_1d(granular["P_rho_pooled_times"]))
+    finding = _exponent_claim(*g, -0.5, 0.05, f"slope of t^(4/3) P against z = rho/t^(2/3): {granular['fit_window']}; "
+                              f"pooled times {pooled or 'none'} of {_times(granular)}; jackknife errors; (sys): half "
+                              f"the spread over {granular['P_rho_exponent_variants']}; sticky {format_fit(*s)} ± "
+                              f"{float(sticky['P_rho_exponent_systematic']):.2f} (sys); granular {_size(granular)}",
+                              systematic=float(granular["P_rho_exponent_systematic"]))
     return dataclasses.replace(finding, value=f"granular {finding.value}")
+
+
+def _times(attrs: dict) -> str:
+    return "t = " + ", ".join(f"{t:g}" for t in np.atleast_1d(attrs["times"]))
 
 
 def _epgp(data: Path) -> Finding:
     sticky, granular = _attrs(data, "epgp_sticky"), _attrs(data, "epgp_granular")
     g = (float(granular["empty_length_exponent"]), float(granular["empty_length_exponent_jackknife_stderr"]))
     s = (float(sticky["empty_length_exponent"]), float(sticky["empty_length_exponent_jackknife_stderr"]))
-    finding = _exponent_claim(*g, 2 / 3, 0.03, f"mean empty run length ~ t^a over the output times, jackknife "
-                              f"errors; sticky {format_fit(*s)}; granular {_size(granular)}")
+    others = open_dataset(data / "epgp_granular.nc")
+    each = "; ".join(f"{name}: {format_fit(float(value), float(error))}" for name, value, error in zip(
+        others["gap_scale"].values, others["gap_scale_exponent"].values, others["gap_scale_exponent_stderr"].values))
+    finding = _exponent_claim(*g, 2 / 3, 0.03, f"mean empty run length ~ t^a over {_times(granular)}, "
+                              f"{granular['fit_window']}; every gap scale: {each}; jackknife errors; sticky "
+                              f"{format_fit(*s)} ± {float(sticky['empty_length_exponent_systematic']):.2f} (sys); "
+                              f"granular {_size(granular)}",
+                              systematic=float(granular["empty_length_exponent_systematic"]))
     return dataclasses.replace(finding, value=f"granular a = {finding.value}")
 
 
@@ -351,34 +375,55 @@ def _reach(ds, variable: str) -> float:
     return float(lengths[np.argmax(np.cumsum(o) >= 0.99 * o.sum())])
 
 
+def _all_or_none(passed: list[bool]) -> str:
+    """Reproduced when every window passes, not reproduced when none does, else undecided."""
+    return REPRODUCED if all(passed) else NOT_REPRODUCED if not any(passed) else UNDECIDED
+
+
 def _opgp(data: Path) -> Finding:
     sticky, granular = open_dataset(data / "opgp_sticky.nc"), open_dataset(data / "opgp_granular.nc")
     reach = _reach(sticky, "O"), _reach(granular, "O")
-    widths = [np.asarray(ds.attrs["exponential_width"], float) for ds in (sticky, granular)]
-    shrinking = all(w[-1] <= w[0] for w in widths)
     within = reach[0] <= 4 and reach[1] <= 10
+    names = ["exponential_width"] + [key for key in granular.attrs if key.startswith("exponential_width_to_")]
+    shrinking = {name: all(np.asarray(ds.attrs[name], float)[-1] <= np.asarray(ds.attrs[name], float)[0]
+                           for ds in (sticky, granular)) for name in names}
+    widths = [np.asarray(ds.attrs["exponential_width"], float) for ds in (sticky, granular)]
+    others = "; ".join(f"1..{name.rsplit('_', 1)[1]}: " + ", ".join(
+        f"{np.asarray(ds.attrs[name])[0]:.2f} -> {np.asarray(ds.attrs[name])[-1]:.2f}" for ds in (sticky, granular))
+        for name in names[1:])
     return Finding(f"99% of occupied runs within {reach[0]:g} (sticky) and {reach[1]:g} (granular) boxes; widths "
                    f"{widths[0][0]:.2f} -> {widths[0][-1]:.2f} (sticky), {widths[1][0]:.2f} -> {widths[1][-1]:.2f} "
-                   "(granular)", f"{sticky.attrs['fit']}, first and last output time; {_size(granular.attrs)}",
-                   REPRODUCED if within and shrinking else NOT_REPRODUCED,
-                   f"reach <= 4 and <= 10 boxes: {within}; width at the last time <= the first: {shrinking}")
+                   f"(granular); other fit ends (sticky, granular): {others}",
+                   f"{sticky.attrs['fit']}, first and last output time, and on {sticky.attrs['fit_variants']}; "
+                   f"{_size(granular.attrs)}",
+                   _all_or_none([within and shrunk for shrunk in shrinking.values()]),
+                   f"reach <= 4 and <= 10 boxes: {within}; width at the last time <= the first: "
+                   f"{sum(shrinking.values())} of {len(shrinking)} fit windows")
 
 
 def _crho(data: Path) -> Finding:
     sticky, granular = _attrs(data, "crho_sticky"), _attrs(data, "crho_granular")
-    values = float(sticky["theta"]), float(granular["theta"])
-    agrees = all(math.isfinite(v) and abs(v - 2.0) <= 0.25 for v in values)
-    return Finding(f"theta = {values[0]:.2f} (sticky), {values[1]:.2f} (granular)",
-                   f"{granular['theta_definition']}; no error bar (grid fit); {_size(granular)}",
-                   REPRODUCED if agrees else NOT_REPRODUCED, "|theta - 2| <= 0.25 for both gases")
+    judged = {gas: _judged(float(a["theta"]), float(a["theta_stderr"]), float(a["theta_systematic"]), 2.0, 0.25,
+                           THETA_RESOLUTION) for gas, a in (("sticky", sticky), ("granular", granular))}
+    verdicts = [verdict for verdict, _ in judged.values()]
+    verdict = (REPRODUCED if all(v == REPRODUCED for v in verdicts) else
+               NOT_REPRODUCED if NOT_REPRODUCED in verdicts else UNDECIDED)
+    shown = ", ".join(f"{format_fit(float(a['theta']), float(a['theta_stderr']))} ± "
+                      f"{float(a['theta_systematic']):.2f} (sys) ({gas})"
+                      for gas, a in (("sticky", sticky), ("granular", granular)))
+    return Finding(f"theta = {shown}", f"{granular['theta_definition']}; jackknife errors; (sys): half the spread "
+                   f"over the windows {granular['theta_window_variants']}; {_size(granular)}", verdict,
+                   "; ".join(f"{gas}: {reason}" for gas, (_, reason) in judged.items()))
 
 
 def _dcorr(data: Path) -> Finding:
     sticky, granular = _attrs(data, "dcorr_sticky"), _attrs(data, "dcorr_granular")
     finding = _exponent_claim(float(granular["theta"]), float(granular["theta_stderr"]), 2.0, 0.1,
-                              f"{granular['theta_definition']}; window {granular['fit_window']}; sticky "
-                              f"{format_fit(float(sticky['theta']), float(sticky['theta_stderr']))}; "
-                              f"{_size(granular)}", resolution=THETA_RESOLUTION)
+                              f"{granular['theta_definition']}; window {granular['fit_window']}; (sys): half the "
+                              f"spread over {granular['theta_window_variants']}; sticky "
+                              f"{format_fit(float(sticky['theta']), float(sticky['theta_stderr']))} ± "
+                              f"{float(sticky['theta_systematic']):.2f} (sys); {_size(granular)}",
+                              systematic=float(granular["theta_systematic"]), resolution=THETA_RESOLUTION)
     return dataclasses.replace(finding, value=f"granular theta = {finding.value}")
 
 
@@ -393,21 +438,40 @@ def _cvb(data: Path) -> Finding:
         rows.append(f"{name}: {a:.2f} exp(-{b:.2f} x/L), granular/sticky amplitude {ratio:.1f}")
         distance = abs(a - 3.0) / 3.0 + abs(b - 1.25) / 1.25
         best = min(best or (math.inf, name), (distance, name))
-    a, b = float(granular["f4_amplitude"]), float(granular["f4_rate"])
-    close = abs(a - 3.0) <= 0.3 * 3.0 and abs(b - 1.25) <= 0.3 * 1.25
-    return Finding("; ".join(rows), f"exponential fit of t^2 C_vv on {granular['fit_window']}; the figure uses "
-                   f"{granular['figure_coarsening_length']}; {_size(granular)}",
-                   REPRODUCED if close else NOT_REPRODUCED,
-                   f"amplitude and rate within 30% of 3.0 and 1.25 with the figure's L; closest L: {best[1]}")
+    judged = [_judged(float(granular[f"f4_{what}"]), float(granular[f"f4_{what}_stderr"]),
+                      float(granular[f"f4_{what}_systematic"]), paper, 0.3 * paper)
+              for what, paper in (("amplitude", 3.0), ("rate", 1.25))]
+    verdicts = [verdict for verdict, _ in judged]
+    verdict = (REPRODUCED if all(v == REPRODUCED for v in verdicts) else
+               NOT_REPRODUCED if NOT_REPRODUCED in verdicts else UNDECIDED)
+    shown = (f"figure's L: ({format_fit(float(granular['f4_amplitude']), float(granular['f4_amplitude_stderr']))} ± "
+             f"{float(granular['f4_amplitude_systematic']):.2f} (sys)) exp(-({format_fit(float(granular['f4_rate']), float(granular['f4_rate_stderr']))}"
+             f" ± {float(granular['f4_rate_systematic']):.2f} (sys)) x/L); ")
+    return Finding(shown + "; ".join(rows), f"exponential fit of t^2 C_vv on {granular['fit_window']} (fit errors; "
+                   f"(sys): half the spread over {granular['fit_window_variants']}); the figure uses "
+                   f"{granular['figure_coarsening_length']}; {_size(granular)}", verdict,
+                   f"amplitude: {judged[0][1]}; rate: {judged[1][1]} (within 2 errors + 30%); closest L: {best[1]}")
+
+
+IIA_RANGES = ((0.1, 100.0), (0.1, 10.0), (1.0, 100.0))
+"""Row 13 compares the IIA with the measurement on these s L ranges (the first is the standard)."""
 
 
 def _iia(data: Path) -> Finding:
-    sticky, granular = _attrs(data, "iia_sticky"), _attrs(data, "iia_granular")
-    values = float(sticky["mean_abs_log_deviation"]), float(granular["mean_abs_log_deviation"])
-    agrees = max(values) <= 0.05
-    return Finding(f"mean |log(IIA / measured)| = {values[0]:.3f} (sticky), {values[1]:.3f} (granular)",
-                   f"{granular['definition']}; {_size(granular)}", REPRODUCED if agrees else NOT_REPRODUCED,
-                   "within 5% on average over 0.1 <= sL <= 100")
+    found = {}
+    for gas in ("sticky", "granular"):
+        ds = open_dataset(data / f"iia_{gas}.nc")
+        s = ds["scaled_s"].values
+        deviation = np.abs(np.log(ds["laplace_iia"].values / ds["laplace_measured"].values))
+        found[gas] = [float(np.mean(deviation[:, (s >= lo) & (s <= hi)])) for lo, hi in IIA_RANGES] + [
+            float(np.max(np.mean(deviation, axis=1)))]
+    granular = _attrs(data, "iia_granular")
+    labels = [f"{lo:g} <= sL <= {hi:g}" for lo, hi in IIA_RANGES] + ["the worst output time"]
+    shown = "; ".join(f"{label}: {found['sticky'][i]:.3f} (sticky), {found['granular'][i]:.3f} (granular)"
+                      for i, label in enumerate(labels))
+    passed = [max(found["sticky"][i], found["granular"][i]) <= 0.05 for i in range(len(labels))]
+    return Finding(f"mean |log(IIA / measured)|: {shown}", f"{granular['definition']}; {_size(granular)}",
+                   _all_or_none(passed), f"within 5% on average on {sum(passed)} of {len(passed)} ranges")
 
 
 def _box_slopes(ds) -> dict:
@@ -583,7 +647,9 @@ paper's reading precision, as each row's rule says, and is not decidable at this
 statistics when its error (statistical and systematic in quadrature) exceeds the distance
 it is judged by: that precision, or for theta the distance {resolution:g} between Porod's 2
 and the 2007 PRL's 0.8; "(sys)" marks a systematic error, half the spread of the value over other
-windows and estimators where a row states them. The error bars are delete-one
+windows and estimators where a row states them; a row decided by a test rather than a
+number (rows 2, 9 and 13) is reproduced when the test passes on every window it states, not
+reproduced when it passes on none, and not decidable otherwise. The error bars are delete-one
 jackknife errors over realizations where a row says so, else the standard error of the
 realizations' mean or of a fit (a lower bound: points of one run are correlated).
 

@@ -226,7 +226,8 @@ def run_note(config: dict, paper: str = "") -> str:
 # The sticky and granular runs that the Sec. IV figures (P, E, O, C, S, IIA)
 # share. The paper's Sec. IV compares the sticky gas with the granular gas at
 # intermediate times t_c < t < t_1: sigma 3, r0 0.5, delta 0.001, granular
-# times 200-1600 (t * delta = 0.2-1.6). Quick mode keeps t * delta with a 4x
+# times 200-1600 (t * delta = 0.2-1.6; here a factor sqrt 2 apart, for local
+# slopes in t). Quick mode keeps t * delta with a 4x
 # larger delta on a 5x smaller ring.
 COMPARISON = dict(
     tiny=dict(
@@ -240,15 +241,17 @@ COMPARISON = dict(
     ),
     full=dict(
         sticky=dict(length=PAPER_LENGTH, realizations=50, times=(100.0, 300.0, 1000.0, 3000.0, 10000.0), seed=1),
-        granular=dict(length=PAPER_LENGTH, realizations=20, times=(200.0, 400.0, 800.0, 1600.0), r0=0.5,
+        granular=dict(length=PAPER_LENGTH, realizations=20,
+                      times=(200.0, 283.0, 400.0, 566.0, 800.0, 1131.0, 1600.0), r0=0.5,
                       delta=0.001, sigma=3.0, seed=2),
     ),
 )
 
 COMPARISON_COST = (
     "shared sticky run (seconds) and granular run at sigma 3, delta 0.001, L = 20000 to t = 1600: "
-    "~7e8 collisions per realization (counted with a sequential C heap code), 20 realizations ~1.4e10 collisions, ~25 min at 1e7 "
-    "collisions/s; computed once per output folder and reused by pmass, epgp, opgp, crho, dcorr, cvb, iia"
+    "5.6e8 collisions per realization, 20 realizations ~1.1e10 collisions: 1295 s on 2 cores (native engine, "
+    "2026-12-20, shared with another run); computed once per output folder and reused by pmass, epgp, opgp, crho, "
+    "dcorr, cvb, iia"
 )
 
 
