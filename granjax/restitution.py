@@ -163,6 +163,28 @@ class CollisionLaw:
         return (r0 < 1.0 and delta == 0.0 and not elastic and self.elastic_velocity is None
                 and self.tc_time is None)
 
+    @property
+    def elastic_below(self) -> float:
+        """The relative speed T below which r is exactly 1 (0: none; inf: every
+        collision is elastic): the largest of the elastic velocity, delta of the step
+        restitution and, with an elastic tolerance eps, the speed where
+        (1 - r0)(1 - exp(-|v_rel/delta|^sigma)) reaches eps. Runs of particles whose
+        velocities span less than T collide only elastically (the island engine);
+        the native kernel takes the tolerance's speed a part in 1e9 lower, where
+        its own arithmetic gives r = 1."""
+        restitution = self.restitution
+        r0, delta, sigma = float(restitution.r0), float(restitution.delta), float(restitution.sigma)
+        below = 0.0 if self.elastic_velocity is None else float(self.elastic_velocity)
+        if restitution.step:
+            below = max(below, delta)
+        if self.elastic_tolerance is not None:
+            tolerance = float(self.elastic_tolerance)
+            if 1.0 - r0 < tolerance:
+                return math.inf
+            if not restitution.step and delta > 0:
+                below = max(below, delta * (-math.log1p(-tolerance / (1.0 - r0))) ** (1.0 / sigma))
+        return below
+
     def coefficient(self, v_rel, portable: bool = True, recent=None):
         """r of a collision at relative velocity ``v_rel`` under this law;
         ``recent``: where True, a particle collided less than ``tc_time`` ago;

@@ -19,6 +19,7 @@ import granjax
 from granjax import GhostEngine, GranularGas, InputError, NativeEngine, granular
 from granjax.granular import native
 from granjax.reference import granular as reference
+from granjax.restitution import CollisionLaw
 from test_native import run_c_program
 from test_properties import rotated
 
@@ -144,17 +145,20 @@ def test_same_statistics_over_long_runs():
 
 def test_auto_runs_the_ghost_engine_where_it_can():
     assert granular.resolve(granjax.AutoEngine(), GranularGas(step())) == GhostEngine()
+    assert granular.resolve(granjax.AutoEngine(), GranularGas(step(), elastic_velocity=0.01)) == GhostEngine()
     assert granular.resolve(granjax.AutoEngine(), GranularGas(granjax.velocity_dependent(0.5, 0.004, 3.0))) \
         == NativeEngine()
+    # islands are exact at finite sigma with an elastic velocity, but their switch size is measured at sigma = inf
+    assert granular.resolve(granjax.AutoEngine(), GranularGas(granjax.velocity_dependent(0.5, 0.004, 3.0),
+                                                               elastic_velocity=4e-5)) == NativeEngine()
     assert granular.resolve(granjax.AutoEngine()) == NativeEngine()
     assert GranularGas(step()).provenance() == dict(engine_used="ghost", threads=0, ghost_switch=1)
 
 
 @pytest.mark.parametrize("gas, message", [
-    (GranularGas(granjax.velocity_dependent(0.5, 0.004, 3.0)), "sigma = inf"),
-    (GranularGas(step(), elastic_tolerance=1e-3), "elastic_tolerance must be None"),
+    (GranularGas(granjax.velocity_dependent(0.5, 0.004, 3.0)), "exactly 1 below no relative speed"),
+    (GranularGas(granjax.constant(0.5)), "exactly 1 below no relative speed"),
     (GranularGas(step(), tc_time=0.1), "tc_time must be None"),
-    (GranularGas(step(), elastic_velocity=0.01), "elastic velocity above delta"),
 ])
 def test_gases_it_cannot_run_are_refused(gas, message):
     state = granjax.initial_state(0, 50, 50.0, 1)
@@ -164,15 +168,113 @@ def test_gases_it_cannot_run_are_refused(gas, message):
     assert granular.resolve(granjax.AutoEngine(), gas) == NativeEngine()
 
 
+DYADIC_VE = 2.0**-7  # 0.0078125: v_rel = v_e exactly in binary
+THRESHOLD_GASES = [
+    pytest.param(granjax.velocity_dependent(0.5, 0.05, 3.0), dict(elastic_velocity=DYADIC_VE), id="sigma 3, v_e"),
+    pytest.param(granjax.velocity_dependent(0.1, 0.05, 0.2), dict(elastic_velocity=DYADIC_VE), id="sigma 1/5, v_e"),
+    pytest.param(granjax.velocity_dependent(0.9, 0.05, 0.25), dict(elastic_velocity=DYADIC_VE),
+                 id="sigma 1/4, r0 0.9, v_e"),
+    pytest.param(granjax.velocity_dependent(0.0, 0.05, 0.5), dict(elastic_velocity=DYADIC_VE), id="sigma 1/2, r0 0"),
+    pytest.param(granjax.velocity_dependent(0.5, 0.01, INF), dict(elastic_velocity=4 * DYADIC_VE),
+                 id="step, v_e above delta"),
+    pytest.param(granjax.velocity_dependent(0.3, 0.05, 3.0), dict(elastic_tolerance=1e-3), id="sigma 3, tolerance"),
+    pytest.param(granjax.velocity_dependent(0.5, 0.05, 1.0), dict(elastic_tolerance=1e-4, elastic_velocity=1e-3),
+                 id="sigma 1, both"),
+    pytest.param(granjax.velocity_dependent(0.5, 0.01, INF), dict(elastic_tolerance=0.6), id="every collision elastic"),
+]
+
+
+@pytest.mark.parametrize("restitution, departures", THRESHOLD_GASES)
+def test_islands_of_every_elastic_threshold_match_the_ordered_engine(restitution, departures):
+    """Velocities spread over a few T on a small ring: islands that merge, split and
+    meet across the wrap, boundary collisions at every r(v_rel) of the law; the
+    ordered loop's collisions and (x, v) multiset, and the reference's counts."""
+    rng = np.random.default_rng(7)
+    n, length = 40, 10.0
+    law = granjax.restitution.CollisionLaw.of(restitution, **departures)
+    spread = min(law.elastic_below, 1.0)
+    x = np.sort(rng.uniform(0, length, (3, n)), axis=1)
+    v = rng.uniform(0, 10 * spread, (3, n))
+    state = granjax.state_from_arrays(x, v - v.mean(axis=1, keepdims=True), length)
+    gas = lambda engine: GranularGas(restitution, engine=engine, **departures)
+    ghost, ghost_collisions = gas(GhostEngine(switch=False)).evolve(state, 400.0)
+    ordered, ordered_collisions = gas(NativeEngine()).evolve(state, 400.0)
+    np.testing.assert_array_equal(ghost_collisions, ordered_collisions)
+    assert int(np.min(ghost_collisions)) > 50
+    assert_same_multiset(ghost, ordered)
+    x_ref, v_ref, collisions = reference.evolve(x[0], np.asarray(state.velocity[0]), length, 400.0, law)
+    assert collisions == int(ghost_collisions[0])
+    assert_same_multiset(granjax.State(ghost.position[:1], ghost.velocity[:1], ghost.time[:1], length),
+                         granjax.State(x_ref[None], v_ref[None], ghost.time[:1], length))
+
+
+@pytest.mark.parametrize("offset", [0.0, 2.0**-30, -(2.0**-30)])
+def test_a_pair_exactly_the_elastic_velocity_apart_is_inelastic(offset):
+    """|v_rel| = v_e (dyadic, exact) is not below v_e: the pair are two islands and
+    collide with r(v_e) < 1; a hair below, one island (elastic); a hair above, two."""
+    restitution = granjax.velocity_dependent(0.5, 0.05, 3.0)
+    v_rel = DYADIC_VE + offset
+    # they meet at t = 0.5 / v_rel = 64 (at offset 0)
+    state = granjax.state_from_arrays(np.array([[0.0, 0.5, 5.0]]), np.array([[v_rel / 2, -v_rel / 2, 0.0]]), 10.0)
+    runs = {}
+    for engine in (GhostEngine(switch=False), NativeEngine()):
+        runs[engine.name] = GranularGas(restitution, engine=engine, elastic_velocity=DYADIC_VE).evolve(state, 100.0)
+    (ghost, ghost_collisions), (ordered, ordered_collisions) = runs["ghost"], runs["native"]
+    np.testing.assert_array_equal(ghost_collisions, ordered_collisions)
+    assert_same_multiset(ghost, ordered, atol=1e-12)
+    if offset < 0:
+        np.testing.assert_array_equal(np.sort(np.asarray(ghost.velocity[0])), [-v_rel / 2, 0.0, v_rel / 2])
+    else:
+        assert np.ptp(np.asarray(ghost.velocity[0])) < v_rel  # the inelastic collision slowed them down
+
+
+C_ELASTIC_BELOW = r"""
+#include <stdio.h>
+#include "island_core.h"
+int main(void) {
+    /* r0, delta, sigma, step, tolerance, v_e, tc */
+    const gj_law laws[4] = {{0.5, 0.05, 3.0, 0, 1e-3, 0.0, 0.0}, {0.1, 0.05, 0.2, 0, 1e-6, 1e-9, 0.0},
+                            {0.5, 0.01, 1.0, 1, 0.0, 0.03, 0.0}, {0.5, 0.01, 1.0, 1, 0.6, 0.0, 0.0}};
+    int i;
+    for (i = 0; i < 4; ++i) {
+        const double t = ig_elastic_below(&laws[i]), s = gj_saturation(&laws[i]);
+        const int steps = gj_power_steps(laws[i].sigma);
+        printf("%.17g %.17g %.17g\n", t, gj_coefficient(&laws[i], s, steps, nextafter(t, 0.0)),
+               isinf(t) ? 1.0 : gj_coefficient(&laws[i], s, steps, t * (1 + 1e-6)));
+    }
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_the_kernels_elastic_speed_is_the_laws_and_r_is_1_below_it(tmp_path):
+    words = [float(word) for word in run_c_program(tmp_path, C_ELASTIC_BELOW)]
+    laws = [granjax.restitution.CollisionLaw.of(granjax.velocity_dependent(0.5, 0.05, 3.0), elastic_tolerance=1e-3),
+            granjax.restitution.CollisionLaw.of(granjax.velocity_dependent(0.1, 0.05, 0.2), elastic_tolerance=1e-6,
+                                                elastic_velocity=1e-9),
+            granjax.restitution.CollisionLaw.of(step(0.01), elastic_velocity=0.03),
+            granjax.restitution.CollisionLaw.of(step(0.01), elastic_tolerance=0.6)]
+    for (below, just_below, just_above), law in zip(np.reshape(words, (4, 3)), laws):
+        assert below == pytest.approx(law.elastic_below, rel=1e-8) and just_below == 1.0
+        if math.isfinite(below):
+            assert just_above < 1.0
+    assert words[6] == 0.03 and math.isinf(words[9])
+    # the tolerance's speed: where (1 - r0)(1 - exp(-(u/delta)^3)) = 1e-3
+    assert laws[0].elastic_below == pytest.approx(0.05 * (-math.log(1 - 1e-3 / 0.5)) ** (1 / 3), rel=1e-12)
+    assert granjax.restitution.CollisionLaw.of(granjax.velocity_dependent(0.5, 0.05, 3.0)).elastic_below == 0.0
+
+
 C_NO_MEMORY = r"""
 #include <stdio.h>
 #include "island_core.h"
 int main(void) {
     double x[2] = {0.0, 1.0}, v[2] = {1.0, -1.0};
+    const gj_law law = {0.5, 0.004, 1.0, 1, 0.0, 0.0, 0.0};
     /* islands for 2^46 particles exceed any address space; 2^62 overflows size_t */
-    gj_result huge = ig_evolve((int64_t)1 << 46, 10.0, x, v, 1.0, 0.5, 0.004);
-    gj_result overflow = ig_evolve((int64_t)1 << 62, 10.0, x, v, 1.0, 0.5, 0.004);
-    gj_result fine = ig_evolve(2, 10.0, x, v, 1.0, 0.5, 0.004);
+    gj_result huge = ig_evolve((int64_t)1 << 46, 10.0, x, v, 1.0, &law);
+    gj_result overflow = ig_evolve((int64_t)1 << 62, 10.0, x, v, 1.0, &law);
+    gj_result fine = ig_evolve(2, 10.0, x, v, 1.0, &law);
     printf("%d %d %d %lld %.17g %zu\n", huge.status, overflow.status, fine.status, (long long)fine.collisions, x[0],
            sizeof(ig_island));
     return 0;
@@ -270,6 +372,42 @@ def test_ties_between_co_members_are_ordered_as_the_ordered_engine_orders_them(s
     x_ref, v_ref, count = well_posed_reference(x, v, length, t, restitution)
     start = granjax.state_from_arrays(x, v, length)
     ghost = granular.evolve_result(GranularGas(restitution, engine=GhostEngine(switch=False, threads=1)), start, t)
+    assert int(ghost.collisions[0]) == count
+    assert same_points(ghost.state.position[0], ghost.state.velocity[0], x_ref, v_ref, length)
+
+
+@st.composite
+def tied_threshold_systems(draw):
+    """(x, v, L, t, law) of :func:`tied_step_systems` under a law elastic below the
+    drawn delta, T, by other means: an elastic velocity T at sigma 3, 1, 1/2 or 1/5
+    (the law's delta 2 T; velocities on the grid of T / 4 meet |v_rel| = T exactly),
+    an elastic velocity T above the step's delta T / 2, or an elastic tolerance at
+    sigma 3 (the law's delta 2 T)."""
+    x, v, length, t, step_law = draw(tied_step_systems())
+    threshold, r0 = float(step_law.delta), float(step_law.r0)
+    kind = draw(st.sampled_from(["elastic velocity", "above the step", "tolerance"]))
+    if kind == "elastic velocity":
+        sigma = draw(st.sampled_from([3.0, 1.0, 0.5, 0.2]))
+        law = CollisionLaw.of(granjax.velocity_dependent(r0, 2 * threshold, sigma), elastic_velocity=threshold)
+    elif kind == "above the step":
+        law = CollisionLaw.of(granjax.velocity_dependent(r0, threshold / 2, INF), elastic_velocity=threshold)
+    else:
+        law = CollisionLaw.of(granjax.velocity_dependent(r0, 2 * threshold, 3.0),
+                              elastic_tolerance=draw(st.sampled_from([1e-3, 0.05])) * (1 - r0))
+    return x, v, length, t, law
+
+
+@given(system=tied_threshold_systems())
+def test_islands_of_every_threshold_on_tied_systems_match_the_reference(system):
+    """The island loop under elastic velocities and tolerances at finite sigma (and
+    above the step) against the reference wherever the sequential picture fixes the
+    result: the same collisions and (x mod L, v) multisets to rounding."""
+    x, v, length, t, law = system
+    x_ref, v_ref, count = well_posed_reference(x, v, length, t, law)
+    start = granjax.state_from_arrays(x, v, length)
+    gas = GranularGas(law.restitution, engine=GhostEngine(switch=False, threads=1),
+                      elastic_velocity=law.elastic_velocity, elastic_tolerance=law.elastic_tolerance)
+    ghost = granular.evolve_result(gas, start, t)
     assert int(ghost.collisions[0]) == count
     assert same_points(ghost.state.position[0], ghost.state.velocity[0], x_ref, v_ref, length)
 

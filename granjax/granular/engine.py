@@ -72,6 +72,10 @@ class Engine(abc.ABC):
         """The engine that runs for ``gas`` here: itself, for every concrete engine."""
         return self
 
+    def pays(self, gas) -> bool:
+        """Whether :class:`AutoEngine` may pick it for ``gas`` (which it supports)."""
+        return True
+
     def with_threads(self, threads: int) -> Engine:
         """This engine on ``threads`` threads where it leaves them to the machine,
         as on a worker that owns a share of its host's cores (the thread count
@@ -143,10 +147,10 @@ def _alternatives(gas, refused: str) -> str:
 @dataclasses.dataclass(frozen=True)
 class AutoEngine(Engine):
     """The fastest exact engine here for the gas: of the registered engines
-    that run on this machine and support the gas, the one of highest
-    ``preference``, with its default options (the island engine where the
-    native kernel builds and the gas has a step restitution, the native engine
-    for the other gases, the JAX engine where the native kernel cannot run,
+    that run on this machine, support the gas and pay for it (:meth:`Engine.pays`),
+    the one of highest ``preference``, with its default options (the island engine
+    where the native kernel builds and the gas has a step restitution, the native
+    engine for the other gases, the JAX engine where the native kernel cannot run,
     e.g. on a GPU)."""
 
     name = "auto"
@@ -162,7 +166,7 @@ class AutoEngine(Engine):
 
     def resolve(self, gas) -> Engine:
         """The engine this stands for here, for ``gas`` (building the native kernel if needed)."""
-        engines = runnable_engines(gas)
+        engines = [engine for engine in runnable_engines(gas) if engine.pays(gas)]
         if not engines:
             raise InputError("no registered engine runs this gas here")
         return engines[0]

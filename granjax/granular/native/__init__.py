@@ -136,19 +136,21 @@ class NativeEngine(Engine):
 @register
 @dataclasses.dataclass(frozen=True)
 class GhostEngine(NativeEngine):
-    """The island ("ghost") engine for the step restitution (sigma = inf), in
-    the same C++ kernel. A contiguous run of particles whose velocities span
-    less than delta (an island) collides only elastically inside, for ever
-    (equal masses swap velocities: free ghosts passing through each other), so
-    only collisions across island boundaries and changes of an island's end
+    """The island ("ghost") engine, in the same C++ kernel, for every gas whose
+    restitution is exactly 1 below a relative speed T (:attr:`CollisionLaw.elastic_below`:
+    the step restitution's delta, an elastic velocity, an elastic tolerance). A
+    contiguous run of particles whose velocities span less than T (an island)
+    collides only elastically inside, for ever (equal masses swap velocities: free
+    ghosts passing through each other), so only collisions across island
+    boundaries (with the ordered loop's r(v_rel)) and changes of an island's end
     ghost are processed; collisions inside islands are counted exactly as ghost
     crossings. The sorted (x, v) multiset, hence every observable, and the
     collision counts are those of the ordered loop, to rounding; contact
-    predictions are not counted, and no guard is needed (r = 1 below delta:
-    no collapse). switch: run the ordered loop until the state's islands reach a
-    particle-weighted mean size of 24 (where islands win: docs/performance.md),
-    then islands; False: islands from the start of every call. threads as
-    :class:`NativeEngine`."""
+    predictions are not counted, and no guard is needed (r = 1 below T: no
+    collapse). switch: run the ordered loop until the state's islands reach a
+    particle-weighted mean size of 24 (where islands win at sigma = inf:
+    docs/performance.md), then islands; False: islands from the start of every
+    call. threads as :class:`NativeEngine`."""
 
     switch: bool = True
 
@@ -168,24 +170,23 @@ class GhostEngine(NativeEngine):
         return KernelMode.ORDERED_THEN_ISLANDS if self.switch else KernelMode.ISLANDS
 
     def unsupported(self, gas) -> str | None:
-        """It needs the step restitution (sigma = inf) with delta > 0, the exact
-        model (no elastic tolerance, no TC time) and an elastic velocity, if
-        any, at most delta."""
+        """It needs a law that is exactly elastic below some relative speed and no
+        collision memory (the TC model)."""
         if gas is None:
             return "it runs only the gases it supports, and none is given"
         law = gas.law
-        restitution = law.restitution
-        if not restitution.step:
-            return f"it needs sigma = inf (the step restitution); sigma is {float(restitution.sigma)!r}"
-        if not float(restitution.delta) > 0:
-            return "it needs delta > 0"
-        if law.elastic_tolerance is not None:
-            return "it runs the exact model: elastic_tolerance must be None"
         if law.remembers:
             return "it has no collision memory: tc_time must be None"
-        if law.elastic_velocity is not None and float(law.elastic_velocity) > float(restitution.delta):
-            return "an elastic velocity above delta changes the step restitution"
+        if not law.elastic_below > 0:
+            return ("its restitution is exactly 1 below no relative speed (sigma = inf with delta > 0, "
+                    "elastic_velocity or elastic_tolerance makes one)")
         return None
+
+    def pays(self, gas) -> bool:
+        """Where :class:`AutoEngine` picks it: the step restitution. At sigma = 1/5
+        under an elastic velocity islands pay only from a mean size of ~120, not 24
+        (docs/performance.md), so other laws run it when asked for (engine="ghost")."""
+        return bool(gas.law.restitution.step)
 
 
 LAW_FIELDS = ("r0", "delta", "sigma", "elastic_tolerance", "elastic_velocity", "tc_time")

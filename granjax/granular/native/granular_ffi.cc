@@ -12,8 +12,8 @@
 //          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*),
 //          order correction (R,) f64 (largest move of the final order clamp).
 // Attributes: length f64, step s64 (sigma = inf), threads s64, mode s64
-// (gj_mode; the island loops run the step restitution's exact model only,
-// without collision memory).
+// (gj_mode; the island loops run laws without collision memory, exactly 1
+// below a relative speed: island_core.h).
 // A realization stopped by the guard comes back at the time of its last
 // collision, with its status set; one whose work space cannot be allocated
 // comes back unchanged with GJ_NO_MEMORY. When fewer threads can be started
@@ -61,7 +61,7 @@ static ffi::Error GranularEvolveImpl(
       t_end.element_count() != static_cast<size_t>(dims[0]) || law_values.element_count() != GJ_LAW_FIELDS ||
       guard_values.element_count() != GJ_GUARD_FIELDS ||
       (last.element_count() != 1 && last.element_count() != position.element_count()) || mode < GJ_ORDERED ||
-      mode > GJ_ORDERED_THEN_ISLANDS || (mode != GJ_ORDERED && (step == 0 || last.element_count() != 1))) {
+      mode > GJ_ORDERED_THEN_ISLANDS || (mode != GJ_ORDERED && last.element_count() != 1)) {
     return ffi::Error::InvalidArgument("granjax_granular_evolve: inconsistent shapes");
   }
   const int64_t realizations = dims[0], n = dims[1];
@@ -96,7 +96,7 @@ static ffi::Error GranularEvolveImpl(
     for (int64_t r; (r = next.fetch_add(1)) < realizations;) {
       const double start = time.typed_data()[r], end = t_end.typed_data()[r];
       gj_result result =
-          mode == GJ_ISLANDS                ? ig_evolve(n, length, x + r * n, v + r * n, end - start, law.r0, law.delta)
+          mode == GJ_ISLANDS                ? ig_evolve(n, length, x + r * n, v + r * n, end - start, &law)
           : mode == GJ_ORDERED_THEN_ISLANDS ? ig_evolve_switching(n, length, x + r * n, v + r * n, end - start, &law, &guard)
                       : gj_evolve(2, n, length, x + r * n, v + r * n, memory ? remembered + r * n : nullptr,
                                   end - start, &law, &guard);

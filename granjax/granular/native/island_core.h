@@ -1,19 +1,22 @@
-/* Exact island engine for the step restitution (sigma = inf): one realization.
+/* Exact island engine for every gas whose restitution is exactly 1 below a
+ * relative speed T (one realization): the step restitution (sigma = inf, T = delta),
+ * an elastic velocity v_e (T = v_e), an elastic tolerance (T where 1 - r reaches
+ * it), or several (T the largest; ig_elastic_below).
  *
- * With r = 1 below |v_rel| = delta and r0 above, a contiguous run of particles
- * whose velocities span less than delta (an island) collides only elastically
- * inside, for ever: an elastic collision of equal masses swaps the velocities,
- * which is the same as two free "ghosts" passing through each other. So an
- * island is a set of free lines x0 + v s (s: time since the start of the call);
- * its particle at the right end is its leading ghost (largest position), at the
- * left end its trailing ghost. Events, in time order:
+ * A contiguous run of particles whose velocities span less than T (an island)
+ * collides only elastically inside, for ever: an elastic collision of equal masses
+ * swaps the velocities, which is the same as two free "ghosts" passing through each
+ * other. So an island is a set of free lines x0 + v s (s: time since the start of
+ * the call); its particle at the right end is its leading ghost (largest position),
+ * at the left end its trailing ghost. Events, in time order:
  * - boundary: the leading ghost of an island meets the trailing ghost of the
- *   next one (a collision of the ordered picture, elastic or not);
+ *   next one (a collision of the ordered picture, with r(v_rel) of the ordered
+ *   loop, gj_coefficient);
  * - lead / trail: another ghost of the island becomes its leading (trailing)
  *   one (an elastic collision at the island's end).
  * After a boundary collision the ghost now at each end joins that island if
- * the span stays below delta, else it becomes an island of its own; then
- * neighbouring islands whose union spans less than delta merge.
+ * the span stays below T, else it becomes an island of its own; then
+ * neighbouring islands whose union spans less than T merge.
  *
  * Collisions are counted exactly: a boundary collision is one; a collision
  * inside an island is a crossing of two of its ghosts. Each ghost carries a
@@ -50,7 +53,10 @@ typedef struct {
 } ig_island;
 
 typedef struct {
-    double length, delta, r0;
+    double length, threshold; /* islands span less than threshold (T) */
+    const gj_law *law;
+    double saturation;
+    int steps;
     ig_island *is;
     int64_t wrap, *free_ids, free_count;
     gj_heap heap; /* islands by their next event time */
@@ -228,14 +234,14 @@ static int64_t ig_insert_after(ig_world *w, int64_t left, int in_left_frame) {
 }
 
 /* Merge the adjacent islands a (left) and b if their union spans less than
- * delta; the smaller moves into the larger. Returns the union, or -1. */
+ * T; the smaller moves into the larger. Returns the union, or -1. */
 static int64_t ig_merge(ig_world *w, int64_t a, int64_t b, double s) {
     ig_island *A = &w->is[a], *B = &w->is[b];
     const double lo = fmin(A->vmin, B->vmin), hi = fmax(A->vmax, B->vmax);
     int64_t keep, move, c, base;
     double shift;
     ig_island *K, *M;
-    if (a == b || !(hi - lo < w->delta)) return -1;
+    if (a == b || !(hi - lo < w->threshold)) return -1;
     keep = A->count >= B->count ? a : b;
     move = keep == a ? b : a;
     shift = a == w->wrap ? (keep == a ? w->length : -w->length) : 0.0; /* across the wrap */
@@ -296,7 +302,7 @@ static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, double le
         return id;
     }
     if (left_v <= I->vmin || left_v >= I->vmax) ig_span(I);
-    if (!(fmax(I->vmax, v) - fmin(I->vmin, v) < w->delta)) {
+    if (!(fmax(I->vmax, v) - fmin(I->vmin, v) < w->threshold)) {
         /* it starts an island of its own; id's end is found again */
         const int64_t own = ig_insert_after(w, side > 0 ? id : w->is[id].prev, side > 0);
         if (side > 0) {
@@ -337,7 +343,7 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
     const double offset = a == w->wrap ? w->length : 0.0;
     const double xa = ig_at(A, ga, s), xb = ig_at(B, hb, s) + offset;
     const double va = A->v[ga], vb = B->v[hb];
-    const double r = fabs(va - vb) < w->delta ? 1.0 : w->r0;
+    const double r = gj_coefficient(w->law, w->saturation, w->steps, va - vb);
     double in_a_x0, in_a_v, in_b_x0, in_b_v;
     int64_t ia, ib;
     ++w->collisions;
@@ -423,33 +429,57 @@ static int64_t ig_inversions(int64_t *r, int64_t *tmp, int64_t m) {
     return count;
 }
 
+/* The relative speed T below which the law's r is exactly 1 (0: none): the
+ * largest of the elastic velocity, delta for the step restitution and, with an
+ * elastic tolerance, the speed where 1 - r reaches it, taken from the formula a
+ * factor 1 - 1e-9 low and lowered until gj_coefficient gives 1 there (r falls
+ * monotonically with |v_rel| in every step of its evaluation). inf when every
+ * collision is elastic. */
+static double ig_elastic_below(const gj_law *law) {
+    double below = fmax(law->elastic_velocity, 0.0);
+    if (law->step) below = fmax(below, law->delta);
+    if (law->elastic_tolerance > 0) {
+        const double saturation = gj_saturation(law);
+        const int steps = gj_power_steps(law->sigma);
+        double u;
+        int tries;
+        if (1.0 - law->r0 < law->elastic_tolerance) return INFINITY;
+        if (law->step || !(law->delta > 0)) return below;
+        u = law->delta * pow(-log1p(-law->elastic_tolerance / (1.0 - law->r0)), 1.0 / law->sigma) * (1.0 - 1e-9);
+        for (tries = 0; tries < 64 && gj_coefficient(law, saturation, steps, u) != 1.0; ++tries) u *= 1.0 - 1e-9;
+        if (tries < 64) below = fmax(below, u);
+    }
+    return below;
+}
+
 /* End of the greedy island from particle i (ring order): the first j > i such
- * that v[i..j] spans delta or more, or n. */
-static int64_t ig_run_end(int64_t n, const double *v, int64_t i, double delta) {
+ * that v[i..j] spans T or more, or n. */
+static int64_t ig_run_end(int64_t n, const double *v, int64_t i, double threshold) {
     double lo = v[i], hi = v[i];
     int64_t end = i + 1;
-    for (; end < n && fmax(hi, v[end]) - fmin(lo, v[end]) < delta; ++end) lo = fmin(lo, v[end]), hi = fmax(hi, v[end]);
+    for (; end < n && fmax(hi, v[end]) - fmin(lo, v[end]) < threshold; ++end)
+        lo = fmin(lo, v[end]), hi = fmax(hi, v[end]);
     return end;
 }
 
 /* Particle-weighted mean size of the greedy islands of velocities v (ring
- * order): the measure the engine's switch reads. */
-static double ig_mean_island_size(int64_t n, const double *v, double delta) {
+ * order) below the span T: the measure the engine's switch reads. */
+static double ig_mean_island_size(int64_t n, const double *v, double threshold) {
     double weighted = 0.0;
     int64_t i, end;
     for (i = 0; i < n; i = end) {
-        end = ig_run_end(n, v, i, delta);
+        end = ig_run_end(n, v, i, threshold);
         weighted += (double)(end - i) * (double)(end - i);
     }
     return weighted / (double)n;
 }
 
 /* Evolve one realization (x non-decreasing, x[n-1] <= x[0] + L; v) in place by
- * the interval `stop`, islands from the start. The island engine counts
- * collisions, not contact predictions (contacts 0), and has no guard: the step
- * restitution cannot collapse (r = 1 below delta). Work space that cannot be
- * allocated ends the call with GJ_NO_MEMORY before x and v are read. */
-static gj_result ig_evolve(int64_t n, double length, double *x, double *v, double stop, double r0, double delta) {
+ * the interval `stop` under `law` (no TC time), islands from the start. The
+ * island engine counts collisions, not contact predictions (contacts 0), and has
+ * no guard: a law that is elastic below T cannot collapse. Work space that
+ * cannot be allocated ends the call with GJ_NO_MEMORY before x and v are read. */
+static gj_result ig_evolve(int64_t n, double length, double *x, double *v, double stop, const gj_law *law) {
     gj_result result = {0, 0, GJ_OK, stop, 0.0};
     ig_world w;
     int64_t i, id, first = -1, prev = -1, out = 0, *order, *scratch;
@@ -459,7 +489,8 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
         return result;
     }
-    w.length = length, w.delta = delta, w.r0 = r0;
+    w.length = length, w.threshold = ig_elastic_below(law), w.law = law;
+    w.saturation = gj_saturation(law), w.steps = gj_power_steps(law->sigma);
     w.is = (ig_island *)calloc((size_t)n, sizeof(ig_island));
     w.free_ids = (int64_t *)malloc((size_t)n * sizeof(int64_t));
     w.heap.node = (gj_node *)malloc(((size_t)n + 1) * sizeof(gj_node));
@@ -483,7 +514,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     w.free_count = n;
     /* greedy islands in ring order, ranked by position */
     for (i = 0; i < n;) {
-        const int64_t end = ig_run_end(n, v, i, delta);
+        const int64_t end = ig_run_end(n, v, i, w.threshold);
         ig_island *I;
         id = ig_new_island(&w);
         I = &w.is[id];
@@ -553,7 +584,8 @@ static gj_result ig_evolve_switching(int64_t n, double length, double *x, double
                                      const gj_law *law, const gj_guard *guard) {
     gj_result total = {0, 0, GJ_OK, stop, 0.0}, part;
     double done = 0.0, step = 1.0;
-    while (done < stop && ig_mean_island_size(n, v, law->delta) < IG_SWITCH_SIZE) {
+    const double threshold = ig_elastic_below(law);
+    while (done < stop && ig_mean_island_size(n, v, threshold) < IG_SWITCH_SIZE) {
         const double interval = fmin(step, stop - done);
         part = gj_evolve(2, n, length, x, v, NULL, interval, law, guard);
         total.collisions += part.collisions, total.contacts += part.contacts;
@@ -565,7 +597,7 @@ static gj_result ig_evolve_switching(int64_t n, double length, double *x, double
         done += interval, step *= 2;
     }
     if (done < stop) {
-        part = ig_evolve(n, length, x, v, stop - done, law->r0, law->delta);
+        part = ig_evolve(n, length, x, v, stop - done, law);
         total.collisions += part.collisions;
         total.order_correction = fmax(total.order_correction, part.order_correction);
         if (part.status != GJ_OK) total.status = part.status, total.reached = done;
