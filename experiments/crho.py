@@ -47,9 +47,8 @@ def run(config: dict, output_dir) -> list:
         _, porod_theta_error = analysis.jackknife(
             lambda c, lengths: paper_theta(fields.copy(data={"C_rhorho": c, "coarsening_length": lengths})),
             raw["C_rhorho"].values, raw["coarsening_length"].values)
-        others = np.array([porod_theta, *(analysis.correlation_theta(*pooled, *w) for w in WINDOW_VARIANTS)])
-        others = others[np.isfinite(others)]
-        systematic = float((others.max() - others.min()) / 2) if others.size else float("nan")
+        systematic = analysis.half_spread([porod_theta, *(analysis.correlation_theta(*pooled, *w)
+                                                          for w in WINDOW_VARIANTS)])
         collapsed.append(plot.Curve(np.array([0, MAX_SCALED]), np.array([1, 1]), r"$\langle\rho\rangle^2 = 1$",
                                     style=plot.GUIDE_STYLE))
         label = "0crho_inset" if gas == "sticky" else "crho_inset"

@@ -32,8 +32,7 @@ def run(config: dict, output_dir) -> list:
                                            maximum=MAX_SCALED * length, log_binned=True)
         a, a_error, b, b_error = analysis.fit_exponential(collapsed[-1].x, collapsed[-1].y, *FIT_WINDOW)
         variants = np.array([analysis.fit_exponential(collapsed[-1].x, collapsed[-1].y, *w) for w in WINDOW_VARIANTS])
-        a_systematic, b_systematic = ((np.nanmax(np.append(variants[:, i], v)) - np.nanmin(np.append(variants[:, i], v)))
-                                      / 2 for i, v in ((0, a), (2, b)))
+        a_systematic, b_systematic = (analysis.half_spread(np.append(variants[:, i], v)) for i, v in ((0, a), (2, b)))
         fitted = f"fit (t = {times[-1]:g}): ({analysis.format_fit(a, a_error)}) exp(-({analysis.format_fit(b, b_error)}) x/L)"
         collapsed.append(plot.function_guide([0, MAX_SCALED], lambda z: a * np.exp(-b * z), fitted))
         if gas == "granular":

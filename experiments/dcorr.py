@@ -37,9 +37,7 @@ def tail_theta(raw, sign: float):
     samples = raw["S_rhorho"].values, raw["coarsening_length"].values
     theta, error = analysis.jackknife(estimate, *samples)
     means = [sample.mean(axis=0) for sample in samples]
-    values = np.array([theta, *(estimate(*means, window) for window in WINDOW_VARIANTS)])
-    values = values[np.isfinite(values)]
-    return theta, error, float((values.max() - values.min()) / 2) if values.size else float("nan")
+    return theta, error, analysis.half_spread([theta, *(estimate(*means, window) for window in WINDOW_VARIANTS)])
 
 
 def run(config: dict, output_dir) -> list:

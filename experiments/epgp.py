@@ -72,10 +72,8 @@ def analyse(dataset, config: dict, output_dir) -> list:
     scales = dataset["gap_scale_per_realization"].transpose("gap_scale", "realization", "time")
     times = scales["time"].values
     fits = {name: growth_exponent(scales.sel(gap_scale=name).values, times) for name in GAP_SCALES}
-    spread = np.array([growth_exponent(scales.sel(gap_scale=name).values, times, pick)[0].exponent
-                       for name in GAP_SCALES for pick in analysis.FLAT_PICKS])
-    spread = spread[np.isfinite(spread)]
-    systematic = float((spread.max() - spread.min()) / 2) if spread.size else math.nan
+    systematic = analysis.half_spread([growth_exponent(scales.sel(gap_scale=name).values, times, pick)[0].exponent
+                                       for name in GAP_SCALES for pick in analysis.FLAT_PICKS])
     (standard, error) = fits["coarsening_length_empty"]
     result = dataset.assign(
         gap_scale_exponent=("gap_scale", np.array([fits[n][0].exponent for n in GAP_SCALES]),

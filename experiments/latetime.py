@@ -174,9 +174,7 @@ class Estimator:
         window = (standard.lo, standard.hi)
         _, error = analysis.jackknife(lambda d: self.estimate(d, **context, window=window).exponent, data)
         others = [self.estimate(data.mean(axis=0), **context, **variant).exponent for variant in self.variants]
-        values = np.array([standard.exponent, *others])
-        values = values[np.isfinite(values)]
-        return standard.exponent, error, float((values.max() - values.min()) / 2), window, standard
+        return standard.exponent, error, analysis.half_spread([standard.exponent, *others]), window, standard
 
 
 def interval_exponent(distribution, bound, run_length, k, x, what, scale=1.0, lo=INTERVAL_FIT_FROM,

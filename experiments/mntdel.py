@@ -41,10 +41,8 @@ def growth_exponent(times, per_realization, lo: float, ends) -> tuple[float, flo
     exponent, fit_error, _ = analysis.fit_power_law(times, mean, lo, ends[0])
     _, jackknife_error = analysis.jackknife(lambda r: analysis.fit_power_law(times, r, lo, ends[0])[0],
                                             per_realization)
-    values = np.array([exponent] + [analysis.fit_power_law(times, mean, start, end)[0]
-                                    for start in FIT_FROM_VARIANTS for end in ends])
-    values = values[np.isfinite(values)]
-    return exponent, fit_error, jackknife_error, float((values.max() - values.min()) / 2)
+    return exponent, fit_error, jackknife_error, analysis.half_spread(
+        [exponent] + [analysis.fit_power_law(times, mean, start, end)[0] for start in FIT_FROM_VARIANTS for end in ends])
 
 
 def run(config: dict, output_dir) -> list:

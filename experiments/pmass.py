@@ -136,9 +136,7 @@ def analyse(dataset, config: dict, output_dir) -> list:
     rho, times, samples = binned["rho_bin"].values, binned["time"].values, binned.values
     found = small_density_fit(samples, rho, times)
     others = [small_density_fit(samples, rho, times, **variant)["exponent"] for variant in VARIANTS]
-    spread = np.array([found["exponent"], *others, *found["per_time"][found["pooled"]]])
-    spread = spread[np.isfinite(spread)]
-    systematic = float((spread.max() - spread.min()) / 2) if spread.size else math.nan
+    systematic = analysis.half_spread([found["exponent"], *others, *found["per_time"][found["pooled"]]])
     window = (f"per output time: the flat range (local slopes within {analysis.FLAT_TOLERANCE:g} or twice their "
               f"jackknife error of their median, "
               f">= {analysis.FLAT_MINIMUM_POINTS} log bins spanning a factor {analysis.FLAT_MINIMUM_SPAN:g}) of "

@@ -177,3 +177,9 @@ def test_collapse_chi2_measures_the_offset_in_units_of_the_errors():
     assert math.isnan(analysis.collapse_chi2(reference, outside))
     partly = (np.array([0.5, 10.0]), np.array([1.0, 3.0 * 1.05 * 10**-0.5]), np.full(2, 0.02))
     assert analysis.collapse_chi2(reference, partly) == pytest.approx(math.log(1.05) ** 2 / (0.01**2 + 0.02**2))
+
+
+def test_half_spread_is_the_systematic_error_of_the_finite_values():
+    assert analysis.half_spread([0.6, 0.7, math.nan, 0.65]) == pytest.approx(0.05)
+    assert analysis.half_spread([0.7]) == 0.0
+    assert math.isnan(analysis.half_spread([math.nan, math.inf]))

@@ -97,6 +97,14 @@ def mean_and_spread(values) -> tuple[float, float]:
     return (float(values.mean()), float(values.std())) if values.size else (math.nan, math.nan)
 
 
+def half_spread(values) -> float:
+    """Half the spread (max - min) / 2 of the finite ``values``, NaN if none: the
+    systematic error of a value measured with several windows or estimators."""
+    values = np.asarray(values, float)
+    values = values[np.isfinite(values)]
+    return float((values.max() - values.min()) / 2) if values.size else math.nan
+
+
 def format_fit(value: float, error: float = math.nan) -> str:
     """'0.66 ± 0.01', '310 ± 20' (or 'n/a' for a fit that had too few points)."""
     if not np.isfinite(value):
