@@ -64,16 +64,20 @@ def growth_exponent(samples, times, pick: str = "widest"):
 def analyse(dataset, config: dict, output_dir) -> list:
     """The growth exponent of every gap scale (:data:`GAP_SCALES`) on the flat range of its
     local slope in t, with jackknife errors; the standard one (mean empty run length, widest
-    flat range) with the spread over the estimators and the other flat ranges as its
-    systematic error; from a run of :func:`run` (or its published dataset). Writes
-    epgp_<gas>.nc and its figures."""
+    flat range) with the spread over the estimators, the other flat ranges and the two
+    halves of the output times as its systematic error; from a run of :func:`run` (or its
+    published dataset). Writes epgp_<gas>.nc and its figures."""
     gas = "sticky" if dataset.attrs["model"] == "sticky" else "granular"
     gas_config = {**config[gas], "mode": config["mode"]}
     scales = dataset["gap_scale_per_realization"].transpose("gap_scale", "realization", "time")
     times = scales["time"].values
     fits = {name: growth_exponent(scales.sel(gap_scale=name).values, times) for name in GAP_SCALES}
+    half = (times.size + 1) // 2 + (times.size % 2 == 0)  # the earlier and the later half, overlapping by one
+    halves = [analysis.fit_power_law(times[part], scales.sel(gap_scale=name).mean("realization").values[part],
+                                     0.0, np.inf)[0]
+              for name in GAP_SCALES for part in (slice(None, half), slice(-half, None))]
     systematic = analysis.half_spread([growth_exponent(scales.sel(gap_scale=name).values, times, pick)[0].exponent
-                                       for name in GAP_SCALES for pick in analysis.FLAT_PICKS])
+                                       for name in GAP_SCALES for pick in analysis.FLAT_PICKS] + halves)
     (standard, error) = fits["coarsening_length_empty"]
     result = dataset.assign(
         gap_scale_exponent=("gap_scale", np.array([fits[n][0].exponent for n in GAP_SCALES]),
@@ -94,7 +98,8 @@ def analyse(dataset, config: dict, output_dir) -> list:
                                       f"(within {analysis.FLAT_TOLERANCE:g} of their median, >= "
                                       f"{analysis.FLAT_MINIMUM_POINTS} times spanning a factor "
                                       f"{analysis.FLAT_MINIMUM_SPAN:g}); systematic: half the spread over the "
-                                      f"gap scales and the widest, lowest and highest flat ranges")]
+                                      f"gap scales, the widest, lowest and highest flat ranges and the earlier and "
+                                      f"the later half of the output times")]
     label = "0epgp" if gas == "sticky" else "epgp"
     summary = (f"mean empty length ~ t^{analysis.format_fit(standard.exponent, error)} ± {systematic:.2f} (sys) "
                "(jackknife; expected 2/3)")
