@@ -123,8 +123,9 @@ def draw(axes, curves: Sequence[Curve], scale=("log", "log"), legend_size: float
 
 
 def draw_local_slopes(axes, local, color: str, label: str, dashed: bool = False) -> None:
-    """The local slopes of a :class:`granjax.paper.analysis.FlatFit` against x, its
-    fitted flat range drawn thick (nothing where it has no slopes)."""
+    """The local slopes of a flat-range fit (``local``: midpoints ``slope_x``, ``slope``,
+    and its range ``lo``, ``hi``) against x, the fitted range drawn thick (nothing where
+    it has no slopes)."""
     if not local.slope.size:
         return
     style = dict(color=color, linestyle="--" if dashed else "-")
