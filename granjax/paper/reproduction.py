@@ -703,13 +703,15 @@ _BOX_SECTION = """
 
 <rho^2> counts particles in boxes of b mean spacings (the paper: b = 1). From the same
 realizations, t_1 grows with b: over the cases and thresholds of row 16 the median of
-d log t_1 / d log b is {slope:.2f}, and at b = {smallest:.3g} the mean ratio to the sticky gas
+d log t_1 / d log b is {slope:.2f} ({by_sigma}), and at b = {smallest:.3g} the mean ratio to the sticky gas
 peaks at {lowest:.2f} ({low_case}) to {highest:.2f} ({high_case}), at b = {unit:.3g} at {unit_low:.2f}
 to {unit_high:.2f}. A sticky cluster is a point; a granular cluster
 has a width that grows with time (particles inside it separate at relative velocities
 of order delta, where the restitution is close to 1), and <rho^2> in boxes smaller than
-that width splits it{width}. So t_1 ~ b / delta marks when the clusters' width reaches
-the box, and t_1 ~ 1/delta (row 3) at b = 1 follows from it. The departure from the sticky gas at
+that width splits it{width}. So at sigma = inf t_1 ~ b / delta marks when the clusters'
+width, growing as delta t, reaches the box, and t_1 ~ 1/delta (row 3) at b = 1 follows from
+it; t_1 ~ b^a with a > 1 reads the same way where the width grows as t^(1/a) (not measured
+here at finite sigma). The departure from the sticky gas at
 t_1 that the paper reads from <rho^2> is then a departure of the clusters' inner
 structure at the box scale; on coarser boxes the granular <rho^2> follows the sticky one
 longer ([figure](figures/full/boxlength.png)), and the late-time rows (14, 15) measure the
@@ -719,7 +721,13 @@ clusters on their own scales.
 
 def _box_section(data: Path) -> str:
     ds = open_dataset(data / "boxlength.nc")
-    slopes = list(_box_slopes(ds).values())
+    found = _box_slopes(ds)
+    slopes = list(found.values())
+    sigmas = {str(case): float(ds["sigma"].sel(case=case)) for case in ds["case"].values if case != "sticky"}
+    by_sigma = ", ".join(
+        f"sigma = {sigma:g}: {np.median([a for (case, _), a in found.items() if sigmas[case] == sigma]):.2f}"
+        for sigma in sorted(set(sigmas.values()), reverse=True)
+        if any(sigmas[case] == sigma for case, _ in found))
     smallest = ds["box_length"].values[0]
     unit = ds["box_length"].values[int(np.argmin(np.abs(np.log(ds["box_length"].values))))]
 
@@ -739,7 +747,8 @@ def _box_section(data: Path) -> str:
         width = (f" (in the late-time run at sigma inf, delta {float(late.attrs['delta']):g}, the half-decay length "
                  f"of C_nn grows from {half[0]:.1f} boxes at t = {times[0]:g} to {half[-1]:.1f} at t = "
                  f"{times[-1]:g}, ~ t^{growth:.2f})")
-    return _BOX_SECTION.format(slope=float(np.median(slopes)) if slopes else math.nan, smallest=smallest,
+    return _BOX_SECTION.format(slope=float(np.median(slopes)) if slopes else math.nan, by_sigma=by_sigma,
+                               smallest=smallest,
                                highest=ratios[high_case], high_case=high_case, lowest=ratios[low_case],
                                low_case=low_case, unit=unit, unit_low=min(at_unit.values()),
                                unit_high=max(at_unit.values()), width=width)
