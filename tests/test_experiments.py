@@ -356,3 +356,19 @@ def test_epgp_growth_exponent_on_the_flat_range_of_its_local_slope():
     assert 0 < error < 0.02
     lowest, _ = module.growth_exponent(samples, times, "lowest")
     assert lowest.lo == times[0]
+
+
+def test_pieces_and_datasets_name_the_kernel_that_made_them(monkeypatch):
+    """A piece made by another kernel (its sources changed) is not taken for this one's."""
+    from granjax import SaveAt
+    from granjax.granular import native
+
+    model = study.granular_gas(0.5, 0.05, 3.0)
+    saveat = SaveAt(np.array([1.0]), ("rho2",))
+    if not native.available():
+        pytest.skip(f"native engine unavailable: {native.unavailable_reason()}")
+    assert model.provenance()["kernel"] == native._build.source_digest()
+    assert len(native._build.source_digest()) == 16
+    before = study.piece_key(model, 50, 0, 1, saveat)
+    monkeypatch.setattr(native._build, "source_digest", lambda: "0" * 16)
+    assert study.piece_key(model, 50, 0, 1, saveat) != before

@@ -152,7 +152,8 @@ def test_auto_runs_the_ghost_engine_where_it_can():
     assert granular.resolve(granjax.AutoEngine(), GranularGas(granjax.velocity_dependent(0.5, 0.004, 3.0),
                                                                elastic_velocity=4e-5)) == NativeEngine()
     assert granular.resolve(granjax.AutoEngine()) == NativeEngine()
-    assert GranularGas(step()).provenance() == dict(engine_used="ghost", threads=0, ghost_switch=1)
+    assert GranularGas(step()).provenance() == dict(engine_used="ghost", threads=0, ghost_switch=1,
+                                                    kernel=native._build.source_digest())
 
 
 @pytest.mark.parametrize("gas, message", [

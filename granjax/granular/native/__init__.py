@@ -94,8 +94,11 @@ class NativeEngine(Engine):
         validate.optional_integer("threads", self.threads, 1)
 
     def describe(self) -> dict:
-        """``threads`` 0 stands for "every core"."""
-        return dict(engine=self.name, threads=0 if self.threads is None else int(self.threads))
+        """``threads`` 0 stands for "every core"; ``kernel``: the digest of the kernel's
+        sources (:func:`granjax.granular.native._build.source_digest`), so that results of
+        another kernel are not taken for this one's (resumed runs, experiment pieces)."""
+        return dict(engine=self.name, threads=0 if self.threads is None else int(self.threads),
+                    kernel=_build.source_digest())
 
     def unavailable_reason(self) -> str | None:
         return unavailable_reason()

@@ -2,8 +2,8 @@
 
 The shared library is built with the system C++ compiler (``$CXX``, default
 ``c++``) against the XLA FFI headers of the installed jaxlib
-(``jax.ffi.include_dir()``), into a cache directory keyed by the sources, the
-compiler and the jaxlib version: ``$GRANJAX_CACHE_DIR`` or
+(``jax.ffi.include_dir()``), into a cache directory keyed by the sources
+(:func:`source_digest`), the compiler and the jaxlib version: ``$GRANJAX_CACHE_DIR`` or
 ``$XDG_CACHE_HOME/granjax`` (default ``~/.cache/granjax``), ``native/<key>/``.
 It is a plain shared library (no Python C API), so one build serves every
 Python version. ``GRANJAX_NATIVE=0`` disables the native engine.
@@ -52,6 +52,16 @@ def _compiler() -> list[str]:
     return command
 
 
+@functools.lru_cache(maxsize=1)
+def source_digest() -> str:
+    """The first 16 hex digits of the SHA-256 of the kernel's sources: which kernel
+    a result comes from (datasets and experiment pieces carry it)."""
+    digest = hashlib.sha256()
+    for name in _SOURCES:
+        digest.update(name.encode() + b"\0" + (_HERE / name).read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def build() -> Path:
     """Compile the kernel if no cached build matches; return the library's path."""
     if os.environ.get("GRANJAX_NATIVE", "1") == "0":
@@ -63,10 +73,8 @@ def build() -> Path:
     compiler = _compiler()
     include = jax.ffi.include_dir()
     digest = hashlib.sha256()
-    for part in (*compiler, *_FLAGS, include, jaxlib.__version__):
+    for part in (*compiler, *_FLAGS, include, jaxlib.__version__, source_digest()):
         digest.update(part.encode() + b"\0")
-    for name in _SOURCES:
-        digest.update((_HERE / name).read_bytes())
     target = cache_dir() / "native" / digest.hexdigest()[:16] / "libgranjax_native.so"
     if target.exists():
         return target
