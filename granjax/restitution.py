@@ -15,12 +15,14 @@ and the reference consume.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import warnings
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import validate
 from .errors import InputError
@@ -226,43 +228,60 @@ def portable_coefficient(restitution: Restitution, v_rel):
 
 
 _LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+EXP_COEFFICIENTS = tuple(1 / math.factorial(n) for n in range(13, 1, -1))
+"""1/13!, ..., 1/2!: (e^r - 1 - r) / r^2 on |r| <= ln(2)/2, by Horner."""
+LOG_COEFFICIENTS = tuple(2.0 / n for n in range(23, 2, -2))
+"""2/23, 2/21, ..., 2/3: (2 atanh(s) - 2 s) / s^3 in s^2, by Horner."""
 
 
-def elementary_exp(x):
-    """e^x for float64 x in elementary arithmetic (0 below -745, inf above 709.8), ~1 ulp."""
-    k = jnp.round(x * (1 / math.log(2)))
-    k = jnp.clip(k, -1100.0, 1100.0)
-    r = (x - k * _LN2_HI) - k * _LN2_LO
-    total = jnp.full_like(r, 1 / math.factorial(13))
-    for n in range(12, -1, -1):
-        total = total * r + 1 / math.factorial(n)
-    half = jnp.floor(k / 2)
-    scaled = total * _pow2(half) * _pow2(k - half)
-    return jnp.where(x < -745.2, 0.0, jnp.where(x > 709.78, jnp.inf, scaled))
+def elementary_exp(x, xp=jnp):
+    """e^x for float64 x in + - * / and exact powers of two (0 below -745.2, inf above
+    709.78), within 1 ulp (docs/physics.md), for arrays of ``xp`` (jax.numpy or numpy):
+    x = k ln 2 + r with k = round(x / ln 2) (half to even), r by the two-part ln 2,
+    e^r = 1 + (r + r^2 q(r)) with q by Horner, then 2^k in two exact factors. The
+    native kernel's ``gj_exp`` is the same arithmetic, operation for operation."""
+    x = xp.asarray(x, xp.float64)
+    with contextlib.nullcontext() if xp is jnp else np.errstate(over="ignore", invalid="ignore"):
+        k = xp.clip(xp.round(x * (1 / math.log(2))), -1100.0, 1100.0)
+        r = (x - k * _LN2_HI) - k * _LN2_LO
+        tail = xp.full_like(r, EXP_COEFFICIENTS[0])
+        for coefficient in EXP_COEFFICIENTS[1:]:
+            tail = tail * r + coefficient
+        total = 1.0 + (r + (r * r) * tail)
+        half = xp.floor(k / 2)
+        scaled = total * _pow2(half, xp) * _pow2(k - half, xp)
+    return xp.where(x < -745.2, 0.0, xp.where(x > 709.78, xp.inf, scaled))  # the far ends overflow above
 
 
-def _pow2(k):
+def _pow2(k, xp):
     """2^k for integer-valued float64 k in [-550, 550], exactly."""
-    bits = (k.astype(jnp.int64) + 1023) << 52
-    return jax.lax.bitcast_convert_type(jnp.clip(bits, 1, 2046 << 52), jnp.float64)
+    bits = xp.clip((k.astype(xp.int64) + 1023) << 52, 1, 2046 << 52)
+    return jax.lax.bitcast_convert_type(bits, jnp.float64) if xp is jnp else bits.view(np.float64)
 
 
-def elementary_log(x):
-    """Natural log for positive normal float64 x in elementary arithmetic, ~1 ulp
-    (XLA on CPU treats subnormals as zero; callers mask x <= 0)."""
-    x = jnp.where(x > 0, x, 1.0)
-    bits = jax.lax.bitcast_convert_type(x, jnp.int64)
+def elementary_log(x, xp=jnp):
+    """Natural log for positive normal float64 x in + - * / and bit operations, within
+    1 ulp, for arrays of ``xp``: x = 2^k (1 + f) with 1 + f in (sqrt(2)/2, sqrt(2)],
+    ln(1 + f) = 2 atanh(s), s = f / (2 + f), written as f minus small corrections, as
+    fdlibm does (XLA on CPU treats subnormals as zero; callers mask x <= 0). The native
+    kernel's ``gj_log`` is the same arithmetic."""
+    x = xp.where(xp.asarray(x, xp.float64) > 0, x, 1.0)
+    bits = jax.lax.bitcast_convert_type(x, jnp.int64) if xp is jnp else x.view(np.int64)
     exponent = ((bits >> 52) & 0x7FF) - 1023
-    mantissa = jax.lax.bitcast_convert_type((bits & ((1 << 52) - 1)) | (1023 << 52), jnp.float64)
+    fraction = (bits & ((1 << 52) - 1)) | (1023 << 52)
+    mantissa = jax.lax.bitcast_convert_type(fraction, jnp.float64) if xp is jnp else fraction.view(np.float64)
     big = mantissa > math.sqrt(2)
-    mantissa = jnp.where(big, mantissa / 2, mantissa)
-    k = (exponent + big).astype(jnp.float64)
-    s = (mantissa - 1) / (mantissa + 1)
+    mantissa = xp.where(big, mantissa / 2, mantissa)
+    k = (exponent + big).astype(xp.float64)
+    f = mantissa - 1
+    s = f / (2 + f)
     s2 = s * s
-    series = jnp.zeros_like(s)
-    for n in range(23, 0, -2):
-        series = series * s2 + 1.0 / n
-    return k * _LN2_HI + (k * _LN2_LO + 2 * s * series)
+    tail = xp.zeros_like(s)
+    for coefficient in LOG_COEFFICIENTS:
+        tail = tail * s2 + coefficient
+    tail = tail * s2
+    half_square = 0.5 * f * f
+    return k * _LN2_HI - ((half_square - (s * (half_square + tail) + k * _LN2_LO)) - f)
 
 
 def __getattr__(name):

@@ -212,8 +212,8 @@ def test_one_collision_applies_the_restitution_model(engine, sigma, r0):
 @pytest.mark.parametrize("sigma", [0.2, 0.25, 0.5, 1.0, 2.5, 3.0, 4.0, 10.0, 50.0])
 def test_native_r_is_the_reference_r_to_the_bit(sigma):
     """The native kernel and the reference evaluate r(v_rel) by the same rule
-    (power_steps) with the same C library: one collision per row gives the
-    reference's velocities bit for bit."""
+    (power_steps) and the same exp and ln (granjax's own, no libm): one collision
+    per row gives the reference's velocities bit for bit."""
     delta, r0 = 1e-3, 0.5
     speeds = delta * np.geomspace(0.05, 4.0, 300)
     end = collide_rows(speeds, velocity_dependent(r0, delta, sigma), "native")

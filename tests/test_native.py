@@ -184,8 +184,8 @@ def run_c_program(tmp_path, text: str) -> list[str]:
     source = tmp_path / "program.c"
     source.write_text(text)
     binary = tmp_path / "program"
-    subprocess.run(["cc", "-O2", "-I", str(Path(native.__file__).parent), "-o", str(binary), str(source), "-lm"],
-                   check=True)
+    subprocess.run(["cc", "-O2", "-ffp-contract=off", "-I", str(Path(native.__file__).parent), "-o", str(binary),
+                    str(source), "-lm"], check=True)
     done = subprocess.run([str(binary)], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     return done.stdout.split()
@@ -314,3 +314,53 @@ def test_benchmark_script_prints_every_ratio_against_its_own_baseline():
     assert granjax_lines[1]["bar_of"] == "over_c_4ary" and "bar_met" in granjax_lines[1]
     assert all(line["c_4ary_wall_over_wall_per_realization"] > 0 for line in granjax_lines)
     assert "C baseline 4-ary, 1 core" in lines[-1]["summary"]["paper"]["over_c_4ary"]
+
+
+C_ELEMENTARY = r"""
+#include <stdio.h>
+#include "granular_core.h"
+int main(void) {
+    /* r0, delta, sigma, step, tolerance, v_e, tc: pow's path (sigma 0.2, 1/3), the square roots, squaring */
+    const gj_law laws[4] = {{0.5, 0.01, 0.2, 0, 0.0, 0.0, 0.0}, {0.1, 0.004, 1.0 / 3.0, 0, 0.0, 0.0, 0.0},
+                            {0.9, 0.01, 0.25, 0, 0.0, 0.0, 0.0}, {0.0, 0.001, 3.0, 0, 0.0, 0.0, 0.0}};
+    int i, j;
+    for (i = 0; i <= 40000; ++i) {
+        const double x = -745.0 + i * (1454.0 / 40000), y = -40.0 * i / 40000;
+        printf("e %a %a\ne %a %a\nl %a %a\n", x, gj_exp(x), y, gj_exp(y), exp(x), gj_log(exp(x)));
+    }
+    for (j = 0; j < 4; ++j)
+        for (i = 0; i <= 4000; ++i) {
+            const double v = laws[j].delta * 50.0 * i / 4000;
+            printf("r%d %a %a\n", j, v, gj_coefficient(&laws[j], gj_saturation(&laws[j]), gj_power_steps(laws[j].sigma), v));
+        }
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_the_kernels_exp_log_and_restitution_are_numpys_bit_for_bit(tmp_path):
+    """gj_exp, gj_log and r(v_rel) of the kernel against the same arithmetic in numpy
+    (granjax.restitution.elementary_exp / elementary_log, the reference's r): equal bits,
+    so no libm decides a result; exp and log within 1 ulp of a long-double libm."""
+    from granjax.reference.granular import coefficient
+    from granjax.restitution import elementary_exp, elementary_log
+
+    words = run_c_program(tmp_path, C_ELEMENTARY)
+    rows = {}
+    for kind, x, y in zip(words[0::3], words[1::3], words[2::3]):
+        rows.setdefault(kind, []).append((float.fromhex(x), float.fromhex(y)))
+    for kind, function in (("e", elementary_exp), ("l", elementary_log)):
+        x, y = np.array(rows[kind]).T
+        np.testing.assert_array_equal(y, function(x, np), err_msg=kind)
+        if np.finfo(np.longdouble).nmant > 60:
+            exact = (np.exp if kind == "e" else np.log)(x.astype(np.longdouble))
+            keep = np.isfinite(y) & (y != 0) & (x >= np.finfo(float).tiny)  # log: normal numbers only
+            ulps = np.abs((y[keep] - exact[keep]) / np.spacing(y[keep]).astype(np.longdouble))
+            assert float(ulps.max()) <= 1.0, (kind, float(ulps.max()))
+    for j, (r0, delta, sigma) in enumerate([(0.5, 0.01, 0.2), (0.1, 0.004, 1 / 3), (0.9, 0.01, 0.25),
+                                            (0.0, 0.001, 3.0)]):
+        v, r = np.array(rows[f"r{j}"]).T
+        reference = coefficient(r0, delta, sigma)
+        np.testing.assert_array_equal(r, [reference(u) for u in v], err_msg=f"sigma {sigma}")
+        assert r[0] == 1.0 and r[-1] < 1.0 and np.all(np.diff(r) <= 0)  # r falls from 1 at v_rel = 0

@@ -19,9 +19,10 @@
  *   updated: the collided pair leaves the root, and a neighbour pair that was
  *   not in the heap takes the root slot over (one sift instead of two);
  * - r(v_rel) evaluates |v_rel/delta|^sigma by repeated squaring for integer
- *   sigma <= 64 and by square roots for sigma = 1/2 and 1/4, pow otherwise:
- *   the rule of granjax.restitution.power_steps, shared with the JAX engine
- *   and the reference;
+ *   sigma <= 64, by square roots for sigma = 1/2 and 1/4, e^(sigma ln s)
+ *   otherwise: the rule of granjax.restitution.power_steps, shared with the JAX
+ *   engine and the reference; exp and ln are the kernel's own (gj_exp, gj_log:
+ *   the JAX engine's portable arithmetic, so no libm decides a bit);
  * - a prediction streams both particles to the later of their update times; a
  *   closing pair at gap <= 0 (contact, to rounding) collides at once; every
  *   prediction with gap <= 0 is counted as a contact (the collapse signal);
@@ -42,6 +43,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #if defined(__GNUC__) || defined(__clang__)
 #define GJ_INLINE static inline __attribute__((always_inline))
@@ -121,9 +123,73 @@ GJ_INLINE double gj_saturation(const gj_law *law) {
     return law->delta * pow(y, 1.0 / law->sigma) * (1.0 + 1e-9);
 }
 
+/* e^x in + - * / and exact powers of two, within 1 ulp (docs/physics.md): the
+ * arithmetic of granjax.restitution.elementary_exp operation for operation, so that
+ * r(v_rel) does not depend on the machine's libm (glibc picks its exp by CPU
+ * features). x = k ln 2 + r with k = round(x / ln 2), half to even (nearbyint in the
+ * default rounding mode); r by a two-part ln 2; e^r = 1 + (r + r^2 q(r)), q by
+ * Horner; 2^k in two exact factors. The kernel is built with -ffp-contract=off, so
+ * no multiply-add fuses. */
+static const double GJ_LN2_HI = 0x1.62e42fee00000p-1, GJ_LN2_LO = 0x1.a39ef35793c76p-33;
+static const double GJ_EXP_COEFFICIENTS[12] = { /* 1/13!, ..., 1/2! */
+    0x1.6124613a86d09p-33, 0x1.1eed8eff8d898p-29, 0x1.ae64567f544e4p-26, 0x1.27e4fb7789f5cp-22,
+    0x1.71de3a556c734p-19, 0x1.a01a01a01a01ap-16, 0x1.a01a01a01a01ap-13, 0x1.6c16c16c16c17p-10,
+    0x1.1111111111111p-7,  0x1.5555555555555p-5,  0x1.5555555555555p-3,  0x1.0000000000000p-1};
+static const double GJ_LOG_COEFFICIENTS[11] = { /* 2/23, 2/21, ..., 2/3 */
+    0x1.642c8590b2164p-4, 0x1.8618618618618p-4, 0x1.af286bca1af28p-4, 0x1.e1e1e1e1e1e1ep-4,
+    0x1.1111111111111p-3, 0x1.3b13b13b13b14p-3, 0x1.745d1745d1746p-3, 0x1.c71c71c71c71cp-3,
+    0x1.2492492492492p-2, 0x1.999999999999ap-2, 0x1.5555555555555p-1};
+
+/* 2^k for integer-valued k in [-550, 550], exactly. */
+GJ_INLINE double gj_pow2(double k) {
+    int64_t bits = ((int64_t)k + 1023) * ((int64_t)1 << 52);
+    double value;
+    if (bits < 1) bits = 1;
+    if (bits > (int64_t)2046 << 52) bits = (int64_t)2046 << 52;
+    memcpy(&value, &bits, sizeof value);
+    return value;
+}
+
+GJ_INLINE double gj_exp(double x) {
+    double k, r, tail, half;
+    int i;
+    if (x != x) return x;
+    if (x < -0x1.749999999999ap+9) return 0.0;     /* -745.2 */
+    if (x > 0x1.62e3d70a3d70ap+9) return INFINITY; /* 709.78 */
+    k = fmin(fmax(nearbyint(x * 0x1.71547652b82fep+0), -1100.0), 1100.0); /* x / ln 2 */
+    r = (x - k * GJ_LN2_HI) - k * GJ_LN2_LO;
+    tail = GJ_EXP_COEFFICIENTS[0];
+    for (i = 1; i < 12; ++i) tail = tail * r + GJ_EXP_COEFFICIENTS[i];
+    half = floor(k / 2);
+    return (1.0 + (r + (r * r) * tail)) * gj_pow2(half) * gj_pow2(k - half);
+}
+
+/* ln x for positive normal x within 1 ulp: granjax.restitution.elementary_log,
+ * operation for operation: x = 2^k (1 + f), 1 + f in (sqrt(2)/2, sqrt(2)], and
+ * ln(1 + f) = 2 atanh(s), s = f / (2 + f), written as f minus small corrections. */
+GJ_INLINE double gj_log(double x) {
+    int64_t bits, exponent;
+    double mantissa, k, f, s, s2, tail = 0.0, half_square;
+    int big, i;
+    memcpy(&bits, &x, sizeof bits);
+    exponent = ((bits >> 52) & 0x7FF) - 1023;
+    bits = (bits & (((int64_t)1 << 52) - 1)) | ((int64_t)1023 << 52);
+    memcpy(&mantissa, &bits, sizeof mantissa);
+    big = mantissa > 0x1.6a09e667f3bcdp+0; /* sqrt(2) */
+    if (big) mantissa = mantissa / 2;
+    k = (double)(exponent + big);
+    f = mantissa - 1;
+    s = f / (2 + f);
+    s2 = s * s;
+    for (i = 0; i < 11; ++i) tail = tail * s2 + GJ_LOG_COEFFICIENTS[i];
+    tail = tail * s2;
+    half_square = 0.5 * f * f;
+    return k * GJ_LN2_HI - ((half_square - (s * (half_square + tail) + k * GJ_LN2_LO)) - f);
+}
+
 /* How s^sigma is evaluated (granjax.restitution.power_steps): n > 0 for integer
  * sigma = n <= 64 (repeated squaring), -2 for sigma = 1/2 (sqrt), -4 for 1/4
- * (sqrt of sqrt), 0 for pow. */
+ * (sqrt of sqrt), 0 for e^(sigma ln s) by gj_exp and gj_log. */
 GJ_INLINE int gj_power_steps(double sigma) {
     if (sigma >= 1 && sigma <= 64 && sigma == floor(sigma)) return (int)sigma;
     if (sigma == 0.5) return -2;
@@ -146,7 +212,7 @@ GJ_INLINE double gj_power(double s, double sigma, int steps) {
     }
     if (steps == -2) return sqrt(s);
     if (steps == -4) return sqrt(sqrt(s));
-    return pow(s, sigma);
+    return s > 0 ? gj_exp(sigma * gj_log(s)) : 0.0;
 }
 
 GJ_INLINE double gj_coefficient(const gj_law *law, double saturation, int steps, double v_rel) {
@@ -158,7 +224,7 @@ GJ_INLINE double gj_coefficient(const gj_law *law, double saturation, int steps,
     else if (u > saturation || !(law->delta > 0))
         r = law->r0;
     else
-        r = (1.0 - law->r0) * exp(-gj_power(u / law->delta, law->sigma, steps)) + law->r0;
+        r = (1.0 - law->r0) * gj_exp(-gj_power(u / law->delta, law->sigma, steps)) + law->r0;
     return 1.0 - r < law->elastic_tolerance ? 1.0 : r;
 }
 
