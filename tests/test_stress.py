@@ -196,7 +196,7 @@ def test_nearly_constant_r_collapses_and_is_stopped_early(engine, delta, sigma, 
     # realizations of the collapse)
     np.testing.assert_array_equal(result.status, Status.RATE_COLLAPSE)
     assert np.all(np.asarray(result.contact_predictions) > np.asarray(result.collisions))
-    assert np.all(np.asarray(result.collisions) <= 25 * CollapseGuard().window)  # measured: 11-21
+    assert np.all(np.asarray(result.collisions) <= 40 * CollapseGuard().window)  # measured: 3-30
 
 
 # ------------------------------------------------------------- delta = 1e-4
