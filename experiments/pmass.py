@@ -80,10 +80,10 @@ def small_density_fit(samples, rho, times, z_max: float = FIT_Z_MAX, pick: str =
     the flat range (``pick``, :func:`granjax.paper.analysis.flat_fit`, within
     :func:`flat_tolerance`) of its local slope inside z <= ``z_max`` (the excess of boxes
     with a few particles at small rho, cluster edges, is not flat and stays out), with a
-    jackknife error on that range; a time
-    collapses when its fitted points agree with the last fitted time's curve
-    (:func:`granjax.paper.analysis.collapse_chi2`); the pooled exponent is one fit of the
-    fitted points of the collapsing times, with a jackknife error."""
+    jackknife error on that range; a time collapses when its fitted points agree with the
+    last fitted time's curve (:func:`granjax.paper.analysis.collapse_chi2`); the pooled
+    exponent is one fit of the fitted points of the collapsing times, with a jackknife
+    error."""
     mean = samples.mean(axis=0)
     count = samples.shape[0]
     error = samples.std(axis=0, ddof=1) / math.sqrt(count) if count > 1 else np.full_like(mean, np.nan)
