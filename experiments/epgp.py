@@ -72,12 +72,13 @@ def analyse(dataset, config: dict, output_dir) -> list:
     scales = dataset["gap_scale_per_realization"].transpose("gap_scale", "realization", "time")
     times = scales["time"].values
     fits = {name: growth_exponent(scales.sel(gap_scale=name).values, times) for name in GAP_SCALES}
-    half = (times.size + 1) // 2 + (times.size % 2 == 0)  # the earlier and the later half, overlapping by one
-    halves = [analysis.fit_power_law(times[part], scales.sel(gap_scale=name).mean("realization").values[part],
-                                     0.0, np.inf)[0]
+    means = {name: scales.sel(gap_scale=name).mean("realization").values for name in GAP_SCALES}
+    half = times.size // 2 + 1  # the earlier and the later half share the middle time (two for an even count)
+    halves = [analysis.fit_power_law(times[part], means[name][part], 0.0, np.inf)[0]
               for name in GAP_SCALES for part in (slice(None, half), slice(-half, None))]
-    systematic = analysis.half_spread([growth_exponent(scales.sel(gap_scale=name).values, times, pick)[0].exponent
-                                       for name in GAP_SCALES for pick in analysis.FLAT_PICKS] + halves)
+    ranges = [analysis.flat_fit(times, means[name], times[0], times[-1], pick=pick).exponent
+              for name in GAP_SCALES for pick in analysis.FLAT_PICKS]
+    systematic = analysis.half_spread(ranges + halves)
     (standard, error) = fits["coarsening_length_empty"]
     result = dataset.assign(
         gap_scale_exponent=("gap_scale", np.array([fits[n][0].exponent for n in GAP_SCALES]),
