@@ -86,6 +86,19 @@ def _exponent_claim(value, error, expected, precision, method, systematic: float
     return Finding(shown, method, verdict, reason)
 
 
+def _all_or_none(passed: list[bool]) -> str:
+    """Reproduced when every window passes, not reproduced when none does, else undecided."""
+    return REPRODUCED if all(passed) else NOT_REPRODUCED if not any(passed) else UNDECIDED
+
+
+def _every(verdicts: list[str]) -> str:
+    """Several parts of one claim: reproduced when every part is, not reproduced when
+    one is not, else undecided."""
+    if all(v == REPRODUCED for v in verdicts):
+        return REPRODUCED
+    return NOT_REPRODUCED if NOT_REPRODUCED in verdicts else UNDECIDED
+
+
 def _chi2_constant(values, errors) -> tuple[float, int]:
     """chi^2 per degree of freedom of the values against their weighted mean."""
     values, errors = np.asarray(values, float), np.asarray(errors, float)
@@ -135,7 +148,7 @@ def _delta_collapse(data: Path) -> Finding:
     found = {start: measured(start) for start in COLLAPSE_FROM}
     passed = {start: quality <= 2 * level for start, (quality, level) in found.items()}
     quality, level = found[0.1]
-    verdict = (REPRODUCED if all(passed.values()) else NOT_REPRODUCED if not any(passed.values()) else UNDECIDED)
+    verdict = _all_or_none(list(passed.values()))
     others = ", ".join(f"t delta >= {start:g}: {q:.4f} ({l:.4f})" for start, (q, l) in found.items() if start != 0.1)
     return Finding(f"{quality:.4f} (statistical level {level:.4f}); {others}",
                    f"mean squared log deviation between the delta^(2/3) <rho^2>(t delta) curves of delta = "
@@ -375,11 +388,6 @@ def _reach(ds, variable: str) -> float:
     return float(lengths[np.argmax(np.cumsum(o) >= 0.99 * o.sum())])
 
 
-def _all_or_none(passed: list[bool]) -> str:
-    """Reproduced when every window passes, not reproduced when none does, else undecided."""
-    return REPRODUCED if all(passed) else NOT_REPRODUCED if not any(passed) else UNDECIDED
-
-
 def _opgp(data: Path) -> Finding:
     sticky, granular = open_dataset(data / "opgp_sticky.nc"), open_dataset(data / "opgp_granular.nc")
     reach = _reach(sticky, "O"), _reach(granular, "O")
@@ -406,8 +414,7 @@ def _crho(data: Path) -> Finding:
     judged = {gas: _judged(float(a["theta"]), float(a["theta_stderr"]), float(a["theta_systematic"]), 2.0, 0.25,
                            THETA_RESOLUTION) for gas, a in (("sticky", sticky), ("granular", granular))}
     verdicts = [verdict for verdict, _ in judged.values()]
-    verdict = (REPRODUCED if all(v == REPRODUCED for v in verdicts) else
-               NOT_REPRODUCED if NOT_REPRODUCED in verdicts else UNDECIDED)
+    verdict = _every(verdicts)
     shown = ", ".join(f"{format_fit(float(a['theta']), float(a['theta_stderr']))} ± "
                       f"{float(a['theta_systematic']):.2f} (sys) ({gas})"
                       for gas, a in (("sticky", sticky), ("granular", granular)))
@@ -442,8 +449,7 @@ def _cvb(data: Path) -> Finding:
                       float(granular[f"f4_{what}_systematic"]), paper, 0.3 * paper)
               for what, paper in (("amplitude", 3.0), ("rate", 1.25))]
     verdicts = [verdict for verdict, _ in judged]
-    verdict = (REPRODUCED if all(v == REPRODUCED for v in verdicts) else
-               NOT_REPRODUCED if NOT_REPRODUCED in verdicts else UNDECIDED)
+    verdict = _every(verdicts)
     shown = (f"figure's L: ({format_fit(float(granular['f4_amplitude']), float(granular['f4_amplitude_stderr']))} ± "
              f"{float(granular['f4_amplitude_systematic']):.2f} (sys)) exp(-({format_fit(float(granular['f4_rate']), float(granular['f4_rate_stderr']))}"
              f" ± {float(granular['f4_rate_systematic']):.2f} (sys)) x/L); ")
@@ -574,9 +580,7 @@ def _late_decision(attrs: dict, names, expected: float, precision: float,
         verdict, reason = _judged(limit, error, 0.0, expected, precision, resolution)
         verdicts.append(verdict)
         reasons.append(f"{name}: {reason}")
-    if all(v == REPRODUCED for v in verdicts):
-        return REPRODUCED, "; ".join(reasons)
-    return (NOT_REPRODUCED if NOT_REPRODUCED in verdicts else UNDECIDED), "; ".join(reasons)
+    return _every(verdicts), "; ".join(reasons)
 
 
 def _late_row(data: Path, names, expected: float, precision: float, decided_by,
