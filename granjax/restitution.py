@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import struct
 import warnings
 
 import jax
@@ -234,15 +235,46 @@ LOG_COEFFICIENTS = tuple(2.0 / n for n in range(23, 2, -2))
 """2/23, 2/21, ..., 2/3: (2 atanh(s) - 2 s) / s^3 in s^2, by Horner."""
 
 
+class PythonFloats:
+    """Python floats as the array namespace of :func:`elementary_exp` and
+    :func:`elementary_log` (``xp=PythonFloats``): the same IEEE float64 operations
+    one number at a time, without numpy's cost per scalar (the reference engine)."""
+
+    float64 = float
+    inf = math.inf
+    asarray = staticmethod(lambda value, dtype=None: float(value))
+    minimum, maximum = staticmethod(min), staticmethod(max)
+    round = staticmethod(lambda value: float(round(value)) if math.isfinite(value) else value)  # half to even
+    floor = staticmethod(lambda value: float(math.floor(value)))
+    full_like = staticmethod(lambda _, value: value)
+    zeros_like = staticmethod(lambda _: 0.0)
+    where = staticmethod(lambda condition, a, b: a if condition else b)
+
+
+def _float_bits(x, xp):
+    """The int64 bit pattern of float64 ``x``."""
+    if xp is jnp:
+        return jax.lax.bitcast_convert_type(x, jnp.int64)
+    return struct.unpack("<q", struct.pack("<d", x))[0] if xp is PythonFloats else x.view(np.int64)
+
+
+def _bits_float(bits, xp):
+    """The float64 of int64 bit pattern ``bits``."""
+    if xp is jnp:
+        return jax.lax.bitcast_convert_type(bits, jnp.float64)
+    return struct.unpack("<d", struct.pack("<q", bits))[0] if xp is PythonFloats else bits.view(np.float64)
+
+
 def elementary_exp(x, xp=jnp):
     """e^x for float64 x in + - * / and exact powers of two (0 below -745.2, inf above
-    709.78), within 1 ulp (docs/physics.md), for arrays of ``xp`` (jax.numpy or numpy):
+    709.78), within 1 ulp (docs/physics.md), for arrays of ``xp`` (jax.numpy, numpy or
+    :class:`PythonFloats`):
     x = k ln 2 + r with k = round(x / ln 2) (half to even), r by the two-part ln 2,
     e^r = 1 + (r + r^2 q(r)) with q by Horner, then 2^k in two exact factors. The
     native kernel's ``gj_exp`` is the same arithmetic, operation for operation."""
     x = xp.asarray(x, xp.float64)
-    with contextlib.nullcontext() if xp is jnp else np.errstate(over="ignore", invalid="ignore"):
-        k = xp.clip(xp.round(x * (1 / math.log(2))), -1100.0, 1100.0)
+    with np.errstate(over="ignore", invalid="ignore") if xp is np else contextlib.nullcontext():
+        k = xp.minimum(xp.maximum(xp.round(x * (1 / math.log(2))), -1100.0), 1100.0)
         r = (x - k * _LN2_HI) - k * _LN2_LO
         tail = xp.full_like(r, EXP_COEFFICIENTS[0])
         for coefficient in EXP_COEFFICIENTS[1:]:
@@ -255,8 +287,8 @@ def elementary_exp(x, xp=jnp):
 
 def _pow2(k, xp):
     """2^k for integer-valued float64 k in [-550, 550], exactly."""
-    bits = xp.clip((k.astype(xp.int64) + 1023) << 52, 1, 2046 << 52)
-    return jax.lax.bitcast_convert_type(bits, jnp.float64) if xp is jnp else bits.view(np.float64)
+    exponent = int(k) if xp is PythonFloats else k.astype(xp.int64)
+    return _bits_float(xp.minimum(xp.maximum((exponent + 1023) << 52, 1), 2046 << 52), xp)
 
 
 def elementary_log(x, xp=jnp):
@@ -266,13 +298,12 @@ def elementary_log(x, xp=jnp):
     fdlibm does (XLA on CPU treats subnormals as zero; callers mask x <= 0). The native
     kernel's ``gj_log`` is the same arithmetic."""
     x = xp.where(xp.asarray(x, xp.float64) > 0, x, 1.0)
-    bits = jax.lax.bitcast_convert_type(x, jnp.int64) if xp is jnp else x.view(np.int64)
+    bits = _float_bits(x, xp)
     exponent = ((bits >> 52) & 0x7FF) - 1023
-    fraction = (bits & ((1 << 52) - 1)) | (1023 << 52)
-    mantissa = jax.lax.bitcast_convert_type(fraction, jnp.float64) if xp is jnp else fraction.view(np.float64)
+    mantissa = _bits_float((bits & ((1 << 52) - 1)) | (1023 << 52), xp)
     big = mantissa > math.sqrt(2)
     mantissa = xp.where(big, mantissa / 2, mantissa)
-    k = (exponent + big).astype(xp.float64)
+    k = xp.float64(exponent + big)
     f = mantissa - 1
     s = f / (2 + f)
     s2 = s * s

@@ -126,7 +126,7 @@ def test_under_jit():
     f = jax.jit(lambda x, v, t0, t1, model, guard, last: native.ffi_evolve(
         x, v, t0, t1, model, guard, last, length=100.0, step=False, threads=2))
     model = np.array([0.5, 0.001, 3.0, 0.0, 0.0, 0.0])
-    x, v, time, _, collisions, _, status, correction = f(state.position, state.velocity, state.time,
+    x, v, time, _, collisions, _, status, correction, islands_from = f(state.position, state.velocity, state.time,
                                                          np.full(2, 6.0), model, native.guard_buffer(CollapseGuard().for_gas(True)),
                                                          np.zeros(1))
     np.testing.assert_array_equal(x, expected.state.position)
@@ -134,6 +134,7 @@ def test_under_jit():
     np.testing.assert_array_equal(status, Status.OK)
     np.testing.assert_array_equal(correction, expected.order_correction)
     np.testing.assert_array_equal(time, 6.0)
+    np.testing.assert_array_equal(islands_from, np.inf)  # the ordered loop throughout
 
 
 def test_guard_patience_counts_windows_as_the_jax_engine():
@@ -207,8 +208,8 @@ def test_no_memory_from_the_kernel_ends_a_run_with_a_resource_error(monkeypatch)
     real = native.ffi_evolve
 
     def out_of_memory(*args, **kwargs):
-        x, v, time, last, collisions, contacts, status, correction = real(*args, **kwargs)
-        return x, v, time, last, collisions, contacts, status.at[1].set(Status.NO_MEMORY), correction
+        *before, status, correction, islands_from = real(*args, **kwargs)
+        return *before, status.at[1].set(Status.NO_MEMORY), correction, islands_from
 
     monkeypatch.setattr(native, "ffi_evolve", out_of_memory)
     with pytest.raises(granjax.ResourceError, match="native engine ran out of memory in realization 1"):
@@ -341,10 +342,10 @@ int main(void) {
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_the_kernels_exp_log_and_restitution_are_numpys_bit_for_bit(tmp_path):
     """gj_exp, gj_log and r(v_rel) of the kernel against the same arithmetic in numpy
-    (granjax.restitution.elementary_exp / elementary_log, the reference's r): equal bits,
-    so no libm decides a result; exp and log within 1 ulp of a long-double libm."""
+    (granjax.restitution.elementary_exp / elementary_log on numpy arrays and on Python
+    floats, the reference's r): equal bits, so no libm decides a result; exp and log within 1 ulp of a long-double libm."""
     from granjax.reference.granular import coefficient
-    from granjax.restitution import elementary_exp, elementary_log
+    from granjax.restitution import PythonFloats, elementary_exp, elementary_log
 
     words = run_c_program(tmp_path, C_ELEMENTARY)
     rows = {}
@@ -353,6 +354,7 @@ def test_the_kernels_exp_log_and_restitution_are_numpys_bit_for_bit(tmp_path):
     for kind, function in (("e", elementary_exp), ("l", elementary_log)):
         x, y = np.array(rows[kind]).T
         np.testing.assert_array_equal(y, function(x, np), err_msg=kind)
+        np.testing.assert_array_equal(y, [function(float(a), PythonFloats) for a in x], err_msg=f"{kind} floats")
         if np.finfo(np.longdouble).nmant > 60:
             exact = (np.exp if kind == "e" else np.log)(x.astype(np.longdouble))
             keep = np.isfinite(y) & (y != 0) & (x >= np.finfo(float).tiny)  # log: normal numbers only

@@ -10,7 +10,8 @@
  *
  * With --switch-t S the island run is the kernel's loop for [0, S] and the
  * island engine for the rest of the interval; with S < 0 the engine's own
- * switch (ig_evolve_switching).
+ * switch (ig_evolve_switching), and the line's switch_t is the time (from
+ * warmup_t) at which it took over (S where it did not).
  *
  * Build: cc -O2 -o island_engine island_engine.c -lm
  */
@@ -79,8 +80,11 @@ int main(int argc, char **argv) {
     c0 = cpu_now();
     ordered = gj_evolve(2, n, length, x, v, NULL, t, &law, &guard);
     c1 = cpu_now();
-    if (switch_t < 0)
-        islands = ig_evolve_switching(n, length, x2, v2, t, &law, &guard).collisions;
+    if (switch_t < 0) {
+        double islands_from;
+        islands = ig_evolve_switching(n, length, x2, v2, t, &law, &guard, &islands_from).collisions;
+        if (isfinite(islands_from)) switch_t = islands_from;
+    }
     else {
         islands = switch_t > 0 ? gj_evolve(2, n, length, x2, v2, NULL, switch_t, &law, &guard).collisions : 0;
         islands += ig_evolve(n, length, x2, v2, t - switch_t, &law).collisions;

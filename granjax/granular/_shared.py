@@ -170,6 +170,9 @@ class EngineResult:
         the clamp (running maximum, then x <= x_0 + L) puts them back onto a tie.
         A few ulp of the positions in a correct run; a missed collision shows
         as a particle moved by O(v t).
+    islands_from: absolute time from which the island loop ran (the start time
+        where it ran from the start, inf where the ordered loop ran throughout);
+        None for an engine without an island loop.
     """
 
     state: State
@@ -179,6 +182,7 @@ class EngineResult:
     time_reached: jax.Array
     engine: str
     order_correction: jax.Array
+    islands_from: jax.Array | None = None
 
     @property
     def ok(self) -> bool:

@@ -15,7 +15,8 @@ import math
 
 import numpy as np
 
-from ..restitution import CollisionLaw, Restitution, elementary_exp, elementary_log, power_steps, raise_to
+from ..restitution import (CollisionLaw, PythonFloats, Restitution, elementary_exp, elementary_log, power_steps,
+                           raise_to)
 
 
 def evolve(x, v, length, t, law, max_collisions=10**7, events=None, ties=None):
@@ -110,7 +111,7 @@ def coefficient(r0, delta, sigma):
     """r(v_rel) = (1 - r0) exp(-|v_rel / delta|^sigma) + r0 in float64 with the
     engines' arithmetic: the power by :func:`granjax.restitution.raise_to`, else
     e^(sigma ln s), and exp and ln by :func:`granjax.restitution.elementary_exp` and
-    :func:`~granjax.restitution.elementary_log` in numpy (no libm decides a bit)."""
+    :func:`~granjax.restitution.elementary_log` on Python floats (no libm decides a bit)."""
     steps = power_steps(sigma)
 
     def r(v_rel):
@@ -119,11 +120,11 @@ def coefficient(r0, delta, sigma):
             return 1.0 if u < delta else r0
         if delta == 0 or u == math.inf:
             return r0
-        s = np.float64(u / delta)
+        s = u / delta
         if steps:
-            power = raise_to(s, sigma, steps, np.sqrt)
+            power = raise_to(s, sigma, steps, math.sqrt)
         else:
-            power = elementary_exp(sigma * elementary_log(s, np), np) if s > 0 else np.float64(0.0)
-        return float((1 - r0) * elementary_exp(-power, np) + r0)
+            power = elementary_exp(sigma * elementary_log(s, PythonFloats), PythonFloats) if s > 0 else 0.0
+        return float((1 - r0) * elementary_exp(-power, PythonFloats) + r0)
 
     return r

@@ -127,13 +127,13 @@ class NativeEngine(Engine):
         device = jax.devices("cpu")[0]
         put = lambda a: jax.device_put(jnp.asarray(a, jnp.float64), device)
         last = last_collision_since(state) if law.remembers else jnp.zeros(1)
-        x, v, time, last, collisions, contacts, status, correction = ffi_evolve(
+        x, v, time, last, collisions, contacts, status, correction, islands_from = ffi_evolve(
             put(state.position), put(state.velocity), put(state.time), put(jnp.full(state.time.shape, t)),
             put(law_buffer(law)), put(guard_buffer(gas.active_guard)), put(last), length=float(state.length),
             step=bool(law.restitution.step), threads=self.threads_used(), mode=self.mode)
         last = state.time[:, None] + last if law.remembers else None
         return EngineResult(State(x, v, time, state.length, last), collisions, contacts, status, time, self.name,
-                            correction)
+                            correction, islands_from)
 
 
 @register
@@ -228,8 +228,8 @@ def ffi_evolve(x, v, time, t_end, model, guard, last, *, length, step, threads, 
     collision times relative to the start (the TC model) or (1,) (no memory),
     static ring length, step (sigma = inf), thread count and
     :class:`KernelMode`. Returns x, v, time reached, last,
-    collisions, contact predictions, status and the order correction
-    (:class:`granjax.EngineResult`)."""
+    collisions, contact predictions, status, the order correction and the time
+    the island loop took over (:class:`granjax.EngineResult`)."""
     reason = unavailable_reason()
     if reason is not None:
         raise InputError(f"the native engine is not available: {reason}")
@@ -238,7 +238,7 @@ def ffi_evolve(x, v, time, t_end, model, guard, last, *, length, step, threads, 
               jax.ShapeDtypeStruct((rows,), jnp.float64), jax.ShapeDtypeStruct(last.shape, jnp.float64),
               jax.ShapeDtypeStruct((rows,), jnp.int64),
               jax.ShapeDtypeStruct((rows,), jnp.int64), jax.ShapeDtypeStruct((rows,), jnp.int32),
-              jax.ShapeDtypeStruct((rows,), jnp.float64))
+              jax.ShapeDtypeStruct((rows,), jnp.float64), jax.ShapeDtypeStruct((rows,), jnp.float64))
     call = jax.ffi.ffi_call(_build.TARGET, shapes, vmap_method="sequential",
                             input_output_aliases={0: 0, 1: 1, 6: 3})
     return call(x, v, time, t_end, model, guard, last, length=np.float64(length), step=np.int64(step),

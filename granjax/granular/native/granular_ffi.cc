@@ -10,7 +10,9 @@
 //          collision memory).
 // Outputs: position, velocity, time, last (as above), collisions (R,) s64,
 //          contacts (R,) s64 (contact predictions), status (R,) s32 (GJ_*),
-//          order correction (R,) f64 (largest move of the final order clamp).
+//          order correction (R,) f64 (largest move of the final order clamp),
+//          islands from (R,) f64 (the time the island loop took over; inf where
+//          the ordered loop ran throughout).
 // Attributes: length f64, step s64 (sigma = inf), threads s64, mode s64
 // (gj_mode; the island loops run laws without collision memory, exactly 1
 // below a relative speed: island_core.h).
@@ -54,7 +56,7 @@ static ffi::Error GranularEvolveImpl(
     ffi::Buffer<ffi::F64> last, ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
     ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::F64> last_out, ffi::ResultBuffer<ffi::S64> collisions,
     ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status,
-    ffi::ResultBuffer<ffi::F64> order_correction, double length, int64_t step, int64_t threads, int64_t mode) {
+    ffi::ResultBuffer<ffi::F64> order_correction, ffi::ResultBuffer<ffi::F64> islands_from, double length, int64_t step, int64_t threads, int64_t mode) {
   auto dims = position.dimensions();
   if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
       time.element_count() != static_cast<size_t>(dims[0]) ||
@@ -95,11 +97,14 @@ static ffi::Error GranularEvolveImpl(
   auto work = [&]() {
     for (int64_t r; (r = next.fetch_add(1)) < realizations;) {
       const double start = time.typed_data()[r], end = t_end.typed_data()[r];
+      double switched = mode == GJ_ISLANDS ? 0.0 : INFINITY;
       gj_result result =
-          mode == GJ_ISLANDS                ? ig_evolve(n, length, x + r * n, v + r * n, end - start, &law)
-          : mode == GJ_ORDERED_THEN_ISLANDS ? ig_evolve_switching(n, length, x + r * n, v + r * n, end - start, &law, &guard)
-                      : gj_evolve(2, n, length, x + r * n, v + r * n, memory ? remembered + r * n : nullptr,
-                                  end - start, &law, &guard);
+          mode == GJ_ISLANDS ? ig_evolve(n, length, x + r * n, v + r * n, end - start, &law)
+          : mode == GJ_ORDERED_THEN_ISLANDS
+              ? ig_evolve_switching(n, length, x + r * n, v + r * n, end - start, &law, &guard, &switched)
+              : gj_evolve(2, n, length, x + r * n, v + r * n, memory ? remembered + r * n : nullptr, end - start,
+                          &law, &guard);
+      islands_from->typed_data()[r] = start + switched;
       time_out->typed_data()[r] = result.status == GJ_OK ? end : start + result.reached;
       collisions->typed_data()[r] = result.collisions;
       contacts->typed_data()[r] = result.contacts;
@@ -137,6 +142,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(GranjaxGranularEvolve, GranularEvolveImpl,
                                   .Ret<ffi::Buffer<ffi::S64>>()
                                   .Ret<ffi::Buffer<ffi::S64>>()
                                   .Ret<ffi::Buffer<ffi::S32>>()
+                                  .Ret<ffi::Buffer<ffi::F64>>()
                                   .Ret<ffi::Buffer<ffi::F64>>()
                                   .Attr<double>("length")
                                   .Attr<int64_t>("step")

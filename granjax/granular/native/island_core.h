@@ -579,11 +579,14 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
 #define IG_SWITCH_SIZE 24.0
 
 /* The ordered loop (gj_evolve) in intervals of 1, 2, 4, ... until the state's
- * islands pay (IG_SWITCH_SIZE), then the island engine for the rest of `stop`. */
+ * islands pay (IG_SWITCH_SIZE), then the island engine for the rest of `stop`;
+ * *islands_from: the time (from the start) at which the island loop took over,
+ * INFINITY where it did not. */
 static gj_result ig_evolve_switching(int64_t n, double length, double *x, double *v, double stop,
-                                     const gj_law *law, const gj_guard *guard) {
+                                     const gj_law *law, const gj_guard *guard, double *islands_from) {
     gj_result total = {0, 0, GJ_OK, stop, 0.0}, part;
     double done = 0.0, step = 1.0;
+    *islands_from = INFINITY;
     const double threshold = ig_elastic_below(law);
     while (done < stop && ig_mean_island_size(n, v, threshold) < IG_SWITCH_SIZE) {
         const double interval = fmin(step, stop - done);
@@ -597,6 +600,7 @@ static gj_result ig_evolve_switching(int64_t n, double length, double *x, double
         done += interval, step *= 2;
     }
     if (done < stop) {
+        *islands_from = done;
         part = ig_evolve(n, length, x, v, stop - done, law);
         total.collisions += part.collisions;
         total.order_correction = fmax(total.order_correction, part.order_correction);
