@@ -45,6 +45,8 @@ def test_distribution_errors():
     moved[:, :, 1] = 1.0  # every run has length 2: another bin
     out = accuracy.distribution_errors(exact, moved)
     assert out["l1"] == pytest.approx(2.0)
+    # every realization is the same: no bin has an error bar, all are left out (not inf)
+    assert out["over_stderr"] == out["paired_z"] == 0.0
     assert accuracy.distribution_errors(exact, exact)["l1"] == 0.0
 
 
@@ -53,6 +55,18 @@ def test_spectrum_errors_relative():
     k = 33
     exact = 100.0 + rng.normal(size=(6, 2, k))
     out = accuracy.spectrum_errors(exact, exact * 1.01)
-    assert out["rel_l2"] == pytest.approx(0.01, rel=1e-3)
-    assert out["over_stderr"] > 0 and np.isfinite(out["paired_z"])
-    assert accuracy.spectrum_errors(exact, exact)["rel_l2"] == 0.0
+    assert out["rel_l2"] == pytest.approx(0.01, rel=1e-9)  # every bin 1% off
+    # by hand: k = 0 dropped, j = 1..32 averaged over the bins floor(10 log10 j), per time the rms over
+    # bins of |D_b| / stderr_b, max over times; the paired difference 0.01 S has stderr 0.01 stderr_b
+    j = np.arange(1, k)
+    bins = [j[np.floor(10 * np.log10(j) + 1e-9) == b] for b in np.unique(np.floor(10 * np.log10(j) + 1e-9))]
+    over = []
+    for t in range(2):
+        binned = np.array([[exact[r, t, members].mean() for members in bins] for r in range(6)])  # (R, B)
+        z = 0.01 * np.abs(binned.mean(0)) / (binned.std(0, ddof=1) / np.sqrt(6))
+        over.append(np.sqrt(np.mean(z**2)))
+    assert len(bins) == 13  # j = 1, 2, 3 alone, then 4-5, 6, 7, 8-9, 10-12, 13-15, 16-19, 20-25, 26-31, 32
+    assert out["over_stderr"] == pytest.approx(max(over), rel=1e-9)
+    assert out["paired_z"] == pytest.approx(100 * max(over), rel=1e-9)
+    same = accuracy.spectrum_errors(exact, exact)
+    assert same["rel_l2"] == same["over_stderr"] == same["paired_z"] == 0.0

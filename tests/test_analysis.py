@@ -59,6 +59,15 @@ def test_jackknife_of_a_fitted_exponent_follows_the_spread_between_realizations(
     exponents = rng.normal(-2.2, 0.3, size=30)
     samples = np.array([X**e for e in exponents])
     value, error = analysis.jackknife(lambda mean: analysis.fit_power_law(X, mean, 2.0, 50.0)[0], samples)
+    # by hand: least-squares slopes in log-log on 2 <= x <= 50 of the full and the leave-one-out means
+    window = (X >= 2.0) & (X <= 50.0)
+
+    def slope(mean):
+        return np.polyfit(np.log(X[window]), np.log(mean[window]), 1)[0]
+
+    partial = np.array([slope(np.delete(samples, i, axis=0).mean(axis=0)) for i in range(30)])
+    assert value == pytest.approx(slope(samples.mean(axis=0)), rel=1e-10)
+    assert error == pytest.approx(math.sqrt(29 / 30 * np.sum((partial - partial.mean()) ** 2)), rel=1e-8)
     assert -2.6 < value < -1.8 and 0.02 < error < 0.3
 
 
@@ -81,7 +90,10 @@ def test_jackknife_takes_several_fields():
     rng = np.random.default_rng(2)
     a, b = rng.normal(2.0, 0.1, size=(10, 3)), rng.normal(4.0, 0.1, size=10)
     value, error = analysis.jackknife(lambda mean_a, mean_b: mean_a[0] / mean_b, a, b)
-    assert value == pytest.approx(a[:, 0].mean() / b.mean()) and 0 < error < 0.1
+    assert value == pytest.approx(a[:, 0].mean() / b.mean())
+    # both fields leave out the same realization
+    partial = np.array([np.delete(a[:, 0], i).mean() / np.delete(b, i).mean() for i in range(10)])
+    assert error == pytest.approx(math.sqrt(9 / 10 * np.sum((partial - partial.mean()) ** 2)), rel=1e-10)
 
 
 def test_structure_factor_of_a_correlation():
@@ -124,14 +136,18 @@ def test_flat_fit_finds_the_power_law_range_and_nothing_where_there_is_none():
     # slope -1 up to x = 100, then -3: the flat ranges are below and above the bend
     y = np.where(x <= 100, x**-1.0, 1e-2 * (x / 100) ** -3.0)
     widest = analysis.flat_fit(x, y, 1, 1e4)
-    assert widest.exponent == pytest.approx(-1.0) or widest.exponent == pytest.approx(-3.0)
     assert widest.hi / widest.lo == pytest.approx(100, rel=1e-9)
     lowest = analysis.flat_fit(x, y, 1, 1e4, pick="lowest")
     assert lowest.exponent == pytest.approx(-1.0) and lowest.lo == 1.0 and lowest.hi == pytest.approx(100)
     highest = analysis.flat_fit(x, y, 1, 1e4, pick="highest")
-    assert highest.exponent == pytest.approx(-3.0) and highest.hi == pytest.approx(1e4)
-    inside = analysis.flat_fit(x, y, 2, 50)  # the window bounds the range
-    assert inside.exponent == pytest.approx(-1.0) and inside.lo >= 2 and inside.hi <= 50
+    assert highest.exponent == pytest.approx(-3.0) and highest.lo == pytest.approx(100)
+    assert highest.hi == pytest.approx(1e4)
+    # the two flat ranges are equally wide: the widest is one of them, whole, with its own exponent
+    assert (widest.exponent, widest.lo, widest.hi) in [
+        pytest.approx((lowest.exponent, lowest.lo, lowest.hi)), pytest.approx((highest.exponent, highest.lo, highest.hi))]
+    inside = analysis.flat_fit(x, y, 2, 50)  # the window bounds the range: every grid point 2 <= x <= 50
+    assert inside.exponent == pytest.approx(-1.0)
+    assert inside.lo == pytest.approx(10**0.4) and inside.hi == pytest.approx(10**1.6)  # x = 10^(j/10), j = 4..16
     curved = analysis.flat_fit(x, np.exp(-np.log(x) ** 2), 1, 1e4)  # local slope -2 ln x: never flat
     assert np.isnan(curved.exponent) and curved.slope.size == x.size - 1
     short = analysis.flat_fit(x, x**-1.0, 1, 2.5)  # fewer than 4 points, span below 3
@@ -147,7 +163,8 @@ def test_tail_exponent_of_a_discrete_power_law():
     assert found.exponent == pytest.approx(-2.2, abs=0.02)
     assert np.all(np.abs(found.slope[(found.slope_x > 10) & (found.slope_x < 1000)] + 2.2) < 0.06)
     at, tail = analysis.cumulative_tail(np.array([0.5, 0.25, 0.25]))
-    np.testing.assert_allclose(tail, [1.0, 0.5, 0.25][: at.size])
+    np.testing.assert_array_equal(at, [1.0, 2.0, 3.0])  # every l of a short distribution
+    np.testing.assert_allclose(tail, [1.0, 0.5, 0.25])
     binned = analysis.binned_exponent(l, d, 10, 1000)
     assert binned.exponent == pytest.approx(-2.2, abs=0.02)
 

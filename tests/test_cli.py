@@ -37,15 +37,23 @@ def test_sticky_random_initial_condition_through_the_entry_point(tmp_path):
         assert data["collisions"].shape == (3,) and data["collisions"].dtype == np.int64
         assert np.all((data["x"] >= 0) & (data["x"] < 30))
         expected, merges = gj.evolve(gj.StickyGas(), gj.initial_state(5, 30, 30.0, 3), 50.0)
-        np.testing.assert_array_equal(data["x0"], np.asarray(gj.initial_state(5, 30, 30.0, 3).position))
+        initial = gj.initial_state(5, 30, 30.0, 3)
+        np.testing.assert_array_equal(data["x0"], np.asarray(initial.position))
+        np.testing.assert_array_equal(data["v0"], np.asarray(initial.velocity))
         np.testing.assert_allclose(data["x"], np.asarray(expected.wrapped_position()), atol=1e-12)
+        np.testing.assert_allclose(data["v"], np.asarray(expected.velocity), rtol=0, atol=1e-12)
         np.testing.assert_array_equal(data["collisions"], np.asarray(merges))
 
 
-@pytest.mark.parametrize("model", [["--model", "sticky"],
-                                   ["--model", "granular", "--r0", "0.5", "--delta", "0.01", "--sigma", "inf"],
-                                   ["--model", "granular", "--sigma", "3", "--engine", "jax"]])
-def test_input_file_round_trip(tmp_path, ic, model):
+@pytest.mark.parametrize("model, expected_model", [
+    (["--model", "sticky"], lambda: gj.StickyGas()),
+    (["--model", "granular", "--r0", "0.3", "--delta", "0.01", "--sigma", "inf"],
+     lambda: gj.GranularGas(gj.velocity_dependent(0.3, 0.01, np.inf))),
+    # the documented defaults: r0 = 0.5, delta = 0.001
+    (["--model", "granular", "--sigma", "3", "--engine", "jax"],
+     lambda: gj.GranularGas(gj.velocity_dependent(0.5, 0.001, 3.0), engine=gj.JaxEngine())),
+])
+def test_input_file_round_trip(tmp_path, ic, model, expected_model):
     path, state = ic
     out = tmp_path / "out.npz"
     assert main(["evolve", *model, "--t", "2", "--input", path, "--output", str(out)]) == 0
@@ -57,7 +65,8 @@ def test_input_file_round_trip(tmp_path, ic, model):
         # the same run in Python, on the state the file holds: the same bits
         args = build_parser().parse_args(["evolve", *model, "--t", "2", "--input", path,
                                                               "--output", str(out)])
-        expected, collisions = gj.evolve(common.model_from_args(args), common.load_initial_condition(path), 2.0)
+        assert common.model_from_args(args).describe() == expected_model().describe()
+        expected, collisions = gj.evolve(expected_model(), state, 2.0)
         np.testing.assert_array_equal(data["x"], np.asarray(expected.wrapped_position()))
         np.testing.assert_array_equal(data["v"], np.asarray(expected.velocity))
         np.testing.assert_array_equal(data["collisions"], np.asarray(collisions))
@@ -124,12 +133,24 @@ def test_bench_sticky_prints_one_json_line(capsys):
     assert main(["bench", "sticky", "--n", "200", "--realizations", "2", "--t", "10"]) == 0
     record = json.loads(capsys.readouterr().out.strip())
     assert {"wall_seconds", "compile_seconds", "particles_per_second"} <= set(record)
+    assert (record["n"], record["realizations"], record["t"], record["seed"]) == (200, 2, 10.0, 0)
+    assert record["particles_per_second"] == pytest.approx(200 * 2 / record["wall_seconds"], rel=1e-12)
+    # the run timed is the sticky gas from seed 0 (the default) on the ring L = N
+    _, merges = gj.evolve(gj.StickyGas(), gj.initial_state(0, 200, 200.0, 2), 10.0)
+    assert record["merges_mean"] == pytest.approx(float(np.mean(merges)), rel=1e-15)
+    assert record["clusters_mean"] == pytest.approx(200 - float(np.mean(merges)), rel=1e-15)
 
 
 def test_bench_granular_prints_one_json_line(capsys):
     assert main(["bench", "granular", "--n", "100", "--realizations", "2", "--t", "0.5", "--engine", "jax"]) == 0
     record = json.loads(capsys.readouterr().out.strip())
     assert {"events_per_second", "collisions", "wall_seconds", "compile_seconds"} <= set(record)
+    assert record["engine"] == "jax" and (record["r0"], record["delta"], record["sigma"]) == (0.5, 0.001, 3.0)
+    # the run timed: the documented defaults, seed 0, L = N, from t = 0 to 0.5
+    gas = gj.GranularGas(gj.velocity_dependent(0.5, 0.001, 3.0), engine=gj.JaxEngine())
+    _, collisions = gj.evolve(gas, gj.initial_state(0, 100, 100.0, 2), 0.5)
+    assert record["collisions"] == int(np.sum(collisions)) > 0
+    assert record["events_per_second"] == pytest.approx(record["collisions"] / record["wall_seconds"], rel=1e-12)
 
 
 def test_input_file_carries_the_tc_memory(tmp_path):

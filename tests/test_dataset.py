@@ -1,11 +1,15 @@
 """granjax.dataset: provenance attributes, atomic netCDF writes, reading back."""
 
+import datetime
 import os
 
+import jax
+import jaxlib
 import numpy as np
 import pytest
 import xarray as xr
 
+import granjax
 from granjax import dataset
 from granjax.errors import InputError
 from granjax import GranularGas, StickyGas
@@ -24,13 +28,27 @@ def small() -> xr.Dataset:
 
 
 def test_provenance_attributes():
-    attrs = dataset.provenance(GranularGas(velocity_dependent(0.5, 0.001, np.inf)), n=8, flag=True)
-    for key in ("Conventions", "title", "source", "history", "references", "jax_version", "jaxlib_version",
-                "device", "x64", "granjax_version"):
-        assert attrs[key], key
+    gas = GranularGas(velocity_dependent(0.5, 0.001, np.inf))
+    before = datetime.datetime.now(datetime.timezone.utc).replace(microsecond=0)
+    attrs = dataset.provenance(gas, n=8, flag=True)
+    after = datetime.datetime.now(datetime.timezone.utc)
+    assert attrs["Conventions"] == "CF-1.10"
+    assert attrs["title"] == "granjax simulation of the granular gas on a ring"
+    assert attrs["source"].startswith(f"granjax {granjax.__version__} ")
+    assert attrs["granjax_version"] == granjax.__version__
+    assert attrs["jax_version"] == jax.__version__ and attrs["jaxlib_version"] == jaxlib.__version__
+    assert attrs["device"].startswith(f"{jax.default_backend()}: {len(jax.devices())} x ")
+    assert attrs["x64"] == "true"  # the conftest switches float64 on
+    assert "Phys. Rev. E 79, 021303 (2009)" in attrs["references"]
     assert attrs["model"] == "granular" and attrs["r0"] == 0.5 and attrs["sigma"] == np.inf
+    assert attrs["delta"] == 0.001
     assert attrs["n"] == 8 and attrs["flag"] == "true" and attrs["wall_time_s"] == "none"
-    assert attrs["history"].endswith(": granjax.simulate")
+    stamp, command = attrs["history"].split(": ", 1)
+    assert command == "granjax.simulate"
+    stamp = datetime.datetime.strptime(stamp, "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=datetime.timezone.utc)
+    assert before <= stamp <= after  # the time of the call, in UTC
+    for key, value in {**gas.describe(), **gas.provenance()}.items():  # every model parameter is there
+        assert str(attrs[key]) == str(dataset.attribute_value(value)), key
     assert all(isinstance(value, (str, np.generic, np.ndarray)) for value in attrs.values())
 
 
@@ -54,7 +72,7 @@ def test_existing_file_needs_overwrite(tmp_path):
         dataset.write_netcdf(small(), path)
     assert path.read_bytes() == b"old"
     dataset.write_netcdf(small(), path, overwrite=True)
-    assert dataset.open_dataset(path).rho2.shape == (2, 2)
+    xr.testing.assert_equal(dataset.open_dataset(path), small())  # the new data replaced the old bytes
 
 
 def test_crash_while_writing_leaves_nothing_half_written(tmp_path, monkeypatch):
@@ -89,7 +107,8 @@ def test_bad_paths(tmp_path):
 def test_attribute_values():
     assert dataset.attribute_value(None) == "none"
     assert dataset.attribute_value(False) == "false"
-    assert dataset.attribute_value(3).dtype == np.int64
+    assert dataset.attribute_value(3).dtype == np.int64 and dataset.attribute_value(3) == 3
+    assert dataset.attribute_value(np.True_) == "true" and dataset.attribute_value("x") == "x"
     assert dataset.attribute_value(0.1) == np.float64(0.1)
     np.testing.assert_array_equal(dataset.attribute_value((1.0, 2.0)), [1.0, 2.0])
     assert dataset.attribute_value({"a": 1}) == "{'a': 1}"

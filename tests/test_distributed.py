@@ -187,14 +187,18 @@ def test_a_worker_killed_mid_run_loses_only_its_unit(tmp_path, cluster):
     client = cluster.client
     pids = client.run(os.getpid)
     runner = threading.Thread(target=run)
-    runner.start()
-    wait_for(lambda: any(ck.glob("chunk-*/progress.npz")) or not runner.is_alive(), "the first unit")
-    busy = [worker for worker, keys in client.processing().items() if any("granjax-" in str(k) for k in keys)]
-    assert busy, "no unit was running"
-    os.kill(pids[busy[0]], signal.SIGKILL)
-    runner.join(timeout=300)
+    with get_task_stream(client) as stream:
+        runner.start()
+        wait_for(lambda: any(ck.glob("chunk-*/progress.npz")) or not runner.is_alive(), "the first unit")
+        busy = [worker for worker, keys in client.processing().items() if any("granjax-" in str(k) for k in keys)]
+        assert busy, "no unit was running"
+        os.kill(pids[busy[0]], signal.SIGKILL)
+        runner.join(timeout=300)
     assert "error" not in outcome, outcome.get("error")
     assert_same_bits(reference, outcome["ds"])
+    # every unit completed exactly once: the killed one ran again, none that had returned did
+    units = [str(task["key"]) for task in stream.data if str(task["key"]).startswith("granjax-")]
+    assert len(units) == len(set(units)) == 4 * len(saveat.times)
     wait_for(lambda: len(client.scheduler_info()["workers"]) == 2, "the nanny to restart the worker")
 
 
@@ -310,6 +314,25 @@ def test_merged_blocks_are_the_whole_run_bit_for_bit(tmp_path, blocks, capsys):
     assert_same_bits(whole, merged)
     assert merged.attrs["realizations"] == 6 and merged.attrs["first_realization"] == 0
     assert "granjax merge" in merged.attrs["history"] and merged.attrs["merged_from"].count("block-") == 3
+
+
+@pytest.mark.parametrize("model", [GRANULAR, ("--model", "granular", "--r0", "0.3", "--delta", "0.05", "--sigma",
+                                               "inf")], ids=["sigma 3", "sigma inf (islands)"])
+def test_merged_granular_blocks_are_the_whole_run_bit_for_bit(tmp_path, model):
+    """Collision counts, states and observables of the granular gas merge as the
+    sticky gas's do; at sigma = inf every block runs the island engine."""
+    run = [*model, "--n", "300", "--length", "300", "--seed", "8", "--times", "3,40", "--observables", "rho2,E",
+           "--save-state"]
+    whole = simulate_cli(tmp_path, "whole.nc", *run, "--realizations", "4")
+    paths = [tmp_path / f"block-{first}.nc" for first in (2, 0)]
+    for path, first in zip(paths, (2, 0)):
+        assert main(["simulate", *run, "--realizations", "2", "--first-realization", str(first),
+                     "--output", str(path)]) == 0
+    assert main(["merge", *map(str, paths), "--output", str(tmp_path / "merged.nc")]) == 0
+    merged = gj.open_dataset(tmp_path / "merged.nc")
+    assert_same_bits(whole, merged)
+    assert merged.attrs["engine_used"] == whole.attrs["engine_used"] == ("ghost" if "inf" in model else "native")
+    assert np.all(merged["collisions"].values[:, -1] > merged["collisions"].values[:, 0])
 
 
 def test_blocks_that_ran_differently_merge_and_say_so(tmp_path, blocks):

@@ -16,6 +16,7 @@ import granjax as gj
 from granjax import distributed, resources
 from granjax.cli import main
 from granjax.granular import ENGINES, Engine, EngineResult, Status, engine_named
+from granjax.granular.engine import runnable_engines
 from granjax.reference import granular as reference
 
 PACKAGE = Path(gj.__file__).resolve().parent
@@ -85,6 +86,11 @@ def test_a_registered_engine_runs_through_simulate_resources_workers_and_the_com
 def test_auto_engine_never_picks_an_engine_without_a_preference(registered):
     gas = gj.GranularGas(gj.velocity_dependent(0.5, 0.05, 3.0))
     assert gas.running_engine.name != "reference" and gas.running_engine.preference > 0
+    # it runs this gas (see the test above), yet it is not even a candidate: preference 0 is never chosen
+    assert ReferenceEngine.preference == 0 and ReferenceEngine().unsupported(gas) is None
+    candidates = runnable_engines(gas)
+    assert "reference" not in [engine.name for engine in candidates] and candidates
+    assert gas.running_engine.name in [engine.name for engine in candidates]
 
 
 def test_an_engine_that_cannot_run_a_gas_says_why_and_which_engines_can(registered):

@@ -113,8 +113,19 @@ def test_weighted_power_law_fit_uses_stderr_and_range():
     fit = ensemble.power_law_fit(x, y, stderr=se)
     assert abs(fit.exponent + 1.5) < 4 * fit.exponent_stderr and fit.exponent_stderr < 0.01
     assert fit.reduced_chi2 < 3
+    # by hand: weighted least squares in log-log, log-space errors se / y (numpy's polyfit, w = 1 / sigma)
+    sigma_log = se / y
+    (slope, intercept), covariance = np.polyfit(np.log(x), np.log(y), 1, w=1 / sigma_log, cov="unscaled")
+    residual = np.log(y) - (intercept + slope * np.log(x))
+    np.testing.assert_allclose([fit.exponent, fit.amplitude], [slope, np.exp(intercept)], rtol=1e-10)
+    np.testing.assert_allclose([fit.exponent_stderr, fit.amplitude_stderr],
+                               [np.sqrt(covariance[0, 0]), np.exp(intercept) * np.sqrt(covariance[1, 1])], rtol=1e-8)
+    np.testing.assert_allclose(fit.reduced_chi2, np.sum((residual / sigma_log) ** 2) / (x.size - 2), rtol=1e-8)
+    assert fit.points == x.size
     ranged = ensemble.power_law_fit(x, y, x_range=(1, 30))
     assert ranged.points == int(np.sum(x <= 30)) and abs(ranged.exponent + 1.5) < 0.02
+    np.testing.assert_allclose(ranged.exponent, np.polyfit(np.log(x[x <= 30]), np.log(y[x <= 30]), 1)[0], rtol=1e-10)
+    assert np.isnan(ranged.reduced_chi2)  # unweighted
     assert abs(ensemble.power_law_fit(x, y).exponent + 1.5) > 0.05  # unweighted: spoiled by the wild point
 
 

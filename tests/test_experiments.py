@@ -172,14 +172,20 @@ def test_late_time_convergence_rule():
     times = 2000.0 * 2 ** np.arange(6)
     errors = np.full(6, 0.01)
     flat = converge(times, -2.0 + 0.001 * np.arange(6), errors)
-    assert flat[0] == "converged" and flat[1] == pytest.approx(-1.995)
+    assert flat == ("converged", pytest.approx(-1.995), 0.01)  # the last value and its error
     geometric = -2.2 + 0.5 * 0.5 ** np.arange(6)  # Aitken's extrapolation is exact for a geometric approach
     verdict, limit, error = converge(times, geometric, errors)
-    assert verdict == "converging" and limit == pytest.approx(-2.2) and error > 0.01
-    assert converge(times, -1.0 - 0.2 * np.arange(6), errors)[0] == "not converged"
+    # last - quarter = 0.5 (2^-5 - 2^-3) = -0.047 is beyond 2 sqrt(2) 0.01; the step to the limit is -2^-6,
+    # and the error is the last one's plus the size of that step
+    assert verdict == "converging" and limit == pytest.approx(-2.2) and error == pytest.approx(0.01 + 2.0**-6)
+    assert converge(times, -1.0 - 0.2 * np.arange(6), errors) == ("not converged", pytest.approx(np.nan, nan_ok=True),
+                                                                  pytest.approx(np.nan, nan_ok=True))
     assert converge(times[:2], geometric[:2], errors[:2])[0] == "too few times"
-    with_gaps = np.where(np.arange(6) == 3, np.nan, geometric)  # a time without a fit is left out
-    assert converge(times, with_gaps, errors)[0] in ("converging", "too short a run")
+    # a time without a fit is left out: without t_last / 4 the nearest times are a factor 2 off, too far
+    with_gaps = np.where(np.arange(6) == 3, np.nan, geometric)
+    assert converge(times, with_gaps, errors)[0] == "too short a run"
+    assert converge(times, np.where(np.arange(6) == 0, np.nan, geometric), errors) == (
+        "converging", pytest.approx(-2.2), pytest.approx(0.01 + 2.0**-6))  # an early gap does not matter
 
 
 @pytest.mark.parametrize("filename", FITTED)
@@ -204,9 +210,18 @@ def test_every_experiment_dataset_carries_the_global_attributes(tiny_gallery):
 
 
 def test_sticky_tiny_exponent_is_near_two_thirds(tiny_gallery):
-    attrs = open_dataset(tiny_gallery / "S3deltas.nc").attrs
+    data = open_dataset(tiny_gallery / "S3deltas.nc")
+    attrs = data.attrs
     # L = 200 and t <= 60: a rough check only; quick and full runs are tighter
     assert abs(attrs["sticky_rho2_exponent"] - 2 / 3) < 0.25
+    # the stored exponent is the log-log least-squares slope of the stored sticky <rho^2> on fit_from <= t
+    fit_from = ex.discover()["S3deltas"].config("tiny")["fit_from"]
+    times = data["time"].values
+    window = times >= fit_from
+    (slope, _), covariance = np.polyfit(np.log(times[window]), np.log(data["rho2"].sel(case="sticky").values[window]),
+                                        1, cov=True)
+    assert attrs["sticky_rho2_exponent"] == pytest.approx(slope, rel=1e-10)
+    assert attrs["sticky_rho2_exponent_stderr"] == pytest.approx(np.sqrt(covariance[0, 0]), rel=1e-8)
 
 
 def test_comparison_runs_are_shared_and_reused(tiny_gallery, monkeypatch):
@@ -353,6 +368,11 @@ def test_epgp_growth_exponent_on_the_flat_range_of_its_local_slope():
     samples = 10 * law * (1 + 0.01 * rng.standard_normal((10, times.size)))
     found, error = module.growth_exponent(samples, times)
     assert found.exponent == pytest.approx(2 / 3, abs=0.02) and found.lo == 400.0 and found.hi == times[-1]
+    # by hand: the delete-one jackknife of the log-log slope of the mean on 400 <= t <= the last time
+    window = times >= 400.0
+    partial = np.array([np.polyfit(np.log(times[window]), np.log(np.delete(samples, i, axis=0).mean(0)[window]), 1)[0]
+                        for i in range(10)])
+    assert error == pytest.approx(np.sqrt(9 / 10 * np.sum((partial - partial.mean()) ** 2)), rel=1e-8)
     assert 0 < error < 0.02
     lowest, _ = module.growth_exponent(samples, times, "lowest")
     assert lowest.lo == times[0]

@@ -114,33 +114,76 @@ def mean_island_size(velocity, delta=0.004):
     return np.array(sizes)
 
 
-def test_the_switch_runs_the_ordered_loop_first_and_islands_later():
-    """From t = 40 (islands too small) the switch checks at 41, 43, 47, 55, 71, ...;
-    realization 1 passes the switch size by t = 71, so that call runs both."""
+def test_the_switch_takes_over_at_the_first_check_where_islands_pay():
+    """From t = 40 the switch checks the islands at 40, 41, 43, 47, 55, 71, 103,
+    167 (intervals 1, 2, 4, ...) and hands over at the first check where their
+    particle-weighted mean size reaches 24, read from the ordered engine's
+    states at those times; the engine's own islands_from says when it did."""
     state, _ = evolve(NativeEngine(), granjax.initial_state(2, 400, 400.0, 2), 40.0, step())
-    at_71, _ = evolve(NativeEngine(), state, 71.0, step())
-    assert np.all(mean_island_size(state.velocity) < 24) and mean_island_size(at_71.velocity)[1] >= 24
-    switching, switching_collisions = evolve(GhostEngine(), state, 200.0, step())
-    ordered, ordered_collisions = evolve(NativeEngine(), state, 200.0, step())
-    np.testing.assert_array_equal(switching_collisions, ordered_collisions)
-    assert_same_multiset(switching, ordered)
+    checks, expected, at = (40.0, 41.0, 43.0, 47.0, 55.0, 71.0, 103.0, 167.0), np.full(2, INF), state
+    for when in checks:
+        at = at if when == at.time[0] else evolve(NativeEngine(), at, when, step())[0]
+        expected = np.where(np.isinf(expected) & (mean_island_size(at.velocity) >= 24), when, expected)
+    assert expected[0] > 40 and expected[1] == 71  # both take the ordered loop first, and both switch
+    result = granular.evolve_result(GranularGas(step(), engine=GhostEngine()), state, 200.0)
+    np.testing.assert_array_equal(result.islands_from, expected)
+    ordered = granular.evolve_result(GranularGas(step(), engine=NativeEngine()), state, 200.0)
+    np.testing.assert_array_equal(result.collisions, ordered.collisions)
+    assert_same_multiset(result.state, ordered.state)
+    np.testing.assert_array_equal(ordered.islands_from, INF)
+    from_the_start = granular.evolve_result(GranularGas(step(), engine=GhostEngine(switch=False)), state, 200.0)
+    np.testing.assert_array_equal(from_the_start.islands_from, 40.0)
 
 
-def test_same_statistics_over_long_runs():
-    """Past the chaotic horizon the realizations part, not the ensemble: <rho^2>
-    and the kinetic energy at t = 1000 agree within 3 standard errors."""
+def test_a_users_guard_acts_on_the_ordered_loop_and_not_on_islands():
+    """A guard that flags every window (rate floor 0.01 per particle and unit
+    time, far below the gas's) stops the ordered loop as it stops the ordered
+    engine; where its patience runs out only after the switch (realization 1
+    switches at t = 71, test above), the island loop takes over first and the
+    run reaches t: below T every collision is elastic, so there is nothing to
+    guard against."""
+    from granjax import CollapseGuard, Status
+
+    state, _ = evolve(NativeEngine(), granjax.initial_state(2, 400, 400.0, 2), 40.0, step())
+    before_switch = granular.evolve_result(GranularGas(step(), engine=NativeEngine()), state, 71.0)
+    windows = int(before_switch.collisions[1]) // 100 + 5  # the patience runs out after t = 71 in realization 1
+    for patience, engine_stops in ((2, True), (windows, False)):
+        guard = CollapseGuard(window=100, max_collision_rate=0.01, patience=patience, max_contact_share=INF,
+                              stall_patience=INF)
+        ghost = granular.evolve_result(GranularGas(step(), engine=GhostEngine(), guard=guard), state, 200.0)
+        ordered = granular.evolve_result(GranularGas(step(), engine=NativeEngine(), guard=guard), state, 200.0)
+        assert int(ordered.status[1]) == Status.RATE_COLLAPSE
+        if engine_stops:
+            for name in ("status", "collisions", "time_reached"):
+                np.testing.assert_array_equal(getattr(ghost, name), getattr(ordered, name))
+        else:
+            assert float(ordered.time_reached[1]) > 71.0 and int(ghost.status[1]) == Status.OK
+            assert float(ghost.islands_from[1]) == 71.0 and float(ghost.time_reached[1]) == 200.0
+        islands = granular.evolve_result(GranularGas(step(), engine=GhostEngine(switch=False), guard=guard),
+                                         state, 200.0)
+        np.testing.assert_array_equal(islands.status, Status.OK)
+
+
+def test_same_statistics_over_long_runs_paired_on_the_same_initial_states():
+    """Past the chaotic horizon a realization of the two engines parts, the
+    ensemble does not: the paired differences (ghost - ordered, same initial
+    state) of <rho^2> and of the kinetic energy at t = 1000 have a mean within 3
+    standard errors of their own spread. Every realization switches to islands
+    and every pair's <rho^2> has parted (at N = 1000 most pairs have not), so
+    the spread is measured, not zero."""
     from granjax import observables
     from granjax.state import kinetic_energy
 
-    state = granjax.initial_state(11, 1000, 1000.0, 8)
-    means = {}
-    for name, engine in (("ghost", GhostEngine()), ("native", NativeEngine())):
-        final, _ = evolve(engine, state, 1000.0, step())
-        rho2 = np.asarray(observables.measure(final, ("rho2",), 1000)["rho2"])
-        energy = np.asarray(kinetic_energy(final))
-        means[name] = [(values.mean(), values.std(ddof=1) / np.sqrt(len(values))) for values in (rho2, energy)]
-    for (a, error_a), (b, error_b) in zip(means["ghost"], means["native"]):
-        assert abs(a - b) < 3 * math.hypot(error_a, error_b)
+    state = granjax.initial_state(11, 2000, 2000.0, 8)
+    results = {name: granular.evolve_result(GranularGas(step(), engine=engine), state, 1000.0)
+               for name, engine in (("ghost", GhostEngine()), ("ordered", NativeEngine()))}
+    assert np.all(np.asarray(results["ghost"].islands_from) < 1000.0)
+    rho2 = lambda s: observables.measure(s, ("rho2",), 2000)["rho2"]
+    for measure in (rho2, kinetic_energy):
+        ghost, ordered = (np.asarray(measure(results[name].state)) for name in ("ghost", "ordered"))
+        difference = ghost - ordered
+        assert np.all(difference != 0) or measure is kinetic_energy
+        assert abs(difference.mean()) < 3 * difference.std(ddof=1) / math.sqrt(len(difference))
 
 
 def test_auto_runs_the_ghost_engine_where_it_can():

@@ -4,14 +4,17 @@ collapse guard's rule on constructed windows, and early-time physics."""
 
 import math
 import re
+from fractions import Fraction
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from granjax import (CollapseGuard, GranularGas, InelasticCollapseError, InputError, JaxEngine, NativeEngine,
                      ResourceError, Status, initial_state, state_from_arrays, sticky)
+import granjax
 from granjax import granular
 from granjax.granular import COLLAPSE_PATIENCE, native
 from granjax.reference import granular as reference
@@ -486,6 +489,20 @@ def test_a_gas_that_cannot_collapse_gets_the_long_patiences(engine):
         assert (int(result.status[0]), int(result.collisions[0])) == ending
 
 
+def three_particle_collapse_time(r: Fraction, collisions: int = 120) -> float:
+    """The instant the three particles x = (0, 1, 3), v = (1, 0, -1) collapse at
+    constant r: the collision times summed exactly in rational arithmetic (the
+    two pairs alternate; the tail left after 120 collisions is 2e-17 at r = 0.07,
+    where the intervals shrink by 0.74 per collision, and far less below)."""
+    x, v, t = [Fraction(0), Fraction(1), Fraction(3)], [Fraction(1), Fraction(0), Fraction(-1)], Fraction(0)
+    for _ in range(collisions):
+        dt, i = min(((x[i + 1] - x[i]) / (v[i] - v[i + 1]), i) for i in (0, 1) if v[i] > v[i + 1])
+        x, t = [a + b * dt for a, b in zip(x, v)], t + dt
+        mean, half = (v[i] + v[i + 1]) / 2, (v[i] - v[i + 1]) / 2
+        v[i], v[i + 1] = mean - r * half, mean + r * half
+    return float(t)
+
+
 @pytest.mark.parametrize("engine", ENGINES)
 def test_three_particle_collapse_below_the_derived_threshold_is_stopped(engine):
     """The middle of three particles bouncing between the outer two collapses
@@ -497,11 +514,15 @@ def test_three_particle_collapse_below_the_derived_threshold_is_stopped(engine):
     x, v = [0.0, 1.0, 3.0], [1.0, 0.0, -1.0]
     start = state_from_arrays(x, v, 100.0)
     threshold = 7 - 4 * math.sqrt(3)
-    for r in (0.02, 0.05, 0.07):
+    # the stop time against the collapse instant; near the threshold the collision
+    # map is nearly marginal and rounding carries the float sequence further off
+    for r, tolerance in ((Fraction(1, 50), 1e-12), (Fraction(1, 20), 1e-9), (Fraction(7, 100), 1e-4)):
         assert r < threshold
-        result = run(start, 5.0, constant(r), engine=engine, window=8)
+        result = run(start, 5.0, constant(float(r)), engine=engine, window=8)
         np.testing.assert_array_equal(result.status, Status.RATE_COLLAPSE)
-        assert 1.0 < float(result.time_reached[0]) < 2.0 and int(result.collisions[0]) % 8 == 0
+        assert abs(float(result.time_reached[0]) - three_particle_collapse_time(r)) < tolerance
+        # at least one window that advanced the clock, then stall_patience = 5 stalled ones
+        assert int(result.collisions[0]) % 8 == 0 and int(result.collisions[0]) >= 6 * 8
     for r, collisions in ((0.075, 16), (0.1, 6), (0.2, 4)):
         assert r > threshold
         result = run(start, 5.0, constant(r), engine=engine, window=8)
@@ -769,6 +790,39 @@ def test_regularized_gas_matches_the_reference_engine(engine, model, regularizat
     assert exact.state.last_collision is None
     np.testing.assert_allclose(momentum(whole.state), momentum(state), atol=1e-12)
     assert np.all(kinetic_energy(whole.state) <= kinetic_energy(state))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_tc_realizations_at_different_times_split_into_rows(engine):
+    """Realizations of the TC model at times 1, 1.5 and 2 (each with its own
+    memory) advanced to t = 4 together, row by row, and through simulate in
+    chunks of one: the same bits, and each row the reference's collisions."""
+    law = dict(tc_time=0.3)
+    model = velocity_dependent(0.5, 0.1, 3.0)
+    start = initial_state(seed=5, n=40, length=40.0, realizations=3)
+    advanced = [advance(State(start.position[r:r + 1], start.velocity[r:r + 1], start.time[r:r + 1], 40.0),
+                        1.0 + 0.5 * r, model, engine=engine, **law) for r in range(3)]
+    rows = [row for row, _ in advanced]
+    stack = lambda name: jnp.concatenate([getattr(row, name) for row in rows])
+    state = State(stack("position"), stack("velocity"), stack("time"), 40.0, stack("last_collision"))
+    together = run(state, 4.0, model, engine=engine, **law)
+    for r, row in enumerate(rows):
+        alone = run(row, 4.0, model, engine=engine, **law)
+        np.testing.assert_array_equal(together.state.position[r], alone.state.position[0])
+        np.testing.assert_array_equal(together.state.velocity[r], alone.state.velocity[0])
+        np.testing.assert_array_equal(together.state.last_collision[r], alone.state.last_collision[0])
+        assert int(together.collisions[r]) == int(alone.collisions[0])
+        x0, v0 = numpy_state(start)
+        _, v_ref, count = reference.evolve(x0[r], v0[r], 40.0, 4.0, CollisionLaw.of(model, **law))
+        assert count == int(advanced[r][1][0]) + int(together.collisions[r])
+        np.testing.assert_allclose(np.asarray(together.state.velocity[r]), v_ref, rtol=0, atol=1e-9)
+    saveat = granjax.SaveAt((3.0, 4.0), "rho2", boxes=4, state=True)
+    gas_tc = gas(model, engine=engine, **law)
+    whole = granjax.simulate(gas_tc, state, saveat)
+    split = granjax.simulate(gas_tc, state, saveat, realization_chunk=1)
+    for name in whole.data_vars:
+        np.testing.assert_array_equal(whole[name].values, split[name].values, err_msg=name)
+    np.testing.assert_array_equal(whole["velocity"].values[:, -1], np.asarray(together.state.velocity))
 
 
 def test_status_codes_agree_with_the_c_header():

@@ -118,6 +118,7 @@ def test_matches_reference(boxes, rho_max):
     assert set(got) == set(observables.ALL)
     for r in range(x.shape[0]):
         want = reference(x[r], v[r], L, boxes, rho_max)
+        assert set(want) == set(observables.ALL)  # every observable is checked against the definitions
         for name, value in want.items():
             assert got[name].shape == (x.shape[0],) + tuple(len(specs[name].coords[d]) for d in specs[name].dims)
             np.testing.assert_allclose(got[name][r], value, rtol=1e-12, atol=1e-12, err_msg=f"{name}, row {r}")

@@ -15,6 +15,7 @@ The hypothesis profiles are in conftest.py.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import jax
 import numpy as np
@@ -237,6 +238,67 @@ def regularized_systems(draw):
         return x, v, length, t, restitution, dict(
             elastic_velocity=float(np.abs(v).max()) * draw(st.sampled_from([1e-3, 0.1, 0.5, 2.0])))
     return x, v, length, t, restitution, dict(tc_time=t * draw(st.sampled_from([1e-3, 0.05, 0.3])))
+
+
+def exact_dyadic(value: float) -> bool:
+    """A short dyadic number: every engine and the reference compute it without rounding."""
+    return Fraction(value).denominator <= 2**30
+
+
+def first_second_collision(events, n):
+    """(first, second) collision times of the first particle to collide twice
+    in the reference's ``events``, or None."""
+    first = {}
+    for when, pair, _ in events:
+        for particle in (pair, (pair + 1) % n):
+            if particle in first:
+                return first[particle], when
+            first[particle] = when
+    return None
+
+
+@st.composite
+def regularizations_at_equality(draw):
+    """A dyadic grid system at constant r0 = 0 or 1/2 (velocities stay dyadic)
+    with an elastic velocity or a TC time at, or one ulp either side of, a value
+    the run meets exactly: a relative speed of the grid (multiples of 1/128), or
+    the time between a particle's first two collisions in the exact model, the
+    run then ending at that second collision (the first second collision of any
+    particle: every collision before it is the same with and without the TC
+    time; both times short dyadic numbers, which every engine computes exactly)."""
+    x, v, length, t, _ = draw(grid_systems(restitution=elastic()))
+    restitution = constant(draw(st.sampled_from([0.0, 0.5])))
+    if draw(st.booleans()):
+        name, value = "elastic_velocity", draw(st.sampled_from([1 / 128, 1 / 64, 3 / 128, 1 / 32]))
+    else:
+        events = []
+        try:
+            reference.evolve(x, v, length, t, restitution, max_collisions=COLLISIONS_PER_PARTICLE * len(x),
+                             events=events)
+        except RuntimeError:
+            assume(False)
+        times = first_second_collision(events, len(x))
+        assume(times is not None and all(exact_dyadic(when) for when in times) and times[1] > times[0])
+        name, value, t = "tc_time", times[1] - times[0], times[1]
+    value = float(np.nextafter(value, {-1: 0.0, 0: value, 1: np.inf}[draw(st.sampled_from([-1, 0, 1]))]))
+    return x, v, length, t, restitution, {name: value}
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@given(system=regularizations_at_equality())
+def test_regularization_thresholds_at_equality_match_the_reference(engine, system):
+    """Both thresholds are strict (|v_rel| < v_e, a collision less than t_c
+    after the last is elastic) in every engine as in the reference, at equality
+    and one ulp either side: the same collisions and velocities."""
+    x, v, length, t, restitution, regularization = system
+    if "elastic_velocity" in regularization:
+        assert_matches_the_reference(engine, x, v, length, t, restitution, **regularization)
+        return
+    x_ref, v_ref, count = reference.evolve(x, v, length, t, CollisionLaw.of(restitution, **regularization))
+    _, result = advance(engine, x, v, length, t, restitution, **regularization)
+    assert_reached(result, t)
+    assert int(result.collisions[0]) == count
+    np.testing.assert_allclose(result.state.velocity[0], v_ref, rtol=0, atol=1e-12 * np.abs(v).max())
 
 
 @pytest.mark.parametrize("engine", ENGINES)

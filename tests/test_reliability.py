@@ -30,7 +30,7 @@ from granjax import checkpoint, dataset, locks, observables, resources
 from granjax.cli import main
 from granjax.errors import InputError, ResourceError
 from granjax.granular import _jax
-from test_resume import crash_after, snapshot
+from test_resume import count_units, crash_after, snapshot
 from test_simulate import assert_same_bits
 
 sim = importlib.import_module("granjax.simulate")
@@ -334,17 +334,6 @@ def run(ck, **kwargs):
                        output=gj.Output(checkpoint=ck, resume=True), **kwargs)
 
 
-def count_units(monkeypatch):
-    calls = []
-
-    def counting(*args):
-        calls.append(1)
-        return ADVANCE(*args)
-
-    monkeypatch.setattr(plan_module, "_evolve_chunk", counting)
-    return calls
-
-
 def truncate(path):
     path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
 
@@ -373,7 +362,7 @@ def test_a_damaged_unit_is_named_and_deleting_it_costs_only_its_chunk(tmp_path, 
     (ck / "unit-000004.npz").unlink()
     calls = count_units(monkeypatch)
     assert_same_bits(reference_run, run(ck))
-    assert len(calls) == UNITS - 3
+    assert calls == [(CHUNK, t) for t in TIMES]  # chunk 1 again from its start, once
 
 
 def test_a_unit_rewritten_with_other_values_fails_its_checksum(tmp_path, monkeypatch):
@@ -397,7 +386,7 @@ def test_a_damaged_progress_file_is_named_and_rebuilt_from_the_units(tmp_path, m
     (ck / checkpoint.PROGRESS).unlink()
     calls = count_units(monkeypatch)
     assert_same_bits(reference_run, run(ck))
-    assert len(calls) == UNITS - 3  # chunk 0 kept; chunk 1 computed from its start
+    assert calls == [(CHUNK, t) for t in TIMES]  # chunk 0 kept; chunk 1 computed from its start, once
 
 
 def test_a_unit_of_another_run_is_refused(tmp_path, monkeypatch):

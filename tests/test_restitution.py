@@ -41,8 +41,8 @@ def test_constant_and_elastic_ignore_the_velocity():
 def test_huge_ratio_gives_r0_without_nan(sigma):
     model = velocity_dependent(r0=0.5, delta=1e-12, sigma=sigma)
     values = r_of(model, [1e300, -1e300, np.inf, 1e3])
-    assert np.all(np.isfinite(values))
-    np.testing.assert_allclose(values, 0.5, atol=1e-300)
+    # (v / delta)^sigma >= 1e3: exp(-that) is 0 in float64, so r is r0 exactly
+    np.testing.assert_array_equal(values, 0.5)
 
 
 def test_tiny_ratio_gives_one_without_nan():

@@ -3,6 +3,7 @@
 import dataclasses
 import importlib
 import json
+import math
 import pathlib
 import shutil
 import subprocess
@@ -19,7 +20,7 @@ from granjax import checkpoint
 from granjax.cli import main
 from granjax.dataset import open_dataset
 from granjax.errors import InelasticCollapseError, InputError
-from granjax import GranularGas, Output, SaveAt, StickyGas
+from granjax import GhostEngine, GranularGas, Output, SaveAt, StickyGas
 from granjax.restitution import velocity_dependent
 from granjax.state import initial_state
 from test_simulate import assert_same_bits
@@ -56,6 +57,18 @@ def crash_after(monkeypatch, calls, error=Crash):
     monkeypatch.setattr(plan_module, "_evolve_chunk", crashing)
 
 
+def count_units(monkeypatch):
+    """Let the engine run, counting its calls (one per unit computed)."""
+    calls = []
+
+    def counting(plan, state, rows, t):
+        calls.append((rows.start, t))
+        return ADVANCE(plan, state, rows, t)
+
+    monkeypatch.setattr(plan_module, "_evolve_chunk", counting)
+    return calls
+
+
 def forbid_computing(monkeypatch):
     monkeypatch.setattr(plan_module, "_evolve_chunk", lambda *args: pytest.fail("the engine was called"))
 
@@ -84,9 +97,12 @@ def test_resume_after_a_crash_is_bit_identical(tmp_path, monkeypatch, state, ref
     assert not out.exists() and ck.exists() == (k > 0)
     if k:
         assert checkpoint.load(ck, parameters(state)).done == k
-    monkeypatch.setattr(plan_module, "_evolve_chunk", ADVANCE)
+    computed = count_units(monkeypatch)
     resumed = sim.simulate(StickyGas(), state, saveat, realization_chunk=CHUNK,
                            output=Output(out, checkpoint=ck, resume=True))
+    # exactly the units the crash left: unit k on, each once (chunk start row, time)
+    every = [(start, t) for start in (0, CHUNK) for t in TIMES]
+    assert computed == every[k:]
     assert_same_bits(reference, resumed)
     assert_same_bits(reference, open_dataset(out))
     assert resumed.attrs["resumed"] == ("true" if k else "false")
@@ -97,10 +113,11 @@ def test_resume_after_a_crash_is_bit_identical(tmp_path, monkeypatch, state, ref
     GranularGas(velocity_dependent(0.5, 0.1, 3.0)),
     GranularGas(velocity_dependent(0.5, 0.1, 3.0), elastic_velocity=0.3),
     GranularGas(velocity_dependent(0.5, 0.1, 3.0), tc_time=0.4),
-], ids=["exact", "elastic velocity", "tc model"])
+    GranularGas(velocity_dependent(0.3, 0.5, math.inf), engine=GhostEngine(switch=False)),
+], ids=["exact", "elastic velocity", "tc model", "islands"])
 def test_granular_resume_is_bit_identical(tmp_path, monkeypatch, model):
-    """Also the regularized models; the TC model's memory (``last_collision``)
-    travels in the checkpoint and the saved states."""
+    """Also the regularized models and the island engine; the TC model's memory
+    (``last_collision``) travels in the checkpoint and the saved states."""
     state = initial_state(3, 8, 8.0, 3)
     saveat = SaveAt(TIMES, "rho2,C_vv", boxes=4, state=True)
     reference = sim.simulate(model, state, saveat, realization_chunk=CHUNK)

@@ -21,13 +21,20 @@ SCRIPT = textwrap.dedent("""
     import granjax
     granjax.enable_x64()
     assert jax.local_device_count() == 4, jax.local_devices()
+    import granjax.sharding
+    meshes = []
+    sharded = granjax.sharding._sharded
+    def recording(fn, static_items, n_split, n_replicated, devices):
+        meshes.append(len(devices))
+        return sharded(fn, static_items, n_split, n_replicated, devices)
+    granjax.sharding._sharded = recording
     state = granjax.initial_state(seed=3, n=300, length=300.0, realizations=6)
     gas = granjax.GranularGas(granjax.velocity_dependent(0.5, 0.001, 3.0),
                               engine=granjax.JaxEngine(events_per_turn=2))
     result = granjax.granular.evolve_result(gas, state, 30.0)
     np.savez(sys.argv[1], x=result.state.position, v=result.state.velocity,
              collisions=result.collisions, contacts=result.contact_predictions,
-             status=result.status, time=result.time_reached)
+             status=result.status, time=result.time_reached, meshes=meshes)
 """)
 
 
@@ -38,6 +45,8 @@ def test_four_devices_equal_one_device(tmp_path):
     subprocess.run([sys.executable, "-c", SCRIPT, str(out)], check=True, env=env, cwd=ROOT,
                    timeout=300)
     sharded = np.load(out)
+    # the run went through shard_map over the 4 devices (6 rows: padded to 8)
+    np.testing.assert_array_equal(sharded["meshes"], [4])
     state = initial_state(seed=3, n=300, length=300.0, realizations=6)
     single = granular.evolve_result(GAS, state, 30.0)
     np.testing.assert_array_equal(sharded["collisions"], single.collisions)

@@ -8,11 +8,13 @@ import pytest
 import xarray as xr
 
 from granjax import observables
+from granjax import __version__
 from granjax.cli import main
 from granjax.cli.simulate import parse_times
 from granjax.dataset import REFERENCES, open_dataset
 from granjax.errors import InputError
 from granjax import GranularGas, Output, SaveAt, StickyGas, evolve
+from granjax.reference import granular as reference
 from granjax.restitution import velocity_dependent
 from granjax.state import State, initial_state, state_from_arrays
 
@@ -68,7 +70,7 @@ def test_global_attributes(ds):
     attrs = ds.attrs
     assert attrs["Conventions"] == "CF-1.10"
     assert attrs["title"] and attrs["history"].endswith("granjax.simulate")
-    assert "granjax 0.1.0" in attrs["source"]
+    assert f"granjax {__version__} " in attrs["source"] and attrs["granjax_version"] == __version__
     assert attrs["references"] == REFERENCES and "Phys. Rev. E 79, 021303 (2009)" in REFERENCES
     assert attrs["model"] == "sticky"
     assert (attrs["n"], attrs["length"], attrs["realizations"], attrs["boxes"]) == (N, float(N), R, N)
@@ -115,6 +117,15 @@ def test_granular_chunks_give_the_same_bits():
     assert_same_bits(whole, sim.simulate(model, state, saveat, realization_chunk=1))
     assert whole.attrs["model"] == "granular" and whole.attrs["r0"] == 0.5
     assert whole.collisions[:, -1].min() > 0
+    # the collisions and rho2 are those of the plain reference loop
+    for r in range(3):
+        for j, t in enumerate((0.5, 1.5)):
+            x, v, collisions = reference.evolve(np.asarray(state.position[r]), np.asarray(state.velocity[r]), 8.0,
+                                                t, model.law)
+            assert int(whole.collisions[r, j]) == collisions
+            rho = np.bincount(np.minimum(np.floor(np.mod(x, 8.0) / 2.0).astype(int), 3), minlength=4)
+            np.testing.assert_allclose(whole.rho2[r, j], np.mean(rho**2), rtol=1e-12)
+            np.testing.assert_allclose(whole.kinetic_energy[r, j], np.mean(v**2) / 2, rtol=1e-10)
 
 
 def test_saveat_options_reach_the_dataset(state):

@@ -253,6 +253,8 @@ def test_zero_time_step_changes_nothing():
     np.testing.assert_array_equal(new.velocity[0], clustered.velocity[0])
     assert int(merges[0]) == 0 and int(merges[1]) > 0
     np.testing.assert_array_equal(new.time, [30.0, 30.0])
+    # the other row moved on by exactly 20, as the reference does it (merges counted too)
+    assert_matches_reference(mixed, 30.0)
 
 
 def test_bad_times_are_rejected():

@@ -164,10 +164,12 @@ def test_crossover_time_ignores_the_early_dip():
     ratio = dip - leave
     sticky = t ** (2 / 3)
     result = theory.crossover_time(t, ratio * sticky, sticky, threshold=0.8)
-    assert result.joined > 30 and 316 < result.value < 1e4
+    # the mean ratio is largest at the last output time before the gas leaves (log10 t = 37/15 < 2.5)
+    assert result.joined == t[37] and 316 < result.value < 1e4
     np.testing.assert_allclose(result.value, 10 ** (2.5 + 0.2 / 0.25), rtol=1e-3)
     forced = theory.crossover_time(t, ratio * sticky, sticky, threshold=0.8, after=1.0)
     assert forced.value < 10 and forced.joined == 1.0  # from t = 1 on, the dip is the first fall
+    np.testing.assert_allclose(forced.value, crossing_by_loop(t, ratio, 0.8, 1.0), rtol=1e-12)
 
 
 def test_crossover_time_joins_after_the_dip_when_it_starts_highest():
@@ -179,10 +181,11 @@ def test_crossover_time_joins_after_the_dip_when_it_starts_highest():
     ratio[0] = 1.0
     sticky = t ** (2 / 3)
     result = theory.crossover_time(t, ratio * sticky, sticky, threshold=0.9)
-    assert result.joined > 10 and result.value > 316
+    # the maximum after the dip: the last output time before the gas leaves (log10 t = 37/15), not t = 1
+    assert result.joined == t[37] and result.value > 316
     np.testing.assert_allclose(result.value, 10 ** (2.5 + 0.05 / 0.25), rtol=1e-3)
     noisy = ratio + np.where(np.arange(t.size) % 2, 0.01, 0.0) * (log_t > 1.5)  # wiggles below JOIN_RISE
-    assert theory.crossover_time(t, noisy * sticky, sticky, threshold=0.9).joined < 10 ** 2.6
+    assert theory.crossover_time(t, noisy * sticky, sticky, threshold=0.9).joined == t[37]
 
 
 def test_crossover_time_dip_at_exactly_the_join_rise():
@@ -194,7 +197,9 @@ def test_crossover_time_dip_at_exactly_the_join_rise():
     t = np.array([1.0, 2.0, 4.0, 8.0, 16.0])
     ratio = np.array([0.03, dip, top, 0.019, 0.001])
     result = theory.crossover_time(t, ratio, np.ones_like(t), threshold=0.0195)
-    assert result.joined == 4.0 and 4.0 < result.value < 8.0
+    assert result.joined == 4.0
+    # linear in log t between (4, top) and (8, 0.019)
+    np.testing.assert_allclose(result.value, 4.0 * 2.0 ** ((top - 0.0195) / (top - 0.019)), rtol=1e-12)
     short = ratio.copy()
     short[2] = np.nextafter(top, 0.0)  # just below the rise: no dip, the join is the first time
     assert theory.crossover_time(t, short, np.ones_like(t), threshold=0.0195).joined == 1.0
@@ -254,7 +259,12 @@ def test_rho2_delta_collapse_and_collapse_quality():
     curves = [theory.rho2_delta_collapse(t, f(t * d) / d ** (2 / 3), d) for d in (0.001, 0.002, 0.004)]
     assert theory.collapse_quality(curves) < 1e-8
     raw = [(t, f(t * d) / d ** (2 / 3)) for d in (0.001, 0.002, 0.004)]
-    assert theory.collapse_quality(raw) > 0.01
+    # by hand: the mean over the pairs and 64 log-spaced t of (ln y_i - ln y_j)^2, from the closed form
+    grid = np.geomspace(1, 1e5, 64)
+    logs = [np.log(f(grid * d) / d ** (2 / 3)) for d in (0.001, 0.002, 0.004)]
+    want = np.mean([(logs[i] - logs[j]) ** 2 for i, j in ((0, 1), (0, 2), (1, 2))])
+    np.testing.assert_allclose(theory.collapse_quality(raw), want, rtol=1e-3)
+    assert want > 0.01
     x = np.linspace(1, 10, 5)
     shifted = [(x, np.exp(c) * x**2) for c in (0.0, 1.0, 2.0)]  # pair log factors 1, 2, 1
     np.testing.assert_allclose(theory.collapse_quality(shifted), (1 + 4 + 1) / 3)
@@ -271,8 +281,27 @@ def test_scaling_forms():
     np.testing.assert_allclose([z[0], scaled[0]], [1.0, 3.0])
     z, scaled = theory.velocity_correlation_collapse(np.array([5.0]), np.array([0.01]), 10.0, 10.0)
     np.testing.assert_allclose([z[0], scaled[0]], [0.5, 1.0])
-    np.testing.assert_allclose(theory.granular_velocity_correlation(0.0), 3.0)
+    # the paper's fit 3.0 exp(-1.25 z) (sec. V D): amplitude at z = 0, decay rate from z = 0.8 (e^-1) and 2
+    np.testing.assert_allclose(theory.granular_velocity_correlation([0.0, 0.8, 2.0]),
+                               [3.0, 3.0 / np.e, 3.0 * np.exp(-2.5)], rtol=1e-14)
     np.testing.assert_allclose(theory.power_law(8.0, theory.STICKY_RHO2_EXPONENT, 2.0), 8.0)
+
+
+def test_sticky_exponents_follow_from_the_cluster_mass_scaling():
+    """Carnevale et al. (1990): cluster masses grow as m ~ t^(2/3). At density 1 the clusters
+    are m apart (L ~ m); a cluster moves with the mean of m independent velocities, v ~ m^(-1/2),
+    so the energy per particle m v^2 / (2 m) ~ 1/m; one cluster of mass m per L boxes gives
+    <rho^2> = m^2 / L ~ m; Frachebourg (1999): P(m) ~ m^(-1/2) for small m."""
+    growth = 2 / 3
+    assert theory.STICKY_LENGTH_EXPONENT == pytest.approx(growth, rel=1e-15)
+    assert theory.STICKY_RHO2_EXPONENT == pytest.approx(2 * growth - growth, rel=1e-15)
+    assert theory.STICKY_ENERGY_EXPONENT == pytest.approx(2 * (-growth / 2), rel=1e-15)
+    assert theory.STICKY_SMALL_MASS_EXPONENT == -0.5 and theory.POROD_EXPONENT == -2
+    # P(rho, t) = t^(-4/3) f1(rho / t^(2/3)) at any t falls on f1
+    rho = np.arange(0.0, 300.0)
+    for t in (10.0, 100.0, 1000.0):
+        z, scaled = theory.density_distribution_collapse(rho, t ** (-4 / 3) * np.exp(-rho / t ** (2 / 3)), t)
+        np.testing.assert_allclose(scaled, np.exp(-z), rtol=1e-12)
 
 
 @pytest.mark.parametrize("call,match", [
