@@ -357,7 +357,8 @@ def test_huge_finite_sigma_is_the_step(engine, system):
     delta = 1.37 * float(np.median(np.abs(np.diff(v)))) or 1.0  # no v_rel at delta
     _, step = advance(engine, x, v, length, t, velocity_dependent(0.5, delta, math.inf))
     _, steep = advance(engine, x, v, length, t, velocity_dependent(0.5, delta, 1e12))
-    assume(step.ok and steep.ok)
+    assert_reached(step, t)  # r = 1 below delta (to rounding at sigma = 1e12): neither can collapse
+    assert_reached(steep, t)
     np.testing.assert_array_equal(steep.collisions, step.collisions)
     np.testing.assert_allclose(steep.state.velocity, step.state.velocity, rtol=0, atol=1e-12 * np.abs(v).max())
 
