@@ -9,7 +9,7 @@ import xarray as xr
 from matplotlib.figure import Figure
 
 from granjax import plot
-from granjax.ensemble import local_slope
+from granjax.ensemble import jackknife_stderr, local_slope
 from granjax.paper import analysis, study
 from granjax.theory import density_distribution_collapse as scaled
 
@@ -69,7 +69,7 @@ def flat_tolerance(samples, rho, t, z_max: float) -> float:
     total = samples[:, inside].sum(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         slopes = np.array([local_slope(z[inside], (total - row) / (count - 1))[1] for row in samples[:, inside]])
-    error = np.sqrt((count - 1) / count * np.sum((slopes - slopes.mean(axis=0)) ** 2, axis=0))
+    error = jackknife_stderr(slopes)
     error = error[np.isfinite(error)]
     return max(analysis.FLAT_TOLERANCE, 2 * float(np.median(error))) if error.size else analysis.FLAT_TOLERANCE
 

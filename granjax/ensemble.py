@@ -1,7 +1,7 @@
 """Ensemble statistics over realizations, and the log-log tools used on them.
 
 ``ensemble_mean`` turns a dataset with a ``realization`` dimension into means and
-standard errors; ``log_bin``, ``local_slope`` and ``power_law_fit`` work on 1D
+standard errors, ``jackknife_stderr`` leave-one-out estimates into an error; ``log_bin``, ``local_slope`` and ``power_law_fit`` work on 1D
 numpy arrays (a distribution or a time series of ensemble means).
 """
 
@@ -60,6 +60,17 @@ class LogBinned(NamedTuple):
     y: np.ndarray
     stderr: np.ndarray
     count: np.ndarray
+
+
+def jackknife_stderr(leave_one_out, axis: int = 0):
+    """The delete-one jackknife standard error of an estimate from its n leave-one-out
+    values e_i along ``axis``: sqrt((n - 1) / n sum_i (e_i - <e>)^2), the spread
+    between realizations (not a fit's residuals); NaN for n < 2."""
+    values = np.asarray(leave_one_out, dtype=np.float64)
+    count = values.shape[axis]
+    if count < 2:
+        return np.full(np.delete(values.shape, axis), np.nan)[()]
+    return np.sqrt((count - 1) / count * np.sum((values - values.mean(axis=axis, keepdims=True)) ** 2, axis=axis))
 
 
 def log_bin(x, y, bins_per_decade: int = 10, stderr=None) -> LogBinned:

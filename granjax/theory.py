@@ -21,6 +21,7 @@ from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
+from .ensemble import jackknife_stderr
 from .errors import InputError
 from . import validate
 
@@ -224,8 +225,7 @@ def crossover_time(t, rho2_granular, rho2_sticky, threshold: float = 0.9,
     if count > 1 and np.isfinite(value):
         totals_g, totals_s = granular.sum(axis=0), sticky.sum(axis=0)
         partial = _first_crossing(t, (totals_g - granular) / (totals_s - sticky), threshold, joined)
-        stderr = (float(np.sqrt((count - 1) / count * np.sum((partial - partial.mean()) ** 2)))
-                  if np.all(np.isfinite(partial)) else np.inf)
+        stderr = float(jackknife_stderr(partial)) if np.all(np.isfinite(partial)) else np.inf
     lower_bound = float(t[-1]) if np.isnan(value) else np.nan
     ordered = np.sort(np.where(np.isnan(per_realization), np.inf, per_realization))
     median = float(ordered[(count + 1) // 2 - 1])

@@ -1,5 +1,7 @@
 """Ensemble means, log binning, local slopes and power-law fits."""
 
+import math
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -140,3 +142,12 @@ def test_weighted_power_law_fit_uses_stderr_and_range():
 def test_bad_input(call, match):
     with pytest.raises(InputError, match=match):
         call()
+
+
+def test_jackknife_stderr_is_the_leave_one_out_spread():
+    # e = 1, 2, 3, 4: <e> = 2.5, sum of squares 5, error sqrt(3/4 5)
+    assert ensemble.jackknife_stderr([1.0, 2.0, 3.0, 4.0]) == pytest.approx(math.sqrt(3.75), rel=1e-15)
+    per_column = ensemble.jackknife_stderr(np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 8.0]]))
+    np.testing.assert_allclose(per_column, [math.sqrt(3.75), math.sqrt(3 / 4 * 48)], rtol=1e-15)
+    np.testing.assert_allclose(ensemble.jackknife_stderr(np.ones((3, 2)) * [[1.0], [2.0], [3.0]], axis=1), 0.0)
+    assert math.isnan(ensemble.jackknife_stderr([2.0]))

@@ -11,7 +11,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 import xarray as xr
 
-from ..ensemble import local_slope, log_bin, log_bin_index, power_law_fit
+from ..ensemble import jackknife_stderr, local_slope, log_bin, log_bin_index, power_law_fit
 from ..errors import InputError
 from ..theory import crossover_time
 
@@ -192,10 +192,7 @@ def jackknife(estimate: Callable[..., float], *samples) -> tuple[float, float]:
     totals = [sample.sum(axis=0) for sample in samples]
     partial = np.array([float(estimate(*((total - sample[i]) / (count - 1) for total, sample in zip(totals, samples))))
                         for i in range(count)])
-    partial = partial[np.isfinite(partial)]
-    if partial.size < 2:
-        return full, math.nan
-    return full, float(math.sqrt((partial.size - 1) / partial.size * np.sum((partial - partial.mean()) ** 2)))
+    return full, float(jackknife_stderr(partial[np.isfinite(partial)]))
 
 
 def scaled_tail_theta(k, structure_factor, lengths, window: tuple[float, float]) -> float:
