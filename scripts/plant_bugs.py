@@ -10,7 +10,7 @@ working tree (tracked and untracked files git does not ignore). The copy's
 tests run with ``pytest -x`` against the copy's own package (the native
 engine is rebuilt from the planted sources, in a cache beside the copies).
 A bug is caught when a test fails; a bug whose replacement no longer matches
-the source is reported as stale, not run.
+the source, or whose planted kernel does not compile, is reported as stale, not run.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ BUGS = [
         "native saturation speed with exponent sigma instead of 1/sigma (r = r0 too early for sigma < 1)"),
     Bug("native-wrap-prediction", CORE, "        t_left = gj_predict(&p[left], a, &result.contacts);",
         "        t_left = k > 0 ? gj_predict(&p[left], a, &result.contacts)\n"
-        "                       : where[left] >= 0 ? heap[where[left]].key : INFINITY;", GRANULAR_TESTS,
+        "                       : where[left] >= 0 ? heap.node[where[left]].key : INFINITY;", GRANULAR_TESTS,
         "native: the wrap pair (N-1, 0) is not predicted again after pair 0 collides"),
     Bug("box-clip", "granjax/observables.py", "    box = jnp.clip(box, 0, boxes - 1)\n", "",
         ("tests/test_observables.py", "tests/test_properties.py"),
@@ -299,9 +299,27 @@ def plant(bug: Bug, tree: Path) -> bool:
     return True
 
 
+def environment(tree: Path, cache: Path) -> dict:
+    """The tests' environment: the copy's package and a kernel cache beside the copies."""
+    return dict(os.environ, PYTHONPATH=str(tree), GRANJAX_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+
+
+def kernel_build_failure(bug: Bug, tree: Path, cache: Path) -> str | None:
+    """Why the copy's native kernel does not build (a bug in its sources that no
+    longer compiles would otherwise only skip the native tests), or None."""
+    if not bug.file.startswith("granjax/granular/native/"):
+        return None
+    check = ("from granjax.granular import native; reason = native.unavailable_reason(); "
+             "print(reason or '', end='')")
+    done = subprocess.run([sys.executable, "-c", check], cwd=tree, env=environment(tree, cache),
+                          capture_output=True, text=True)
+    reason = done.stdout.strip() or (done.stderr.strip().splitlines() or [""])[-1]
+    return (reason.splitlines()[0][:160] or f"status {done.returncode}") if reason or done.returncode else None
+
+
 def run_tests(bug: Bug, tree: Path, cache: Path, workers: int, timeout: int) -> tuple[str, str]:
     """('caught' | 'NOT caught' | 'error', the first failing test or the reason)."""
-    env = dict(os.environ, PYTHONPATH=str(tree), GRANJAX_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+    env = environment(tree, cache)
     command = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-o", "addopts=",
                *(["-n", str(workers)] if workers > 1 else []), *bug.tests]
     try:
@@ -339,6 +357,10 @@ def main(argv=None) -> int:
             copy_tree(tree)
             if not plant(bug, tree):
                 print(f"{bug.name:24} stale: its text is not in {bug.file} exactly once", flush=True)
+                continue
+            failure = kernel_build_failure(bug, tree, cache)
+            if failure is not None:
+                print(f"{bug.name:24} stale: the planted kernel does not build ({failure})", flush=True)
                 continue
             started = time.perf_counter()
             verdict, detail = run_tests(bug, tree, cache, args.workers, args.timeout)

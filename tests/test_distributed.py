@@ -78,16 +78,20 @@ def test_cluster_run_is_the_single_process_run_bit_for_bit(tmp_path, address, mo
     assert clustered.attrs["cluster"].startswith("dask.distributed scheduler")
 
 
-def test_cluster_runs_the_island_engine_where_one_process_does(tmp_path, address):
-    """sigma = inf under the default engine: one process runs the island engine,
+@pytest.mark.parametrize("law, engine", [(("--sigma", "inf"), ()),
+                                         (("--sigma", "3", "--elastic-velocity", "0.002"), ("--engine", "ghost"))],
+                         ids=["sigma inf, default engine", "sigma 3, v_e, ghost"])
+def test_cluster_runs_the_island_engine_where_one_process_does(tmp_path, address, law, engine):
+    """sigma = inf under the default engine, and a finite sigma with an elastic
+    velocity on the island engine by name: one process runs the island engine,
     and so does every worker (with its share of the cores), bit for bit; the
     ordered engine rounds otherwise, so a worker that ran it would differ."""
-    args = ("--model", "granular", "--r0", "0.5", "--delta", "0.01", "--sigma", "inf", "--n", "2000",
+    args = ("--model", "granular", "--r0", "0.5", "--delta", "0.01", *law, "--n", "2000",
             "--length", "2000", "--realizations", "4", "--seed", "3", "--times", "5,80", "--observables", "rho2,E",
             "--realization-chunk", "2", "--save-state")
-    single = simulate_cli(tmp_path, "single.nc", *args)
+    single = simulate_cli(tmp_path, "single.nc", *args, *engine)
     ordered = simulate_cli(tmp_path, "ordered.nc", *args, "--engine", "native")
-    clustered = simulate_cli(tmp_path, "cluster.nc", *args, "--cluster", address)
+    clustered = simulate_cli(tmp_path, "cluster.nc", *args, *engine, "--cluster", address)
     assert single.attrs["engine_used"] == "ghost" and ordered.attrs["engine_used"] == "native"
     assert np.asarray(single["position"]).tobytes() != np.asarray(ordered["position"]).tobytes()
     assert_same_run(single, clustered)
