@@ -1,8 +1,9 @@
 """Ensemble statistics over realizations, and the log-log tools used on them.
 
 ``ensemble_mean`` turns a dataset with a ``realization`` dimension into means and
-standard errors, ``jackknife_stderr`` leave-one-out estimates into an error; ``log_bin``, ``local_slope`` and ``power_law_fit`` work on 1D
-numpy arrays (a distribution or a time series of ensemble means).
+standard errors, ``jackknife_stderr`` leave-one-out estimates into an error;
+``log_bin``, ``local_slope`` and ``power_law_fit`` work on 1D numpy arrays (a
+distribution or a time series of ensemble means).
 """
 
 from __future__ import annotations

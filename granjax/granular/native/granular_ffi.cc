@@ -56,7 +56,8 @@ static ffi::Error GranularEvolveImpl(
     ffi::Buffer<ffi::F64> last, ffi::ResultBuffer<ffi::F64> position_out, ffi::ResultBuffer<ffi::F64> velocity_out,
     ffi::ResultBuffer<ffi::F64> time_out, ffi::ResultBuffer<ffi::F64> last_out, ffi::ResultBuffer<ffi::S64> collisions,
     ffi::ResultBuffer<ffi::S64> contacts, ffi::ResultBuffer<ffi::S32> status,
-    ffi::ResultBuffer<ffi::F64> order_correction, ffi::ResultBuffer<ffi::F64> islands_from, double length, int64_t step, int64_t threads, int64_t mode) {
+    ffi::ResultBuffer<ffi::F64> order_correction, ffi::ResultBuffer<ffi::F64> islands_from, double length,
+    int64_t step, int64_t threads, int64_t mode) {
   auto dims = position.dimensions();
   if (dims.size() != 2 || dims[1] < 2 || velocity.element_count() != position.element_count() ||
       time.element_count() != static_cast<size_t>(dims[0]) ||
