@@ -26,12 +26,14 @@ ORDER = 13
 TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 7)), deltas=(0.1,), sigmas=(0.2, 3.0),
             r0=0.5, seed=0, studied=(("tc model", 1e-3),), fit_from=3.0,
             convergence=(dict(sigmas=(3.0, 0.2), until=(60.0, 8.0), floors=(0.1,), tc_times=(1e-2,)),))
-QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 2000, 18)), deltas=(0.01,),
-             sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0, studied=(("elastic velocity", 0.01), ("tc model", 1e-5)), fit_from=10.0,
-             convergence=(dict(sigmas=(3.0, 0.2), until=(2000.0, 15.0), floors=(0.1, 0.01, 0.001),
-                               tc_times=(1e-3, 1e-4, 1e-5, 1e-6)),
+# quick: delta 0.02 puts t delta = 10 at t = 500, where the collisions of sigma <= 1 cost a
+# quarter of delta 0.01's at the same t delta
+QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 500, 16)), deltas=(0.02,),
+             sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0, studied=(("elastic velocity", 0.01),),
+             fit_from=5.0,
+             convergence=(dict(sigmas=(3.0, 0.2), until=(500.0, 7.5), floors=(0.1, 0.01), tc_times=(1e-4, 1e-5, 1e-6)),
                           # the paper's deltas: sigma 3 at 0.001 (Fig. 1), inf at 0.004 (Fig. 5), 1/5 at 0.001
-                          dict(sigmas=(3.0, math.inf, 0.2), deltas=(0.001, 0.004, 0.001), until=(2000.0, 2000.0, 10.0),
+                          dict(sigmas=(3.0, math.inf, 0.2), deltas=(0.001, 0.004, 0.001), until=(500.0, 500.0, 10.0),
                                floors=(0.1, 0.01), tc_times=(1e-6,))))
 FULL = dict(length=study.PAPER_LENGTH, realizations=8, times=tuple(np.geomspace(1, 1e4, 25)), deltas=(0.001, 0.004),
             sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0, studied=(("elastic velocity", 0.01),), fit_from=10.0,
