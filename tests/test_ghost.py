@@ -536,6 +536,68 @@ def test_the_switch_reads_the_particle_weighted_mean_size_of_the_greedy_islands(
     assert mixed == (4 + 1 + 4 + 1) / 6 and one == 4.0 and everything == 6.0
 
 
+C_INVARIANTS = r"""
+#define IG_CHECK
+#include "island_core.h"
+#include <stdio.h>
+
+static uint64_t seed = 88172645463325252ull;
+static double uniform(void) { /* xorshift64, [0, 1) */
+    seed ^= seed << 13, seed ^= seed >> 7, seed ^= seed << 17;
+    return (double)(seed >> 11) * 0x1.0p-53;
+}
+static double normal(void) { return sqrt(-2.0 * log(1.0 - uniform())) * cos(6.283185307179586 * uniform()); }
+static int by_value(const void *a, const void *b) {
+    const double p = *(const double *)a, q = *(const double *)b;
+    return (p > q) - (p < q);
+}
+
+int main(void) {
+    const int64_t sizes[] = {2, 3, 5, 9, 33, 100};
+    const double r0s[] = {0.0, 0.25, 0.5, 0.9};
+    gj_guard off = {0, 1, INFINITY, INFINITY, 0.0, 1};
+    int64_t k, i, n, events = 0;
+    for (k = 0; k < 480; ++k) {
+        double x[100], v[100], length, threshold = 0.05 + uniform(), speed = 0.0;
+        const int kind = (int)(k % 4), grid = (k / 4) % 2, warm = (k / 8) % 3 == 0;
+        gj_law law = {(k / 24) % 5 < 4 ? r0s[(k / 24) % 5] : uniform(), threshold, INFINITY, 1, 0.0, 0.0, 0.0};
+        gj_result result;
+        n = sizes[k % 6], length = (double)n * (0.5 + uniform());
+        if (kind == 1 || kind == 2) /* an elastic velocity at sigma 3 or 1/5 */
+            law.step = 0, law.sigma = kind == 1 ? 3.0 : 0.2, law.delta = 2.0 * threshold, law.elastic_velocity = threshold;
+        if (kind == 3) /* an elastic tolerance at sigma 3 */
+            law.step = 0, law.sigma = 3.0, law.delta = 2.0 * threshold, law.elastic_tolerance = 0.05 * (1.0 - law.r0);
+        for (i = 0; i < n; ++i) x[i] = length * uniform();
+        qsort(x, (size_t)n, sizeof x[0], by_value);
+        for (i = 0; i < n; ++i) {
+            v[i] = grid ? floor(17.0 * uniform() - 8.5) * threshold / 4 : 3.0 * threshold * normal();
+            if (i > 0 && uniform() < 0.2) x[i] = x[i - 1], v[i] = uniform() < 0.5 ? v[i - 1] : v[i]; /* copies */
+            speed = fmax(speed, fabs(v[i]));
+        }
+        if (warm) gj_evolve(2, n, length, x, v, NULL, 3.0 * length / n / (speed + 1e-9), &law, &off);
+        result = ig_evolve(n, length, x, v, 5.0 * length / n / (speed + 1e-9), &law);
+        if (result.status != GJ_OK) return 3;
+        events += result.collisions;
+    }
+    printf("%lld\n", (long long)events);
+    return 0;
+}
+"""
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_the_island_engines_invariants_hold_after_every_event(tmp_path):
+    """The debug build (-DIG_CHECK) checks, after every event, every invariant of the
+    islands by scans (ig_check: one ring holding each ghost once, spans below T,
+    distinct ranks, the end ghosts, certificates and boundary times equal to fresh
+    scans, ring order, heap keys) and aborts on the first that fails: 480 random
+    systems of 2-100 particles, copies and comoving pairs, velocities on a grid of
+    T / 4, r0 in {0, 1/4, 1/2, 0.9} and random, under the step, an elastic velocity
+    at sigma 3 and 1/5 and an elastic tolerance, a third warmed by the ordered loop."""
+    (events,) = run_c_program(tmp_path, C_INVARIANTS)
+    assert int(events) > 10_000
+
+
 def test_a_pair_at_exactly_delta_apart_in_velocity_collides_inelastically():
     """|v_rel| = delta is r0 in the step restitution: such neighbours are two
     islands from the start, and their collision is the boundary's (dyadic

@@ -151,18 +151,21 @@ static void ig_span(ig_island *I) {
     I->vmin = lo, I->vmax = hi;
 }
 
-static void ig_meet(ig_world *w, int64_t id, double s) {
-    ig_island *I = &w->is[id];
-    const ig_island *J = &w->is[I->next];
-    const double closing = I->v[I->lead] - J->v[J->trail];
-    double gap;
-    if (I->next == id && I->count == 1) { /* one ghost on the ring */
-        I->meet = INFINITY;
-        return;
-    }
-    gap = ig_at(J, J->trail, s) + (id == w->wrap ? w->length : 0.0) - ig_at(I, I->lead, s);
-    I->meet = closing > 0 ? s + fmax(gap, 0.0) / closing : INFINITY;
+/* The gap at time s from island id's leading ghost to the next island's trailing one. */
+static double ig_gap_after(const ig_world *w, int64_t id, double s) {
+    const ig_island *I = &w->is[id], *J = &w->is[I->next];
+    return ig_at(J, J->trail, s) + (id == w->wrap ? w->length : 0.0) - ig_at(I, I->lead, s);
 }
+
+/* When island id's leading ghost meets the next island's trailing ghost, seen at time s. */
+static double ig_meet_time(const ig_world *w, int64_t id, double s) {
+    const ig_island *I = &w->is[id], *J = &w->is[I->next];
+    const double closing = I->v[I->lead] - J->v[J->trail];
+    if (I->next == id && I->count == 1) return INFINITY; /* one ghost on the ring */
+    return closing > 0 ? s + fmax(ig_gap_after(w, id, s), 0.0) / closing : INFINITY;
+}
+
+static void ig_meet(ig_world *w, int64_t id, double s) { w->is[id].meet = ig_meet_time(w, id, s); }
 
 static void ig_key(ig_world *w, int64_t id) {
     const ig_island *I = &w->is[id];
@@ -474,6 +477,101 @@ static double ig_mean_island_size(int64_t n, const double *v, double threshold) 
     return weighted / (double)n;
 }
 
+#ifdef IG_CHECK
+#include <stdio.h>
+
+static void ig_fail(const char *what, int64_t id, double s) {
+    fprintf(stderr, "island check failed at s = %.17g, island %lld: %s\n", s, (long long)id, what);
+    abort();
+}
+
+/* Two event times that agree to rounding: both inf, or within 1e-9 of their size or
+ * within `rounding` (ig_time_rounding). */
+static int ig_close_times(double a, double b, double rounding) {
+    return a == b || fabs(a - b) <= fmax(rounding, 1e-9 * fmax(1.0, fmax(fabs(a), fabs(b))));
+}
+
+static int ig_same_time(double a, double b) { return ig_close_times(a, b, 0.0); }
+
+/* How far rounding can move the time ghost a of I and ghost b of J meet, seen at s or
+ * earlier: 64 ulp of the positions and of the distances travelled, over their closing
+ * speed (a nearly comoving pair meets at a time that rounding moves by far more than
+ * the time's own ulp). */
+static double ig_time_rounding(const ig_island *I, int64_t a, const ig_island *J, int64_t b, double s) {
+    const double closing = fabs(I->v[a] - J->v[b]);
+    const double size = fabs(I->x0[a]) + fabs(J->x0[b]) + fabs(s) * (fabs(I->v[a]) + fabs(J->v[b]));
+    return closing > 0 ? 64 * 0x1.0p-52 * size / closing : INFINITY;
+}
+
+/* Ghost a is ahead of ghost b of island I just after time s, with positions that agree
+ * to rounding (64 ulp of the lines' terms) taken as one point: ghosts that meet at s in
+ * exact arithmetic differ by rounding there. */
+static int ig_ahead_after(const ig_island *I, int64_t a, int64_t b, double s) {
+    const double xa = ig_at(I, a, s), xb = ig_at(I, b, s);
+    const double size = fabs(I->x0[a]) + fabs(I->x0[b]) + fabs(s) * (fabs(I->v[a]) + fabs(I->v[b]));
+    return ig_ahead(I, a, fabs(xa - xb) <= 64 * 0x1.0p-52 * size ? xb : xa, b, xb);
+}
+
+/* Every invariant of the world at time s, by scans (the debug build, -DIG_CHECK): the
+ * islands form one ring holding the n ghosts once each; an island's velocities span less
+ * than T inside its stored span; ranks are distinct within [minrank, maxrank]; the leading
+ * (trailing) ghost is ahead of (behind) every other member, unless its hand-over is due at
+ * s to rounding (events at one time run one by one); each certificate and boundary
+ * time is the one a fresh scan gives; islands keep their ring order; each live island's
+ * heap key is its next event, and no other island is live. */
+static void ig_check(const ig_world *w, int64_t n, double s) {
+    int64_t id = w->wrap, islands = 0, members = 0, alive = 0, c, d;
+    if (id < 0 || id >= n || !w->is[id].alive) ig_fail("the wrap names no live island", id, s);
+    do {
+        const ig_island *I = &w->is[id];
+        double lo = INFINITY, hi = -INFINITY, until, key;
+        int64_t by;
+        if (!I->alive || I->count < 1) ig_fail("an empty or dead island in the ring", id, s);
+        if (w->is[I->next].prev != id) ig_fail("the next island's prev is not this one", id, s);
+        if (++islands > n) ig_fail("the ring of islands does not close", id, s);
+        members += I->count;
+        for (c = 0; c < I->count; ++c) {
+            lo = fmin(lo, I->v[c]), hi = fmax(hi, I->v[c]);
+            if (!isfinite(I->x0[c]) || !isfinite(I->v[c])) ig_fail("a ghost's line is not finite", id, s);
+            if (I->rank[c] < I->minrank || I->rank[c] > I->maxrank) ig_fail("a rank outside the island's", id, s);
+            for (d = 0; d < c; ++d)
+                if (I->rank[d] == I->rank[c]) ig_fail("two ghosts share a rank", id, s);
+            if (!ig_same_time(I->lead_until, s) && c != I->lead && ig_ahead_after(I, c, I->lead, s))
+                ig_fail("a ghost is ahead of the leading one", id, s);
+            if (!ig_same_time(I->trail_until, s) && c != I->trail && ig_ahead_after(I, I->trail, c, s))
+                ig_fail("a ghost is behind the trailing one", id, s);
+        }
+        if (!(hi - lo < w->threshold)) ig_fail("the velocities span T or more", id, s);
+        if (I->vmin > lo || I->vmax < hi) ig_fail("the stored span misses a ghost", id, s);
+        until = INFINITY, by = -1;
+        ig_passing(I, 0, I->count, I->lead, s, +1, &until, &by);
+        if (!ig_close_times(until, I->lead_until, by < 0 ? 0.0 : ig_time_rounding(I, I->lead, I, by, s)))
+            ig_fail("the leading certificate is not the next overtaking", id, s);
+        until = INFINITY, by = -1;
+        ig_passing(I, 0, I->count, I->trail, s, -1, &until, &by);
+        if (!ig_close_times(until, I->trail_until, by < 0 ? 0.0 : ig_time_rounding(I, I->trail, I, by, s)))
+            ig_fail("the trailing certificate is not the next one", id, s);
+        if (!(I->next == id && I->count == 1)) {
+            const ig_island *J = &w->is[I->next];
+            if (ig_gap_after(w, id, s) < -1e-9 * fmax(1.0, w->length))
+                ig_fail("the leading ghost is past the next island's trailing ghost", id, s);
+            if (!ig_close_times(ig_meet_time(w, id, s), I->meet, ig_time_rounding(I, I->lead, J, J->trail, s)))
+                ig_fail("the boundary time is not the meeting", id, s);
+        }
+        key = fmin(I->meet, fmin(I->lead_until, I->trail_until));
+        if (w->heap.where[id] < 0 ? key < INFINITY : w->heap.node[w->heap.where[id]].key != key)
+            ig_fail("the heap key is not the island's next event", id, s);
+        id = I->next;
+    } while (id != w->wrap);
+    for (c = 0; c < n; ++c) alive += w->is[c].alive;
+    if (members != n) ig_fail("ghosts lost or counted twice", -1, s);
+    if (alive != islands) ig_fail("a live island outside the ring", -1, s);
+}
+#define IG_CHECKED(w, n, s) ig_check(w, n, s)
+#else
+#define IG_CHECKED(w, n, s) ((void)0)
+#endif
+
 /* Evolve one realization (x non-decreasing, x[n-1] <= x[0] + L; v) in place by
  * the interval `stop` under `law` (no TC time), islands from the start. The
  * island engine counts collisions, not contact predictions (contacts 0), and has
@@ -534,6 +632,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         ig_key(&w, id);
         if ((id = w.is[id].next) == first) break;
     }
+    IG_CHECKED(&w, n, 0.0);
     while (w.heap.size > 0 && w.heap.node[0].key <= stop) {
         const double s = w.heap.node[0].key;
         const int64_t a = w.heap.node[0].id;
@@ -552,6 +651,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         } else {
             ig_boundary(&w, a, s);
         }
+        IG_CHECKED(&w, n, s);
     }
     /* positions at stop, island by island from the one after the wrap; the
      * crossings left inside each island are its rank inversions */
