@@ -41,9 +41,11 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=8, times=tuple(np.geomspace(
                               floors=(0.1, 0.01), tc_times=(1e-6,)),))
 
 expected_cost = (
-    "not run at N = 20000; measured at N = 20000, sigma 1/5, delta 0.001, v_e = delta / 100, one realization: "
-    "3.8e9 collisions to t = 316 (170 s on one core), growing by 1.8e7 per unit time there; t = 1e4 needs >= 2e11 "
-    "collisions per realization (>= 2.5 h per core), the full set > 40 h of two cores"
+    "not run at N = 20000; measured at N = 20000, sigma 1/5, v_e = delta / 100, one realization, native engine on "
+    "one core: delta 0.004: 3.2e9 collisions to t = 1000 (212 s), 6.4e9 to t = 3000 (543 s), the rate falling from "
+    "3.0e6 to 1.3e6 per unit time, so ~1.2e10 to t = 1e4 (~20 min), and 8 realizations of sigma 1/5 and 1/4 take "
+    "~3 h of two cores; delta 0.001: 3.8e9 to t = 316 (170 s), growing by 1.8e7 per unit time there, so t = 1e4 "
+    "needs >= 2e11 per realization (>= 2.5 h), the set at both deltas > 40 h of two cores"
 )
 
 
