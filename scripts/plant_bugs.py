@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -384,7 +385,7 @@ def run_tests(bug: Bug, tree: Path, cache: Path, workers: int, timeout: int) -> 
         done = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return "error", f"no verdict in {timeout} s"
-    failed = [line.split(" ")[1] for line in done.stdout.splitlines() if line.startswith(("FAILED ", "ERROR "))]
+    failed = [found.group(2) for found in re.finditer(r"^(FAILED|ERROR) +(\S+)", done.stdout, re.MULTILINE)]
     if done.returncode == 0:
         return "NOT caught", ""
     if done.returncode == 1 or done.returncode < 0 or failed:

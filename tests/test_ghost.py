@@ -3,6 +3,7 @@ multiset and collision counts to rounding, on a non-chaotic horizon, against the
 native ordered engine and the reference; the same statistics over long runs;
 the engine auto picks; the gases it refuses."""
 
+import dataclasses
 import json
 import math
 import os
@@ -133,6 +134,8 @@ def test_the_switch_takes_over_at_the_first_check_where_islands_pay():
     np.testing.assert_array_equal(ordered.islands_from, INF)
     from_the_start = granular.evolve_result(GranularGas(step(), engine=GhostEngine(switch=False)), state, 200.0)
     np.testing.assert_array_equal(from_the_start.islands_from, 40.0)
+    never = granular.evolve_result(GranularGas(step(), engine=GhostEngine()), state, 70.0)  # before either switch
+    np.testing.assert_array_equal(never.islands_from, INF)
 
 
 def test_a_users_guard_acts_on_the_ordered_loop_and_not_on_islands():
@@ -141,12 +144,30 @@ def test_a_users_guard_acts_on_the_ordered_loop_and_not_on_islands():
     engine; where its patience runs out only after the switch (realization 1
     switches at t = 71, test above), the island loop takes over first and the
     run reaches t: below T every collision is elastic, so there is nothing to
-    guard against."""
+    guard against. A stop in a later interval of the ordered loop is at the time and
+    count of the ordered engine called over the same intervals."""
     from granjax import CollapseGuard, Status
 
     state, _ = evolve(NativeEngine(), granjax.initial_state(2, 400, 400.0, 2), 40.0, step())
     before_switch = granular.evolve_result(GranularGas(step(), engine=NativeEngine()), state, 71.0)
     windows = int(before_switch.collisions[1]) // 100 + 5  # the patience runs out after t = 71 in realization 1
+    # patience 300: each call of the ordered loop starts its windows afresh, and only the
+    # interval 55 -> 71 holds 300 windows (5e4 collisions, the earlier ones at most 2.5e4):
+    # the switching engine stops where the ordered engine called over the same intervals does
+    later = CollapseGuard(window=100, max_collision_rate=0.01, patience=300, max_contact_share=INF,
+                          stall_patience=INF)
+    intervals, split = state, None
+    for t in (41.0, 43.0, 47.0, 55.0, 71.0):
+        step_result = granular.evolve_result(GranularGas(step(), engine=NativeEngine(), guard=later), intervals, t)
+        assert step_result.ok or t == 71.0
+        split = step_result if split is None else dataclasses.replace(
+            step_result, collisions=split.collisions + step_result.collisions)
+        intervals = step_result.state
+    ghost = granular.evolve_result(GranularGas(step(), engine=GhostEngine(), guard=later), state, 200.0)
+    np.testing.assert_array_equal(split.status, Status.RATE_COLLAPSE)
+    for name in ("status", "collisions", "time_reached"):
+        np.testing.assert_array_equal(getattr(ghost, name), getattr(split, name))
+    assert np.all((np.asarray(ghost.time_reached) > 55.0) & (np.asarray(ghost.time_reached) < 71.0))
     for patience, engine_stops in ((2, True), (windows, False)):
         guard = CollapseGuard(window=100, max_collision_rate=0.01, patience=patience, max_contact_share=INF,
                               stall_patience=INF)
