@@ -372,8 +372,10 @@ def kernel_build_failure(bug: Bug, tree: Path, cache: Path) -> str | None:
              "print(reason or '', end='')")
     done = subprocess.run([sys.executable, "-c", check], cwd=tree, env=environment(tree, cache),
                           capture_output=True, text=True)
-    reason = done.stdout.strip() or (done.stderr.strip().splitlines() or [""])[-1]
-    return (reason.splitlines()[0][:160] or f"status {done.returncode}") if reason or done.returncode else None
+    if done.returncode == 0 and not done.stdout:
+        return None
+    lines = (done.stdout or done.stderr).strip().splitlines()
+    return lines[0][:160] if lines else f"status {done.returncode}"
 
 
 def run_tests(bug: Bug, tree: Path, cache: Path, workers: int, timeout: int) -> tuple[str, str]:

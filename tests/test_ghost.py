@@ -200,10 +200,10 @@ def test_same_statistics_over_long_runs_paired_on_the_same_initial_states():
                for name, engine in (("ghost", GhostEngine()), ("ordered", NativeEngine()))}
     assert np.all(np.asarray(results["ghost"].islands_from) < 1000.0)
     rho2 = lambda s: observables.measure(s, ("rho2",), 2000)["rho2"]
-    for measure in (rho2, kinetic_energy):
-        ghost, ordered = (np.asarray(measure(results[name].state)) for name in ("ghost", "ordered"))
-        difference = ghost - ordered
-        assert np.all(difference != 0) or measure is kinetic_energy
+    differences = {measure: np.asarray(measure(results["ghost"].state)) - np.asarray(measure(results["ordered"].state))
+                   for measure in (rho2, kinetic_energy)}
+    assert np.all(differences[rho2] != 0)
+    for difference in differences.values():
         assert abs(difference.mean()) < 3 * difference.std(ddof=1) / math.sqrt(len(difference))
 
 

@@ -493,23 +493,26 @@ static int ig_close_times(double a, double b, double rounding) {
 
 static int ig_same_time(double a, double b) { return ig_close_times(a, b, 0.0); }
 
-/* How far rounding can move the time ghost a of I and ghost b of J meet, seen at s or
- * earlier: 64 ulp of the positions and of the distances travelled, over their closing
- * speed (a nearly comoving pair meets at a time that rounding moves by far more than
- * the time's own ulp). */
+/* How far rounding can move the gap between ghost a of I and ghost b of J at time s:
+ * 64 ulp of their starting points and of the distances travelled. */
+static double ig_gap_rounding(const ig_island *I, int64_t a, const ig_island *J, int64_t b, double s) {
+    return 64 * 0x1.0p-52 * (fabs(I->x0[a]) + fabs(J->x0[b]) + fabs(s) * (fabs(I->v[a]) + fabs(J->v[b])));
+}
+
+/* How far rounding can move the time the two meet, seen at s or earlier: the gap's
+ * rounding over their closing speed (a nearly comoving pair meets at a time that
+ * rounding moves by far more than the time's own ulp). */
 static double ig_time_rounding(const ig_island *I, int64_t a, const ig_island *J, int64_t b, double s) {
     const double closing = fabs(I->v[a] - J->v[b]);
-    const double size = fabs(I->x0[a]) + fabs(J->x0[b]) + fabs(s) * (fabs(I->v[a]) + fabs(J->v[b]));
-    return closing > 0 ? 64 * 0x1.0p-52 * size / closing : INFINITY;
+    return closing > 0 ? ig_gap_rounding(I, a, J, b, s) / closing : INFINITY;
 }
 
 /* Ghost a is ahead of ghost b of island I just after time s, with positions that agree
- * to rounding (64 ulp of the lines' terms) taken as one point: ghosts that meet at s in
- * exact arithmetic differ by rounding there. */
+ * to rounding (ig_gap_rounding) taken as one point: ghosts that meet at s in exact
+ * arithmetic differ by rounding there. */
 static int ig_ahead_after(const ig_island *I, int64_t a, int64_t b, double s) {
     const double xa = ig_at(I, a, s), xb = ig_at(I, b, s);
-    const double size = fabs(I->x0[a]) + fabs(I->x0[b]) + fabs(s) * (fabs(I->v[a]) + fabs(I->v[b]));
-    return ig_ahead(I, a, fabs(xa - xb) <= 64 * 0x1.0p-52 * size ? xb : xa, b, xb);
+    return ig_ahead(I, a, fabs(xa - xb) <= ig_gap_rounding(I, a, I, b, s) ? xb : xa, b, xb);
 }
 
 /* Every invariant of the world at time s, by scans (the debug build, -DIG_CHECK): the
