@@ -29,22 +29,6 @@ expected_cost = (
 )
 
 
-FIT_FROM_VARIANTS = (10.0, 30.0, 100.0)
-"""Starts of the other fit windows; they end at t_1 of every threshold where it is reached
-(sticky: at the last time). The spread over them is the systematic error."""
-
-
-def growth_exponent(times, per_realization, lo: float, ends) -> tuple[float, float, float, float]:
-    """(exponent, fit error, jackknife error, systematic) of <rho^2> ~ t^a on lo <= t <= ends[0],
-    the systematic half the spread over the windows :data:`FIT_FROM_VARIANTS` x ``ends``."""
-    mean = per_realization.mean(axis=0)
-    exponent, fit_error, _ = analysis.fit_power_law(times, mean, lo, ends[0])
-    _, jackknife_error = analysis.jackknife(lambda r: analysis.fit_power_law(times, r, lo, ends[0])[0],
-                                            per_realization)
-    return exponent, fit_error, jackknife_error, analysis.half_spread(
-        [exponent] + [analysis.fit_power_law(times, mean, start, end)[0] for start in FIT_FROM_VARIANTS for end in ends])
-
-
 def run(config: dict, output_dir) -> list:
     cases = {"sticky": study.sticky_gas()}
     for sigma in config["sigmas"]:
@@ -60,13 +44,13 @@ def analyse(stacked, config: dict, output_dir) -> list:
     times = stacked["time"].values
     t1 = analysis.crossover_times(stacked)
     per_realization = stacked["rho2_per_realization"].transpose("case", "realization", "time")
-    exponents = {"sticky": growth_exponent(times, per_realization.sel(case="sticky").values, config["fit_from"],
-                                           [times[-1]])}
+    exponents = {"sticky": analysis.growth_exponent(times, per_realization.sel(case="sticky").values,
+                                                    config["fit_from"], [times[-1]])}
     for case, crossing in t1.items():
         reached = stacked["t1"].sel(case=case).values
         ends = [crossing.value if np.isfinite(crossing.value) else times[-1]] + list(reached[np.isfinite(reached)])
-        exponents[case] = growth_exponent(times, per_realization.sel(case=case).values, config["granular_fit_from"],
-                                          ends)
+        exponents[case] = analysis.growth_exponent(times, per_realization.sel(case=case).values,
+                                                   config["granular_fit_from"], ends)
     suffix = {case: f" (slope {analysis.format_fit(exponents[case][0], exponents[case][2])}" + (
         f", t_1 = {analysis.format_fit(t1[case].value, t1[case].stderr)})" if case in t1 else ")") for case in exponents}
     curves = study.rho2_curves(stacked, suffix)
@@ -86,7 +70,7 @@ def analyse(stacked, config: dict, output_dir) -> list:
                     rho2_exponent_systematic=np.array([exponents[c][3] for c in cases]),
                     fit_window=f"granular: {config['granular_fit_from']:g} <= t <= t_1; "
                                f"sticky: t >= {config['fit_from']:g}",
-                    fit_window_variants=f"t >= {', '.join(f'{t:g}' for t in FIT_FROM_VARIANTS)} up to t_1 at "
+                    fit_window_variants=f"t >= {', '.join(f'{t:g}' for t in analysis.GROWTH_FIT_STARTS)} up to t_1 at "
                                         f"every threshold where it is reached (sticky: the last time)",
                     **analysis.crossover_attrs(t1))
     return [data, plot.save(figure, output_dir / "mntdel0.001.png")]

@@ -18,14 +18,16 @@ NAME = "smallsigma"
 ORDER = 13
 
 # studied: the regularizations of the study, ("elastic velocity", v_e / delta) or
-# ("tc model", t_c); convergence: plans, each per sigma the exact model against v_e = f delta
-# for f in floors and against t_c in tc_times, on t <= until (before the exact model's
-# clusters stall at small sigma), at the config's first delta or at the plan's deltas (one
-# per sigma), with the config's length and realizations unless the plan sets its own.
-# fit_from: start of the growth-exponent window (after t_c).
-TINY = dict(length=200, realizations=2, times=tuple(np.geomspace(1, 60, 7)), deltas=(0.1,), sigmas=(0.2, 3.0),
-            r0=0.5, seed=0, studied=(("tc model", 1e-3),), fit_from=3.0,
-            convergence=(dict(sigmas=(3.0, 0.2), until=(60.0, 8.0), floors=(0.1,), tc_times=(1e-2,)),))
+# ("tc model", t_c); convergence: plans, each per sigma the exact model (or the plan's
+# reference regularization) against v_e = f delta for f in floors and against t_c in
+# tc_times, on t <= until (before the exact model's clusters stall at small sigma), at the
+# config's first delta or at the plan's deltas (one per sigma), with the config's length and
+# realizations unless the plan sets its own. fit_from: start of the growth-exponent window
+# (after t_c). piece_realizations: realizations per resumable piece (study.ensemble).
+TINY = dict(length=200, realizations=2, piece_realizations=1, times=tuple(np.geomspace(1, 60, 7)), deltas=(0.1,),
+            sigmas=(0.2, 3.0), r0=0.5, seed=0, studied=(("tc model", 1e-3),), fit_from=3.0,
+            convergence=(dict(sigmas=(3.0, 0.2), until=(60.0, 8.0), floors=(0.1,), tc_times=(1e-2,)),
+                         dict(sigmas=(0.2,), until=(8.0,), floors=(0.3,), tc_times=(), reference=("tc model", 1e-3))))
 # quick: delta 0.02 puts t delta = 10 at t = 500, where the collisions of sigma <= 1 cost a
 # quarter of delta 0.01's at the same t delta
 QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 500, 16)), deltas=(0.02,),
@@ -35,10 +37,14 @@ QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 500, 16)),
                           # the paper's deltas: sigma 3 at 0.001 (Fig. 1), inf at 0.004 (Fig. 5), 1/5 at 0.001
                           dict(sigmas=(3.0, math.inf, 0.2), deltas=(0.001, 0.004, 0.001), until=(500.0, 500.0, 10.0),
                                floors=(0.1, 0.01), tc_times=(1e-6,))))
-FULL = dict(length=study.PAPER_LENGTH, realizations=8, times=tuple(np.geomspace(1, 1e4, 25)), deltas=(0.001, 0.004),
-            sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0, studied=(("elastic velocity", 0.01),), fit_from=10.0,
-            convergence=(dict(sigmas=(3.0, math.inf, 0.2), deltas=(0.001, 0.004, 0.001), until=(1e4, 1e4, 15.0),
-                              floors=(0.1, 0.01), tc_times=(1e-6,)),))
+# full: the paper's ring at delta 0.004 (delta 0.001 costs > 10x more, expected_cost), in
+# pieces of 4 realizations; the regularization's convergence at sigma 1/5 compares v_e =
+# delta / 30 and delta / 300 with the studied delta / 100 on the first three decades of t
+FULL = dict(length=study.PAPER_LENGTH, realizations=8, piece_realizations=4, times=tuple(np.geomspace(1, 1e4, 25)),
+            deltas=(0.004,), sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0,
+            studied=(("elastic velocity", 0.01),), fit_from=10.0,
+            convergence=(dict(sigmas=(0.2,), until=(1000.0,), floors=(1 / 30, 1 / 300), tc_times=(),
+                              reference=("elastic velocity", 0.01)),))
 
 expected_cost = (
     "not run at N = 20000; measured at N = 20000, sigma 1/5, v_e = delta / 100, one realization, native engine on "
@@ -50,7 +56,7 @@ expected_cost = (
 
 
 def run(config: dict, output_dir) -> list:
-    return convergence(config, output_dir) + study_run(config, output_dir)
+    return study_run(config, output_dir) + convergence(config, output_dir)
 
 
 def gas(config: dict, delta: float, sigma: float, regularization: tuple | None = None):
@@ -89,26 +95,38 @@ def convergence(config: dict, output_dir) -> list:
 
 
 def _converge(config: dict, plan: dict, delta: float, sigma: float, until: float, output_dir):
-    """One sigma of a convergence plan: its stacked run and its table rows."""
+    """One sigma of a convergence plan: its stacked run and its table rows. The
+    regularizations are compared with the plan's ``reference`` regularization if
+    it has one, else with the exact model; the reference and the sticky gas run
+    to the study's last time (the study's own pieces), the others to ``until``."""
     times = tuple(t for t in config["times"] if t <= until)
-    cases = {"sticky": study.sticky_gas(), "exact": gas(config, delta, sigma)}
-    cases.update({label: gas(config, delta, sigma, rule) for label, rule in regularizations(plan).items()})
-    stacked = study.run_cases(cases, config, times, observables=("rho2",), output_dir=output_dir)
+    reference = plan.get("reference")
+    label = "exact" if reference is None else _rule_label(reference)
+    shared = {"sticky": study.sticky_gas(), label: gas(config, delta, sigma, reference)}
+    compared = {case: gas(config, delta, sigma, rule) for case, rule in regularizations(plan).items()}
+    if reference is None:
+        stacked = study.run_cases({**shared, **compared}, config, times, observables=("rho2",), output_dir=output_dir)
+    else:
+        stacked = xr.concat([
+            study.run_cases(shared, config, config["times"], observables=("rho2",), output_dir=output_dir).sel(
+                time=list(times)),
+            study.run_cases(compared, config, times, observables=("rho2",), output_dir=output_dir),
+        ], dim="case", combine_attrs="drop_conflicts")
     rows = []
-    exact = stacked["rho2_per_realization"].sel(case="exact").values
-    error = stacked["rho2_stderr"].sel(case="exact").values
+    exact = stacked["rho2_per_realization"].sel(case=label).values
+    error = stacked["rho2_stderr"].sel(case=label).values
     t1 = analysis.crossover_times(stacked)
     for case, (kind, value) in regularizations(plan).items():
         paired = stacked["rho2_per_realization"].sel(case=case).values - exact
         mean, spread = paired.mean(axis=0), paired.std(axis=0, ddof=1) / math.sqrt(paired.shape[0])
         collisions = stacked["collisions"].sel(case=case).values[-1] / stacked["collisions"].sel(
-            case="exact").values[-1]
+            case=label).values[-1]
         rows.append(dict(sigma=sigma, delta=delta, length=int(config["length"]), until=times[-1],
-                         regularization=kind, parameter=value,
+                         regularization=kind, parameter=value, reference=label,
                          effect_over_error=_max_ratio(mean, error),
                          paired_effect_over_error=_max_ratio(mean, spread),
-                         relative_effect=float(np.max(np.abs(mean) / stacked["rho2"].sel(case="exact").values)),
-                         collision_ratio=float(collisions), t1=t1[case].value, t1_exact=t1["exact"].value))
+                         relative_effect=float(np.max(np.abs(mean) / stacked["rho2"].sel(case=label).values)),
+                         collision_ratio=float(collisions), t1=t1[case].value, t1_exact=t1[label].value))
     return stacked, rows
 
 
@@ -129,40 +147,62 @@ _TABLE_NAMES = dict(
     sigma="sigma of r(v_rel)", delta="delta of r(v_rel)", length="N = L of the runs", until="last time compared",
     regularization="elastic velocity (v_e = parameter delta) or tc model (t_c = parameter)",
     parameter="v_e / delta, or t_c",
-    effect_over_error="max over t of |<rho^2>(v_e) - <rho^2>(exact)| / standard error of <rho^2>(exact)",
+    reference="what the regularization is compared with: the exact model or a reference regularization",
+    effect_over_error="max over t of |<rho^2>(v_e) - <rho^2>(reference)| / standard error of <rho^2>(reference)",
     paired_effect_over_error="max over t of the same deviation / its own standard error (same initial states)",
-    relative_effect="max over t of |<rho^2>(v_e) - <rho^2>(exact)| / <rho^2>(exact)",
-    collision_ratio="collisions at the last time compared, regularized / exact",
-    t1="t_1 of the regularized gas (NaN: not reached by the last time compared)", t1_exact="t_1 of the exact model",
+    relative_effect="max over t of |<rho^2>(v_e) - <rho^2>(reference)| / <rho^2>(reference)",
+    collision_ratio="collisions at the last time compared, regularized / reference",
+    t1="t_1 of the regularized gas (NaN: not reached by the last time compared)",
+    t1_exact="t_1 of the reference (the exact model unless the row's reference says otherwise)",
 )
 
 
 def study_run(config: dict, output_dir) -> list:
     """Sticky gas and every (delta, sigma) under each regularization of
-    ``config["studied"]``: t_1 per case and the growth exponent of <rho^2> on
-    fit_from <= t <= t_1."""
+    ``config["studied"]`` on the same initial states: :func:`analyse` of the run."""
     cases = {"sticky": study.sticky_gas()}
     for rule in config["studied"]:
         for delta in config["deltas"]:
             for sigma in config["sigmas"]:
                 cases[_label(delta, sigma, rule)] = gas(config, delta, sigma, rule)
-    stacked = analysis.with_crossover_times(
-        study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir))
+    return analyse(study.run_cases(cases, config, config["times"], observables=("rho2",), output_dir=output_dir),
+                   config, output_dir)
+
+
+def analyse(stacked, config: dict, output_dir) -> list:
+    """t_1 at every threshold and the growth exponent of <rho^2> on fit_from <= t <= t_1
+    (the last time where t_1 is not reached; jackknife error, systematic over the windows
+    of :func:`granjax.paper.analysis.growth_exponent`) of a run of :func:`study_run` or of
+    its published dataset; writes smallsigma.nc and its figure."""
+    config = dict(config, realizations=stacked.sizes["realization"])
+    stacked = analysis.with_crossover_times(stacked)
     times = stacked["time"].values
     t1 = analysis.crossover_times(stacked)
-    exponents = {}
+    per_realization = stacked["rho2_per_realization"].transpose("case", "realization", "time")
+    exponents = {"sticky": analysis.growth_exponent(times, per_realization.sel(case="sticky").values,
+                                                    config["fit_from"], [times[-1]])}
     for case, crossing in t1.items():
-        end = crossing.value if np.isfinite(crossing.value) else times[-1]
-        exponents[case] = analysis.fit_power_law(times, stacked["rho2"].sel(case=case).values, config["fit_from"], end)
-    granular = list(t1)
+        reached = stacked["t1"].sel(case=case).values
+        ends = [crossing.value if np.isfinite(crossing.value) else times[-1]] + list(reached[np.isfinite(reached)])
+        exponents[case] = analysis.growth_exponent(times, per_realization.sel(case=case).values, config["fit_from"],
+                                                   ends)
+    cases = list(exponents)
     data = study.write(
-        stacked, output_dir, "smallsigma.nc", fit_cases=", ".join(granular),
-        rho2_exponent=np.array([exponents[c][0] for c in granular]),
-        rho2_exponent_stderr=np.array([exponents[c][1] for c in granular]),
-        fit_window=f"{config['fit_from']:g} <= t <= t_1 (t_1: the last output time where t_1 is not reached)",
+        stacked, output_dir, "smallsigma.nc", fit_cases=", ".join(cases),
+        rho2_exponent=np.array([exponents[c][0] for c in cases]),
+        rho2_exponent_stderr=np.array([exponents[c][1] for c in cases]),
+        rho2_exponent_jackknife_stderr=np.array([exponents[c][2] for c in cases]),
+        rho2_exponent_systematic=np.array([exponents[c][3] for c in cases]),
+        fit_window=f"{config['fit_from']:g} <= t <= t_1 (t_1: the last output time where t_1 is not reached; "
+                   "sticky: the last time)",
+        fit_window_variants=f"t >= {', '.join(f'{t:g}' for t in analysis.GROWTH_FIT_STARTS)} up to t_1 at every "
+                            "threshold where it is reached (else the last time)",
         **analysis.crossover_attrs(t1),
         regularizations="; ".join(_rule_label(rule) for rule in config["studied"]))
     return [data, plot.save(_figure(stacked, t1, exponents, config), output_dir / "smallsigma.png")]
+
+
+ANALYSES = {"smallsigma.nc": analyse}
 
 
 def _rule_label(rule: tuple) -> str:
@@ -196,16 +236,19 @@ def _figure(stacked, t1: dict, exponents: dict, config: dict) -> Figure:
             if missing.any():
                 crossover.plot(x[missing], np.full(missing.sum(), end), linestyle="none", marker="^",
                                markerfacecolor="none", color=f"C{index}")
-            slope.errorbar(x, [exponents[c][0] for c in cases], yerr=[exponents[c][1] for c in cases], label=label,
-                           **style)
+            slope.errorbar(x, [exponents[c][0] for c in cases], yerr=[math.hypot(*exponents[c][2:]) for c in cases],
+                           label=label, **style)
     labels = ["inf" if math.isinf(s) else f"{s:g}" for s in sigmas]
     for axes in (crossover, slope):
         axes.set_xticks(x, labels)
         axes.set_xlabel("sigma")
-        axes.legend(fontsize=7, frameon=False)
     crossover.set_yscale("log")
     crossover.set(ylabel="t_1", title=f"(b) t_1 (open ^: not reached by t = {end:g})")
-    slope.axhline(STICKY_RHO2_EXPONENT, color="black", linestyle="--", linewidth=1.0)
+    slope.axhline(STICKY_RHO2_EXPONENT, color="black", linestyle="--", linewidth=1.0, label="2/3")
+    sticky, error = exponents["sticky"][0], math.hypot(*exponents["sticky"][2:])
+    slope.axhspan(sticky - error, sticky + error, color="gray", alpha=0.25, label="sticky gas, measured")
+    for axes in (crossover, slope):
+        axes.legend(fontsize=7, frameon=False)
     slope.set(ylabel="growth exponent of <rho^2>",
               title=f"(c) growth exponent, {config['fit_from']:g} <= t <= t_1")
     plot.add_note(figure, study.run_note(config, "sigma >= 3 only, L = 20000"), width=180)

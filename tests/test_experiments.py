@@ -392,3 +392,63 @@ def test_pieces_and_datasets_name_the_kernel_that_made_them(monkeypatch):
     before = study.piece_key(model, 50, 0, 1, saveat)
     monkeypatch.setattr(native._build, "source_digest", lambda: "0" * 16)
     assert study.piece_key(model, 50, 0, 1, saveat) != before
+
+
+def test_fewer_realizations_first_are_the_first_pieces_of_the_larger_run(tmp_path, monkeypatch):
+    """With piece_realizations, R = 2 then R = 3 computes realization 2 alone the second time, and the merged
+    run is the one-piece run of all three, bit for bit."""
+    model = study.granular_gas(0.5, 0.1, 3.0)
+    config = dict(length=60, seed=3, mode="tiny", piece_realizations=2)
+    times = (2.0, 6.0)
+    whole = study.ensemble(model, dict(config, realizations=3, piece_realizations=3), times, ("rho2",))
+    study.ensemble(model, dict(config, realizations=2), times, ("rho2",), output_dir=tmp_path)
+    calls = []
+    simulate_once = study.simulate
+    monkeypatch.setattr(study, "simulate", lambda **job: calls.append(job) or simulate_once(**job))
+    blocked = study.ensemble(model, dict(config, realizations=3), times, ("rho2",), output_dir=tmp_path)
+    assert [job["first_realization"] for job in calls] == [2]
+    assert calls[0]["state"].realizations == 1
+    assert blocked["realization"].values.tolist() == [0, 1, 2]
+    for name in ("rho2", "collisions"):
+        np.testing.assert_array_equal(blocked[name].values, whole[name].values)
+    assert blocked.attrs["realizations"] == 3
+
+
+def test_run_realizations_replace_the_modes_number():
+    from granjax.cli import build_parser
+
+    assert build_parser().parse_args(["run", "smallsigma", "--full", "--realizations", "4"]).realizations == 4
+    smallsigma = ex.discover()["smallsigma"]
+    config = smallsigma.config("full", 4)
+    assert config["realizations"] == 4 and config["piece_realizations"] == smallsigma.module.FULL["piece_realizations"]
+    assert smallsigma.config("full")["realizations"] == smallsigma.module.FULL["realizations"]
+    with pytest.raises(InputError, match="realizations"):
+        smallsigma.config("full", 0)
+
+
+def test_convergence_against_a_reference_regularization_reads_the_study_pieces(tiny_gallery):
+    """A plan with a reference compares v_e = f delta with that regularization's run to the study's last time
+    (the study's own piece), on t <= until, paired on the same initial states."""
+    module = ex.discover()["smallsigma"].module
+    config = ex.discover()["smallsigma"].config("tiny")
+    plan = next(plan for plan in config["convergence"] if "reference" in plan)
+    (sigma,), (until,), (floor,) = plan["sigmas"], plan["until"], plan["floors"]
+    delta = config["deltas"][0]
+    table = xr.open_dataset(tiny_gallery / "smallsigma_convergence.nc")
+    row = int(np.flatnonzero((table["reference"].values == module._rule_label(plan["reference"]))
+                             & np.isclose(table["parameter"].values, floor))[0])
+    reference = study.ensemble(module.gas(config, delta, sigma, plan["reference"]), config, config["times"],
+                               ("rho2",), output_dir=tiny_gallery)
+    times = [t for t in config["times"] if t <= until]
+    compared = study.ensemble(module.gas(config, delta, sigma, ("elastic velocity", floor)), config, times,
+                              ("rho2",), output_dir=tiny_gallery)
+    reference = reference.sel(time=times)
+    paired = compared["rho2"].values - reference["rho2"].values
+    spread = paired.std(axis=0, ddof=1) / np.sqrt(paired.shape[0])
+    ratio = np.abs(paired.mean(axis=0)) / np.where(spread > 0, spread, np.nan)
+    expected = np.nanmax(ratio) if np.isfinite(ratio).any() else 0.0
+    assert table["until"].values[row] == times[-1] < config["times"][-1]
+    assert table["collision_ratio"].values[row] != 1.0  # the two regularizations part, so the ratio tells
+    assert table["paired_effect_over_error"].values[row] == pytest.approx(expected, rel=1e-12)
+    assert table["collision_ratio"].values[row] == pytest.approx(
+        compared["collisions"].values[:, -1].mean() / reference["collisions"].values[:, -1].mean(), rel=1e-12)

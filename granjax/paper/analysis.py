@@ -195,6 +195,23 @@ def jackknife(estimate: Callable[..., float], *samples) -> tuple[float, float]:
     return full, float(jackknife_stderr(partial[np.isfinite(partial)]))
 
 
+GROWTH_FIT_STARTS = (10.0, 30.0, 100.0)
+"""Starts of the other windows of :func:`growth_exponent` (the paper's t_c < t: after t_c
+~ 1 / delta at delta 0.001 ... 0.01)."""
+
+
+def growth_exponent(times, per_realization, lo: float, ends, starts=GROWTH_FIT_STARTS
+                    ) -> tuple[float, float, float, float]:
+    """(exponent, fit error, jackknife error, systematic) of <rho^2> ~ t^a fitted to the
+    ensemble mean of ``per_realization`` (R, T) on lo <= t <= ends[0]; the systematic
+    error is half the spread of the exponent over the windows ``starts`` x ``ends``."""
+    mean = per_realization.mean(axis=0)
+    exponent, fit_error, _ = fit_power_law(times, mean, lo, ends[0])
+    _, jackknife_error = jackknife(lambda r: fit_power_law(times, r, lo, ends[0])[0], per_realization)
+    return exponent, fit_error, jackknife_error, half_spread(
+        [exponent] + [fit_power_law(times, mean, start, end)[0] for start in starts for end in ends])
+
+
 def scaled_tail_theta(k, structure_factor, lengths, window: tuple[float, float]) -> float:
     """theta of S(k, t) / L(t) ~ (k L)^-theta with the output times pooled:
     ``structure_factor`` (T, K) at wavenumbers ``k`` (K,), coarsening lengths

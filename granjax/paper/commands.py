@@ -31,6 +31,11 @@ def register(commands) -> None:
         modes.add_argument(f"--{mode}", dest="mode", action="store_const", const=mode)
     run.add_argument("--output", metavar="DIR", default="results", help="output folder (default results)")
     run.add_argument(
+        "--realizations", metavar="R", type=int,
+        help="run R realizations instead of the mode's number (e.g. fewer first: with --full the pieces of the "
+             "first R realizations are the first pieces of the whole run, reused when it is run again)",
+    )
+    run.add_argument(
         "--cluster", metavar="SPEC",
         help="run the experiments' simulations (every parameter set and realization chunk) at once on a Dask "
              "cluster: local, local:W, tcp://HOST:PORT or a scheduler file (needs granjax[distributed])",
@@ -55,9 +60,9 @@ def run_command(args) -> int:
         return 0
     chosen = select(args.name, experiments)
     if args.cluster is None:
-        run_experiments(chosen, args.mode, Path(args.output))
+        run_experiments(chosen, args.mode, Path(args.output), realizations=args.realizations)
     else:
-        run_experiments_on_cluster(chosen, args.mode, Path(args.output), args.cluster)
+        run_experiments_on_cluster(chosen, args.mode, Path(args.output), args.cluster, realizations=args.realizations)
     return 0
 
 

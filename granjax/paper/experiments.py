@@ -31,6 +31,7 @@ from types import ModuleType
 from typing import Callable, Iterable
 
 
+from .. import validate
 from ..errors import GranjaxError, InputError
 
 EXPERIMENTS_ENV = "GRANJAX_EXPERIMENTS"
@@ -52,15 +53,21 @@ class Experiment:
     def expected_cost(self) -> str:
         return self.module.expected_cost
 
-    def config(self, mode: str) -> dict:
+    def config(self, mode: str, realizations: int | None = None) -> dict:
+        """The configuration of ``mode``; ``realizations`` replaces its number of
+        realizations (that of the plans that set their own stays)."""
         if mode not in MODES:
             raise InputError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
-        return {**getattr(self.module, mode.upper()), "mode": mode}
+        config = {**getattr(self.module, mode.upper()), "mode": mode}
+        if realizations is not None:
+            config["realizations"] = validate.integer("realizations", realizations, 1)
+        return config
 
-    def run(self, mode: str, output_dir: Path) -> list[Path]:
+    def run(self, mode: str, output_dir: Path, realizations: int | None = None) -> list[Path]:
         output_dir = Path(output_dir)
+        config = self.config(mode, realizations)
         output_dir.mkdir(parents=True, exist_ok=True)
-        return [Path(path) for path in self.module.run(self.config(mode), output_dir)]
+        return [Path(path) for path in self.module.run(config, output_dir)]
 
 
 def experiments_directory() -> Path:
@@ -109,16 +116,18 @@ def select(name: str, experiments: dict[str, Experiment]) -> list[Experiment]:
 
 
 def run_experiments(
-    experiments: Iterable[Experiment], mode: str, output_dir: Path, report: Callable[[str], None] = print
+    experiments: Iterable[Experiment], mode: str, output_dir: Path, report: Callable[[str], None] = print,
+    realizations: int | None = None,
 ) -> list[Path]:
-    """Run each experiment into ``output_dir``, reporting names, wall times and written files."""
+    """Run each experiment into ``output_dir``, reporting names, wall times and
+    written files (``realizations``: :meth:`Experiment.config`)."""
     written = []
     for experiment in experiments:
         report(f"== {experiment.name} ({mode}): {experiment.summary}")
         if mode == "full":
             report(f"   expected cost: {experiment.expected_cost}")
         start = wallclock.perf_counter()
-        paths = experiment.run(mode, output_dir)
+        paths = experiment.run(mode, output_dir, realizations)
         report(f"   {wallclock.perf_counter() - start:.1f} s")
         for path in paths:
             report(f"   wrote {path}")

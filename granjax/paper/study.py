@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ..dataset import attribute_value, open_dataset, write_netcdf
+from ..dataset import attribute_value, merge_runs, open_dataset, write_netcdf
 from ..ensemble import ensemble_mean, log_bin
 from ..granular import GranularGas
 from ..plot import Curve, power_law_guide
@@ -64,11 +64,27 @@ def ensemble(model, config: dict, times, observables="all", save_state: bool = F
     there when run again) and its raw dataset is kept as ``pieces/<key>.nc``,
     reused by every experiment that asks for the same run (same model, N, seed,
     realizations, times, observables), e.g. the sigma 3, delta 0.001 case that
-    S3deltas and mntdel0.001 share."""
+    S3deltas and mntdel0.001 share. With ``config["piece_realizations"] = B``
+    the run is pieces of B realizations each (realizations 0..B-1, B..2B-1, ...,
+    merged bit for bit by :func:`granjax.merge_runs`), so that a run with fewer
+    realizations first is the first pieces of a larger one."""
+    realizations = int(config["realizations"])
+    block = int(config.get("piece_realizations", realizations))
+    if output_dir is None or block >= realizations:
+        return _piece(model, config, times, observables, save_state, output_dir, 0, realizations)
+    blocks = gathered(lambda first=first: _piece(model, config, times, observables, save_state, output_dir, first,
+                                                 min(block, realizations - first))
+                      for first in range(0, realizations, block))
+    return merge_runs(blocks, [f"realizations {b['realization'].values[0]}-{b['realization'].values[-1]}"
+                               for b in blocks], command=f"granjax run ({config['mode']}): pieces merged")
+
+
+def _piece(model, config: dict, times, observables, save_state: bool, output_dir, first: int, realizations: int):
+    """Realizations ``first`` .. ``first + realizations - 1`` of :func:`ensemble`."""
     length = int(config["length"])
-    state = initial_state(config["seed"], length, float(length), int(config["realizations"]))
+    state = initial_state(config["seed"], length, float(length), realizations, first_realization=first)
     saveat = SaveAt(np.asarray(times, dtype=np.float64), observables, state=save_state)
-    key = piece_key(model, length, int(config["seed"]), int(config["realizations"]), saveat)
+    key = piece_key(model, length, int(config["seed"]), realizations, saveat, first)
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     sweep = _SWEEP.get()
     if output_dir is None:
@@ -79,18 +95,19 @@ def ensemble(model, config: dict, times, observables="all", save_state: bool = F
     path = directory / f"{digest}.nc"
     if path.exists():
         return open_dataset(path)
-    job = dict(model=model, state=state, saveat=saveat,
+    job = dict(model=model, state=state, saveat=saveat, first_realization=first,
                attrs=dict(command=f"granjax run ({config['mode']}) piece {key}"),
                output=Output(path, checkpoint=directory / f"{digest}.checkpoint", resume=True))
     return simulate(**job) if sweep is None else sweep.piece(digest, job, keep=False)
 
 
-def piece_key(model, n: int, seed: int, realizations: int, saveat: SaveAt) -> str:
+def piece_key(model, n: int, seed: int, realizations: int, saveat: SaveAt, first_realization: int = 0) -> str:
     """What identifies a piece: the model and the engine that runs it here (whose
-    bits it produces), the initial condition and what is saved."""
+    bits it produces), the initial condition (its realizations) and what is saved."""
+    first = {} if first_realization == 0 else dict(first_realization=first_realization)
     return json.dumps(dict(model=model.describe(), runtime=model.provenance(), n=n, seed=seed,
                            realizations=realizations, times=list(saveat.times),
-                           observables=list(saveat.observables), save_state=saveat.state), sort_keys=True)
+                           observables=list(saveat.observables), save_state=saveat.state, **first), sort_keys=True)
 
 
 def cached_ensemble(output_dir: Path, label: str, model, config: dict, times, observables="all"):
@@ -162,11 +179,13 @@ def gathered(calls) -> list:
     return results
 
 
-def run_experiments_on_cluster(experiments, mode: str, output_dir: Path, cluster, report=print) -> list[Path]:
+def run_experiments_on_cluster(experiments, mode: str, output_dir: Path, cluster, report=print,
+                               realizations: int | None = None) -> list[Path]:
     """Run ``experiments`` (:func:`granjax.paper.experiments.select`) into
     ``output_dir`` with their simulations on a Dask ``cluster``
     (:func:`granjax.distributed.connect`): in rounds, each computing every piece
-    that the experiments ask for as one set of tasks."""
+    that the experiments ask for as one set of tasks (``realizations``:
+    :meth:`granjax.paper.experiments.Experiment.config`)."""
     cluster = parse_cluster(cluster)
     experiments = list(experiments)
     for experiment in experiments:
@@ -183,7 +202,7 @@ def run_experiments_on_cluster(experiments, mode: str, output_dir: Path, cluster
                 waiting = []
                 for experiment in experiments:
                     try:
-                        paths = experiment.run(mode, output_dir)
+                        paths = experiment.run(mode, output_dir, realizations)
                     except _PiecesPending:
                         waiting.append(experiment)
                         continue
