@@ -219,3 +219,65 @@ def test_reanalyse_refuses_an_unknown_name(tmp_path):
 
     with pytest.raises(InputError, match="no published dataset with an analysis for nope"):
         reanalyse(["nope"], tmp_path)
+
+
+def _small_sigma_dataset(t1_by_sigma: dict, exponents: dict, last_time: float = 1e4):
+    """A smallsigma dataset as the experiment publishes it: per granular case (sigma)
+    t_1 = (value, jackknife error) at every threshold, censored at last_time where the
+    value is inf, and (exponent, jackknife error, systematic) per case and for the sticky gas."""
+    import numpy as np
+    import xarray as xr
+
+    from granjax.paper import analysis
+
+    thresholds = np.array(analysis.CROSSOVER_THRESHOLDS)
+    sigmas = list(t1_by_sigma)
+    cases = ["sticky"] + [f"sigma = {s:g}" for s in sigmas]
+    shape = (len(sigmas) + 1, thresholds.size)
+    value, stderr = (np.full(shape, np.nan) for _ in range(2))
+    for row, sigma in enumerate(sigmas, 1):
+        value[row], stderr[row] = t1_by_sigma[sigma]
+    censored = ~np.isfinite(value)
+    value[censored] = np.nan
+    fields = dict(t1=value, t1_stderr=stderr, t1_survival_median=value, t1_crossed=np.where(censored, 0, 8),
+                  t1_lower_bound=np.where(censored, last_time, np.nan))
+    fitted = ["sticky"] + sigmas
+    return xr.Dataset(
+        {name: (("case", "threshold"), data) for name, data in fields.items()},
+        coords=dict(case=cases, threshold=thresholds, time=[1.0, last_time], realization=np.arange(8),
+                    sigma=("case", [np.nan] + sigmas), delta=("case", [np.nan] + [0.004] * len(sigmas))),
+        attrs=dict(n=20000, realizations=8, regularizations="v_e = 0.01 delta", fit_window="10 <= t <= t_1",
+                   fit_window_variants="t >= 10, 30, 100",
+                   **{key: np.array([exponents[c][i] for c in fitted]) for i, key in enumerate(
+                       ("rho2_exponent", "rho2_exponent_jackknife_stderr", "rho2_exponent_systematic"))}))
+
+
+@pytest.mark.parametrize("t1, verdict", [
+    # t_1 at sigma 1/5, 1/4, 3, inf: growing below sigma 3, censored at 1e4 below it
+    ((float("inf"), float("inf"), 500.0, 300.0), "reproduced"),
+    ((2000.0, 1900.0, 500.0, 300.0), "reproduced"),
+    # an inversion: sigma 1/5 crosses 2 errors before sigma 3
+    ((200.0, 1900.0, 500.0, 300.0), "not reproduced"),
+    # ordered, but sigma 1/5 not 2 errors above sigma 3
+    ((560.0, 540.0, 500.0, 300.0), "not decidable at this statistics"),
+])
+def test_the_small_sigma_rows_decide_by_their_rules(tmp_path, t1, verdict):
+    from granjax.paper.docs import FULL_DATA
+    from granjax.paper.reproduction import CLAIMS
+
+    if not (FULL_DATA / "xt_crossover.nc").exists():
+        pytest.skip("no published full-size data (docs/data/full)")
+    for name in ("xt_crossover", "mntdel0.001"):
+        shutil.copy(FULL_DATA / f"{name}.nc", tmp_path / f"{name}.nc")
+    sigmas = (0.2, 0.25, 3.0, float("inf"))
+    exponents = {"sticky": (0.665, 0.004, 0.002), 0.2: (0.67, 0.01, 0.005), 0.25: (0.75, 0.01, 0.01),
+                 3.0: (0.66, 0.01, 0.01), float("inf"): (0.6, 0.02, 0.01)}
+    dataset = _small_sigma_dataset({s: (value, 0.05 * value) for s, value in zip(sigmas, t1)}, exponents)
+    dataset.to_netcdf(tmp_path / "smallsigma.nc")
+    trend, growth = (claim for claim in CLAIMS if "smallsigma" in claim.needs)
+    assert trend.measure(tmp_path).verdict == verdict
+    found = growth.measure(tmp_path)
+    # sigma 1/5 agrees with 2/3, sigma 1/4 is 0.083 away with an error 0.014: one part fails
+    assert found.verdict == "not reproduced" and "1/5: reproduced" in found.reason and "1/4: not reproduced" in found.reason
+    assert found.value == "1/5: 0.67 ± 0.01 ± 0.01 (sys); 1/4: 0.75 ± 0.01 ± 0.01 (sys)"
+    assert "sticky on the same initial states 0.67 ± 0.00" in found.method

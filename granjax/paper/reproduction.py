@@ -297,6 +297,13 @@ def _t1_delta(data: Path) -> Finding:
         f"{_size(s3.attrs)}")
 
 
+def _non_increasing(t1: list[CrossoverTime]) -> bool:
+    """t_1 of sigmas in increasing order does not increase beyond 2 errors (a censored
+    t_1 counts as its censoring time)."""
+    return all(t1[i].highest() >= (t1[i + 1].lower_bound if t1[i + 1].censored else t1[i + 1].value)
+               for i in range(len(t1) - 1))
+
+
 def _t1_sigma(data: Path) -> Finding:
     found, _ = _crossover_times(data, "mntdel0.001")
     mnt = open_dataset(data / "mntdel0.001.nc")
@@ -304,8 +311,7 @@ def _t1_sigma(data: Path) -> Finding:
 
     def decide(h):
         t1 = [found[case][h] for case in cases]
-        ordered = all(t1[i].highest() >= (t1[i + 1].lower_bound if t1[i + 1].censored else t1[i + 1].value)
-                      for i in range(len(t1) - 1))
+        ordered = _non_increasing(t1)
         grows = t1[0].lowest() > t1[-1].highest()
         finite = not t1[-1].censored
         ok = ordered and grows and finite
@@ -316,6 +322,58 @@ def _t1_sigma(data: Path) -> Finding:
     return _over_definitions(
         data, decide, lambda h: ", ".join(f"{c.split('=')[1].strip()}: {found[c][h]}" for c in cases),
         f"t_1 by sigma, delta 0.001, r0 0.5; {_T1_METHOD}; {_size(mnt.attrs)}")
+
+
+def _small_sigma_cases(ds) -> list[tuple[float, str]]:
+    """(sigma, case) of the granular cases of a smallsigma dataset, in increasing sigma."""
+    return sorted((float(ds["sigma"].sel(case=case)), str(case)) for case in ds["case"].values if case != "sticky")
+
+
+def _sigma_label(sigma: float) -> str:
+    return "inf" if math.isinf(sigma) else {0.2: "1/5", 0.25: "1/4", 0.5: "1/2"}.get(round(sigma, 6), f"{sigma:g}")
+
+
+def _t1_small_sigma(data: Path) -> Finding:
+    found, _ = _crossover_times(data, "smallsigma")
+    ds = open_dataset(data / "smallsigma.nc")
+    cases = _small_sigma_cases(ds)
+    at_three = next(case for sigma, case in cases if sigma == 3.0)
+
+    def decide(h):
+        t1 = [found[case][h] for _, case in cases]
+        apart = [_sigma_label(sigma) for (sigma, _), t in zip(cases, t1) if t.censored and not math.isfinite(
+            t.lower_bound)]
+        if apart:
+            return UNDECIDED, f"sigma {', '.join(apart)} never joins the sticky gas at this threshold"
+        ordered = _non_increasing(t1)
+        grows = found[cases[0][1]][h].lowest() > found[at_three][h].highest()
+        verdict = REPRODUCED if ordered and grows else NOT_REPRODUCED if not ordered else UNDECIDED
+        return verdict, (f"non-increasing in sigma within 2 errors: {ordered}; sigma {_sigma_label(cases[0][0])} "
+                         f"above sigma 3 by 2 errors: {grows}")
+
+    return _over_definitions(
+        data, decide, lambda h: ", ".join(f"{_sigma_label(sigma)}: {found[case][h]}" for sigma, case in cases),
+        f"t_1 by sigma, delta {float(ds['delta'].sel(case=cases[0][1])):.3g}, r0 0.5, {ds.attrs['regularizations']} "
+        f"(the measured regularization of [smallsigma](smallsigma.md)); {_T1_METHOD}; {_size(ds.attrs)}")
+
+
+def _small_sigma_growth(data: Path) -> Finding:
+    ds = open_dataset(data / "smallsigma.nc")
+    cases = [str(case) for case in ds["case"].values]
+    fits = {key: dict(zip(cases, np.asarray(ds.attrs[key], float))) for key in (
+        "rho2_exponent", "rho2_exponent_jackknife_stderr", "rho2_exponent_systematic")}
+    small = [(sigma, case) for sigma, case in _small_sigma_cases(ds) if sigma < 0.3]
+    findings = [_exponent_claim(fits["rho2_exponent"][case], fits["rho2_exponent_jackknife_stderr"][case], 2 / 3, 0.03,
+                                "", systematic=fits["rho2_exponent_systematic"][case]) for _, case in small]
+    sticky = format_fit(fits["rho2_exponent"]["sticky"], fits["rho2_exponent_jackknife_stderr"]["sticky"])
+    return Finding(
+        "; ".join(f"{_sigma_label(sigma)}: {finding.value}" for (sigma, _), finding in zip(small, findings)),
+        f"power-law fit of <rho^2> on {ds.attrs['fit_window']} (jackknife error; (sys): half the spread over the "
+        f"windows {ds.attrs['fit_window_variants']}); sticky on the same initial states {sticky}; "
+        f"{ds.attrs['regularizations']}; {_size(ds.attrs)}",
+        _every([finding.verdict for finding in findings]),
+        "; ".join(f"{_sigma_label(sigma)}: {finding.verdict} ({finding.reason})"
+                  for (sigma, _), finding in zip(small, findings)))
 
 
 def _t1_r0(data: Path) -> Finding:
@@ -635,6 +693,11 @@ CLAIMS = (
           _late_theta, ("latetime",)),
     Claim("Sec. III (beyond the paper)", "t_1 is the gas's: it does not depend on the box length b of <rho^2> "
           "(the paper uses b = 1)", "b = 1 only", _t1_box_length, ("boxlength", "xt_crossover", "mntdel0.001")),
+    Claim("Sec. II, hope (out of the paper's reach)", "the trend of sigma = 3 ... inf goes on to the realistic "
+          "sigma = 1/5 (viscoelastic) and 1/4 (plastic): t_1 grows as sigma decreases", "hoped, not run",
+          _t1_small_sigma, ("smallsigma", "xt_crossover", "mntdel0.001")),
+    Claim("Sec. II, hope (out of the paper's reach)", "... with the same exponents: <rho^2> ~ t^(2/3) for "
+          "t_c < t < t_1 at sigma = 1/5 and 1/4", "2/3, hoped", _small_sigma_growth, ("smallsigma",)),
 )
 
 _HEADER = """\
