@@ -77,10 +77,10 @@ def regularizations(plan: dict) -> dict:
 
 
 def convergence(config: dict, output_dir) -> list:
-    """The exact model against v_e = f delta and against the TC model with t_c on
-    t <= until, per plan of ``config["convergence"]`` and sigma: the largest deviation of <rho^2> over the
-    ensemble's standard error, the paired deviation over its own error, and the
-    collision count relative to the exact model's."""
+    """The exact model (or the plan's reference regularization) against v_e = f delta
+    and against the TC model with t_c on t <= until, per plan of ``config["convergence"]``
+    and sigma: the largest deviation of <rho^2> over the ensemble's standard error, the
+    paired deviation over its own error, and the collision count relative to the reference's."""
     rows, runs, labels = [], [], []
     for plan in config["convergence"]:
         sized = dict(config, **{key: plan[key] for key in ("length", "realizations") if key in plan})
@@ -113,11 +113,11 @@ def _converge(config: dict, plan: dict, delta: float, sigma: float, until: float
             study.run_cases(compared, config, times, observables=("rho2",), output_dir=output_dir),
         ], dim="case", combine_attrs="drop_conflicts")
     rows = []
-    exact = stacked["rho2_per_realization"].sel(case=label).values
+    compared_with = stacked["rho2_per_realization"].sel(case=label).values
     error = stacked["rho2_stderr"].sel(case=label).values
     t1 = analysis.crossover_times(stacked)
     for case, (kind, value) in regularizations(plan).items():
-        paired = stacked["rho2_per_realization"].sel(case=case).values - exact
+        paired = stacked["rho2_per_realization"].sel(case=case).values - compared_with
         mean, spread = paired.mean(axis=0), paired.std(axis=0, ddof=1) / math.sqrt(paired.shape[0])
         collisions = stacked["collisions"].sel(case=case).values[-1] / stacked["collisions"].sel(
             case=label).values[-1]
@@ -140,7 +140,7 @@ def _write_table(table: dict, attrs: dict, output_dir):
     dataset = xr.Dataset({key: ("row", values, dict(long_name=_TABLE_NAMES[key])) for key, values in table.items()},
                          attrs=attrs)
     return study.write(dataset, output_dir, "smallsigma_convergence.nc",
-                       title="smallsigma: effect of the elastic velocity v_e against the exact model")
+                       title="smallsigma: effect of the regularizations against the exact model or a reference one")
 
 
 _TABLE_NAMES = dict(

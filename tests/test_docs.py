@@ -281,3 +281,28 @@ def test_the_small_sigma_rows_decide_by_their_rules(tmp_path, t1, verdict):
     assert found.verdict == "not reproduced" and "1/5: reproduced" in found.reason and "1/4: not reproduced" in found.reason
     assert found.value == "1/5: 0.67 ± 0.01 ± 0.01 (sys); 1/4: 0.75 ± 0.01 ± 0.01 (sys)"
     assert "sticky on the same initial states 0.67 ± 0.00" in found.method
+
+
+def test_publish_reads_the_wall_time_and_the_arguments_of_each_run_from_its_log(tmp_path):
+    import xarray as xr
+    from matplotlib.figure import Figure
+
+    from granjax.dataset import open_dataset, write_netcdf
+    from granjax.paper.docs import publish
+
+    run = tmp_path / "run"
+    run.mkdir()
+    Figure(figsize=(2, 1)).savefig(run / "smallsigma.png")
+    for name in ("smallsigma", "smallsigma_convergence", "latetime"):
+        write_netcdf(xr.Dataset({"rho2": ("time", [1.0, 2.0])}, coords=dict(time=[1.0, 2.0])), run / f"{name}.nc")
+    log = tmp_path / "run.log"
+    log.write_text("== smallsigma (full): ...\n=== smallsigma rc=0 wall=8123 s args=--realizations 4\n"
+                   "=== latetime rc=0 wall=355 s\n=== xt rc=1 wall=3 s\n")
+    publish(run, tmp_path / "docs", log)
+    published = {name: open_dataset(tmp_path / "docs" / "data" / "full" / f"{name}.nc").attrs
+                 for name in ("smallsigma", "smallsigma_convergence", "latetime")}
+    for name in ("smallsigma", "smallsigma_convergence"):
+        assert published[name]["experiment_command"] == "granjax run smallsigma --full --realizations 4"
+        assert published[name]["experiment_wall_time_s"] == 8123.0
+    assert published["latetime"]["experiment_command"] == "granjax run latetime --full"
+    assert published["latetime"]["experiment_wall_time_s"] == 355.0

@@ -232,8 +232,9 @@ def publish(run: Path, docs: Path = REPOSITORY / "docs", log: Path | None = None
         experiment = next((name for name in walls if path.stem == name or path.stem.startswith(name + "_")), None)
         provenance = dict(published_from=f"{path.name} of a full run",
                           thinned="; ".join(thinned) if thinned else "none",
-                          experiment_command=f"granjax run {experiment} --full" if experiment else "none",
-                          experiment_wall_time_s=attribute_value(walls.get(experiment)))
+                          experiment_command=f"granjax run {experiment} --full{walls[experiment][1]}" if experiment
+                          else "none",
+                          experiment_wall_time_s=attribute_value(walls[experiment][0] if experiment else None))
         if "published_from" in ds.attrs and experiment is None:
             provenance = {key: ds.attrs[key] for key in provenance}
         ds.attrs.update(provenance)
@@ -274,9 +275,10 @@ def reanalyse(names=None, docs: Path = REPOSITORY / "docs") -> list[Path]:
 
 
 def _wall_times(log: Path) -> dict:
-    """{experiment: wall seconds} from lines ``=== NAME rc=0 wall=S s ...`` of a runner log."""
-    found = re.findall(r"^=== (\S+) rc=0 wall=(\d+) s", Path(log).read_text(), flags=re.MULTILINE)
-    return {name: float(seconds) for name, seconds in found}
+    """{experiment: (wall seconds, " ARGS" or "")} from lines ``=== NAME rc=0 wall=S s``,
+    optionally followed by ``args=ARGS`` (the run's arguments besides ``--full``), of a runner log."""
+    found = re.findall(r"^=== (\S+) rc=0 wall=(\d+) s(?: args=(.*))?", Path(log).read_text(), flags=re.MULTILINE)
+    return {name: (float(seconds), f" {args.strip()}" if args.strip() else "") for name, seconds, args in found}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -290,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     thumbs.add_argument("--width", type=int, default=THUMBNAIL_WIDTH)
     published = commands.add_parser("publish", help="copy a full run's figures and ensemble means into docs/")
     published.add_argument("run", metavar="RUN", type=Path)
-    published.add_argument("--log", type=Path, help="runner log with '=== NAME rc=0 wall=S s' lines")
+    published.add_argument("--log", type=Path, help="runner log with '=== NAME rc=0 wall=S s [args=ARGS]' lines")
     commands.add_parser("reproduction", help="rewrite docs/reproduction.md from docs/data/full")
     again = commands.add_parser("reanalyse", help="rerun the analyses of the published datasets on themselves")
     again.add_argument("names", metavar="NAME", nargs="*", help="dataset file stems (default: every one)")
