@@ -173,8 +173,11 @@ def analyse(stacked, config: dict, output_dir) -> list:
     """t_1 at every threshold and the growth exponent of <rho^2> on fit_from <= t <= t_1
     (the last time where t_1 is not reached; jackknife error, systematic over the windows
     of :func:`granjax.paper.analysis.growth_exponent`) of a run of :func:`study_run` or of
-    its published dataset; writes smallsigma.nc and its figure."""
-    config = dict(config, realizations=stacked.sizes["realization"])
+    its published dataset (the sigmas it holds); writes smallsigma.nc and its figure."""
+    present = set(stacked["case"].values.tolist())
+    config = dict(config, realizations=stacked.sizes["realization"], sigmas=tuple(
+        sigma for sigma in config["sigmas"] if all(_label(delta, sigma, rule) in present
+                                                   for delta in config["deltas"] for rule in config["studied"])))
     stacked = analysis.with_crossover_times(stacked)
     times = stacked["time"].values
     t1 = analysis.crossover_times(stacked)
