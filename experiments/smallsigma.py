@@ -47,11 +47,12 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=8, piece_realizations=4, tim
                               reference=("elastic velocity", 0.01)),))
 
 expected_cost = (
-    "not run at N = 20000; measured at N = 20000, sigma 1/5, v_e = delta / 100, one realization, native engine on "
-    "one core: delta 0.004: 3.2e9 collisions to t = 1000 (212 s), 6.4e9 to t = 3000 (543 s), the rate falling from "
-    "3.0e6 to 1.3e6 per unit time, so ~1.2e10 to t = 1e4 (~20 min), and 8 realizations of sigma 1/5 and 1/4 take "
-    "~3 h of two cores; delta 0.001: 3.8e9 to t = 316 (170 s), growing by 1.8e7 per unit time there, so t = 1e4 "
-    "needs >= 2e11 per realization (>= 2.5 h), the set at both deltas > 40 h of two cores"
+    "measured 2026-12-21 (2-core AMD EPYC VM, N = 20000, delta 0.004, v_e = delta / 100), collisions per realization "
+    "to t = 1e4: sigma 1/5 1.26e10, 1/4 1.0e10 by t = 6813 (as 1/5), 1 5.8e9, 3 5.1e8, inf 1.8e8 (island engine); "
+    "the convergence runs to t = 1000: v_e = delta / 30 9.9e8, delta / 300 8.8e9; at ~1e7 collisions/s per core, "
+    "4 realizations (--realizations 4, the first piece of every case) ~2e11 collisions, ~2.7 h of two cores "
+    "(sigma 1/2 taken between 1/4 and 1), the default 8 ~5.5 h; delta 0.001 (not configured): >= 2e11 collisions "
+    "per realization at sigma 1/5, >= 2.5 h each"
 )
 
 
