@@ -32,8 +32,8 @@ def register(commands) -> None:
     run.add_argument("--output", metavar="DIR", default="results", help="output folder (default results)")
     run.add_argument(
         "--realizations", metavar="R", type=int,
-        help="run R realizations instead of the mode's number (e.g. fewer first: with --full the pieces of the "
-             "first R realizations are the first pieces of the whole run, reused when it is run again)",
+        help="run R realizations instead of the mode's number (fewer first: where a configuration keeps its "
+             "realizations in pieces, smallsigma --full in pieces of 4, the larger run reuses them)",
     )
     run.add_argument(
         "--cluster", metavar="SPEC",
