@@ -43,14 +43,7 @@ def analyse(stacked, config: dict, output_dir) -> list:
     stacked = analysis.with_crossover_times(stacked)
     times = stacked["time"].values
     t1 = analysis.crossover_times(stacked)
-    per_realization = stacked["rho2_per_realization"].transpose("case", "realization", "time")
-    exponents = {"sticky": analysis.growth_exponent(times, per_realization.sel(case="sticky").values,
-                                                    config["fit_from"], [times[-1]])}
-    for case, crossing in t1.items():
-        reached = stacked["t1"].sel(case=case).values
-        ends = [crossing.value if np.isfinite(crossing.value) else times[-1]] + list(reached[np.isfinite(reached)])
-        exponents[case] = analysis.growth_exponent(times, per_realization.sel(case=case).values,
-                                                   config["granular_fit_from"], ends)
+    exponents = analysis.growth_exponents(stacked, t1, config["fit_from"], config["granular_fit_from"])
     suffix = {case: f" (slope {analysis.format_fit(exponents[case][0], exponents[case][2])}" + (
         f", t_1 = {analysis.format_fit(t1[case].value, t1[case].stderr)})" if case in t1 else ")") for case in exponents}
     curves = study.rho2_curves(stacked, suffix)
@@ -62,12 +55,7 @@ def analyse(stacked, config: dict, output_dir) -> list:
         title=f"mntdel0.001: granular gas, delta = {config['delta']:g}, r0 = {config['r0']:g}; sticky dotted",
         note=study.run_note(config, "L = 20000, delta = 0.001 (quick: larger delta, so t_1 is reached)"),
     )
-    cases = list(exponents)
-    data = study.write(stacked, output_dir, "mntdel0.001.nc", fit_cases=", ".join(cases),
-                    rho2_exponent=np.array([exponents[c][0] for c in cases]),
-                    rho2_exponent_stderr=np.array([exponents[c][1] for c in cases]),
-                    rho2_exponent_jackknife_stderr=np.array([exponents[c][2] for c in cases]),
-                    rho2_exponent_systematic=np.array([exponents[c][3] for c in cases]),
+    data = study.write(stacked, output_dir, "mntdel0.001.nc", **analysis.growth_exponent_attrs(exponents),
                     fit_window=f"granular: {config['granular_fit_from']:g} <= t <= t_1; "
                                f"sticky: t >= {config['fit_from']:g}",
                     fit_window_variants=f"t >= {', '.join(f'{t:g}' for t in analysis.GROWTH_FIT_STARTS)} up to t_1 at "

@@ -180,23 +180,10 @@ def analyse(stacked, config: dict, output_dir) -> list:
         sigma for sigma in config["sigmas"] if all(_label(delta, sigma, rule) in present
                                                    for delta in config["deltas"] for rule in config["studied"])))
     stacked = analysis.with_crossover_times(stacked)
-    times = stacked["time"].values
     t1 = analysis.crossover_times(stacked)
-    per_realization = stacked["rho2_per_realization"].transpose("case", "realization", "time")
-    exponents = {"sticky": analysis.growth_exponent(times, per_realization.sel(case="sticky").values,
-                                                    config["fit_from"], [times[-1]])}
-    for case, crossing in t1.items():
-        reached = stacked["t1"].sel(case=case).values
-        ends = [crossing.value if np.isfinite(crossing.value) else times[-1]] + list(reached[np.isfinite(reached)])
-        exponents[case] = analysis.growth_exponent(times, per_realization.sel(case=case).values, config["fit_from"],
-                                                   ends)
-    cases = list(exponents)
+    exponents = analysis.growth_exponents(stacked, t1, config["fit_from"], config["fit_from"])
     data = study.write(
-        stacked, output_dir, "smallsigma.nc", fit_cases=", ".join(cases),
-        rho2_exponent=np.array([exponents[c][0] for c in cases]),
-        rho2_exponent_stderr=np.array([exponents[c][1] for c in cases]),
-        rho2_exponent_jackknife_stderr=np.array([exponents[c][2] for c in cases]),
-        rho2_exponent_systematic=np.array([exponents[c][3] for c in cases]),
+        stacked, output_dir, "smallsigma.nc", **analysis.growth_exponent_attrs(exponents),
         fit_window=f"{config['fit_from']:g} <= t <= t_1 (t_1: the last output time where t_1 is not reached; "
                    "sticky: the last time)",
         fit_window_variants=f"t >= {', '.join(f'{t:g}' for t in analysis.GROWTH_FIT_STARTS)} up to t_1 at every "

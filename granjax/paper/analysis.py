@@ -212,6 +212,35 @@ def growth_exponent(times, per_realization, lo: float, ends, starts=GROWTH_FIT_S
         [exponent] + [fit_power_law(times, mean, start, end)[0] for start in starts for end in ends])
 
 
+def growth_exponents(stacked, t1: dict, sticky_from: float, granular_from: float) -> dict:
+    """{case: :func:`growth_exponent`} of a run stacked by case with t_1 at every threshold
+    (:func:`with_crossover_times`; ``t1``: :func:`crossover_times`): the sticky gas on
+    sticky_from <= t <= the last time, each granular case on granular_from <= t <= its t_1
+    (the last time where it is not reached), with the ends at every threshold where t_1 is
+    reached among the windows of its systematic error."""
+    times = stacked["time"].values
+    per_realization = stacked["rho2_per_realization"].transpose("case", "realization", "time")
+    exponents = {"sticky": growth_exponent(times, per_realization.sel(case="sticky").values, sticky_from,
+                                           [times[-1]])}
+    for case, crossing in t1.items():
+        reached = stacked["t1"].sel(case=case).values
+        ends = [crossing.value if np.isfinite(crossing.value) else times[-1]] + list(reached[np.isfinite(reached)])
+        exponents[case] = growth_exponent(times, per_realization.sel(case=case).values, granular_from, ends)
+    return exponents
+
+
+GROWTH_EXPONENT_ATTRS = ("rho2_exponent", "rho2_exponent_stderr", "rho2_exponent_jackknife_stderr",
+                         "rho2_exponent_systematic")
+"""The dataset attributes of :func:`growth_exponent_attrs`, one per field of :func:`growth_exponent`."""
+
+
+def growth_exponent_attrs(exponents: dict) -> dict:
+    """``fit_cases`` and the :data:`GROWTH_EXPONENT_ATTRS` arrays of :func:`growth_exponents`, in its case order."""
+    cases = list(exponents)
+    return dict(fit_cases=", ".join(cases), **{name: np.array([exponents[case][field] for case in cases])
+                                               for field, name in enumerate(GROWTH_EXPONENT_ATTRS)})
+
+
 def scaled_tail_theta(k, structure_factor, lengths, window: tuple[float, float]) -> float:
     """theta of S(k, t) / L(t) ~ (k L)^-theta with the output times pooled:
     ``structure_factor`` (T, K) at wavenumbers ``k`` (K,), coarsening lengths

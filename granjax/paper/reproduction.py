@@ -337,7 +337,7 @@ def _t1_small_sigma(data: Path) -> Finding:
     found, _ = _crossover_times(data, "smallsigma")
     ds = open_dataset(data / "smallsigma.nc")
     cases = _small_sigma_cases(ds)
-    at_three = next(case for sigma, case in cases if sigma == 3.0)
+    at_three = next(index for index, (sigma, _) in enumerate(cases) if sigma == 3.0)
 
     def decide(h):
         t1 = [found[case][h] for _, case in cases]
@@ -346,7 +346,7 @@ def _t1_small_sigma(data: Path) -> Finding:
         if apart:
             return UNDECIDED, f"sigma {', '.join(apart)} never joins the sticky gas at this threshold"
         ordered = _non_increasing(t1)
-        grows = found[cases[0][1]][h].lowest() > found[at_three][h].highest()
+        grows = t1[0].lowest() > t1[at_three].highest()
         verdict = REPRODUCED if ordered and grows else NOT_REPRODUCED if not ordered else UNDECIDED
         return verdict, (f"non-increasing in sigma within 2 errors: {ordered}; sigma {_sigma_label(cases[0][0])} "
                          f"above sigma 3 by 2 errors: {grows}")
