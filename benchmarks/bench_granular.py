@@ -8,7 +8,8 @@ ghost engine, which the auto engine runs there) on one thread (R = 1: the
 per-core figure) and on every core (R = 1 per core), then the auto engine's
 choice for each ``--realizations``, all on the same interval [warmup_t, warmup_t + t] of
 N = L = 20000, r0 0.5. It prints one JSON line per run, then per scene the
-ratios against the single-core 4-ary C baseline of this run: wall-clock
+ratios against the single-core 4-ary C baseline of this run (and, in
+``over_native_one_thread``, against the native engine on one thread): wall-clock
 collisions per second (fair only on an otherwise idle machine; each line has
 the load average), collisions per CPU second (per core), and the baseline's
 wall time per realization over granjax's. Every C run starts from granjax's
@@ -22,7 +23,10 @@ core at least 2.4x the baseline), ``inf-early`` (sigma inf, delta 0.004,
 t = 0 -> 100), ``inf-late`` (sigma inf, delta 0.004, t = 2000 -> 2300) and
 ``inf-long`` (sigma inf, delta 0.004, t = 0 -> 8000, the xt and late-time
 scenes; bar: wall time per realization on every core at most 1/3.5 of the
-baseline's).
+baseline's) and ``small-sigma`` (sigma 1/5, delta 0.004, v_e = delta / 100, the
+regularized gas of the small-sigma study: t = 300 -> 310). The ghost (island)
+engine runs beside the native one wherever it is exact: sigma = inf and an
+elastic velocity.
 
 With ``--statistics R`` every sigma = inf scene also runs R realizations of
 the native (ordered) and the ghost engine from the scene's start to its end and
@@ -55,6 +59,7 @@ SCENES = {
     "inf-late": dict(sigma=math.inf, delta=0.004, warmup_t=2000.0, t=300.0, bar=None),
     "inf-long": dict(sigma=math.inf, delta=0.004, warmup_t=0.0, t=8000.0, bar=3.5,
                      bar_of="c_4ary_wall_over_wall_per_realization"),
+    "small-sigma": dict(sigma=0.2, delta=0.004, elastic_velocity=0.004 / 100, warmup_t=300.0, t=10.0, bar=None),
 }
 """Parameters per scene; bar: the all-core speed-up over the 4-ary C baseline asked
 for, in the output field bar_of (collision rate, or wall time per realization)."""
@@ -75,13 +80,13 @@ def run_c(code: str, arity: int, scene: dict, args, realization: int = 0) -> dic
     from granjax.bench.granular import start_state
 
     state, _ = start_state(args.n, realization + 1, args.r0, scene["delta"], scene["sigma"], args.seed,
-                           warmup_t=scene["warmup_t"] or None)
+                           warmup_t=scene["warmup_t"] or None, elastic_velocity=scene.get("elastic_velocity"))
     binary = build_c()
     file = binary.parent / "state.f64"
     np.concatenate([np.asarray(state.position[realization]), np.asarray(state.velocity[realization])]).tofile(file)
     command = [str(binary), "--n", str(args.n), "--state", str(file), "--t", str(scene["t"]),
                "--r0", str(args.r0), "--delta", str(scene["delta"]), "--sigma", str(scene["sigma"]),
-               "--arity", str(arity), "--code", code]
+               "--elastic-velocity", repr(scene.get("elastic_velocity") or 0.0), "--arity", str(arity), "--code", code]
     line = json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout)
     return dict(line, warmup_t=scene["warmup_t"], realization=realization, load_average=os.getloadavg()[0])
 
@@ -138,15 +143,20 @@ def main(argv=None) -> int:
         same = [base] + [run_c("baseline", 4, scene, args, r) for r in range(1, cores)]
         for line in same[1:]:
             print(json.dumps(dict(line, scene=name)), flush=True)
-        engines = ["native"] + (["ghost"] if math.isinf(scene["sigma"]) else [])
-        best = engines[-1]  # what the auto engine runs for this gas
+        gas = granjax.GranularGas(granjax.velocity_dependent(args.r0, scene["delta"], scene["sigma"]),
+                                  elastic_velocity=scene.get("elastic_velocity"))
+        engines = ["native"] + (["ghost"] if math.isinf(scene["sigma"]) or scene.get("elastic_velocity") else [])
+        best = gas.running_engine.name  # what the auto engine runs for this gas
         runs = [(engine, 1, 1, scene["t"], [base]) for engine in engines]
         runs += [(engine, cores, None, scene["t"], same) for engine in engines]
         runs += [(best, r, None, scene["t"] * cores / r, None) for r in args.realizations]
         for engine, realizations, threads, t, baselines in runs:
             line = benchmark(args.n, realizations, t, r0=args.r0, delta=scene["delta"], sigma=scene["sigma"],
                              seed=args.seed, engine=engine, threads=threads,
-                             warmup_t=scene["warmup_t"] or None)
+                             warmup_t=scene["warmup_t"] or None, elastic_velocity=scene.get("elastic_velocity"))
+            if engine == "native" and threads == 1:
+                native_one_thread = line["collisions_per_second"]
+            line.update(over_native_one_thread=line["collisions_per_second"] / native_one_thread)
             base_per_realization = None if baselines is None else float(
                 np.mean([b["wall_seconds"] for b in baselines]))
             line.update(scene=name, over_c_4ary=line["collisions_per_second"] / base_wall,

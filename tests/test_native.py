@@ -286,6 +286,20 @@ def test_benchmark_counts_the_timed_interval():
     assert line["threads"] == available_cores()
 
 
+def test_benchmark_times_the_regularized_gas_it_is_given():
+    """benchmark(elastic_velocity=V) warms and times the gas with r = 1 below V
+    (sigma 1/5, delta 0.01, V = delta / 10: most collisions change)."""
+    from granjax.bench.granular import benchmark
+
+    law = granjax.velocity_dependent(0.5, 0.01, 0.2)
+    line = benchmark(100, 2, 10.0, delta=0.01, sigma=0.2, engine="native", warmup_t=10.0, elastic_velocity=0.001)
+    regularized = GranularGas(law, engine=NativeEngine(), elastic_velocity=0.001)
+    warm, _ = regularized.evolve(granjax.initial_state(0, 100, 100.0, 2), 10.0)
+    _, collisions = regularized.evolve(warm, 20.0)
+    _, exact = evolve(warm, 20.0, law)
+    assert line["elastic_velocity"] == 0.001 and line["collisions"] == int(np.sum(collisions)) != int(np.sum(exact))
+
+
 def test_benchmark_reports_the_thread_count_it_ran_with():
     from granjax.bench.granular import benchmark
 
@@ -315,6 +329,25 @@ def test_benchmark_script_prints_every_ratio_against_its_own_baseline():
     assert granjax_lines[1]["bar_of"] == "over_c_4ary" and "bar_met" in granjax_lines[1]
     assert all(line["c_4ary_wall_over_wall_per_realization"] > 0 for line in granjax_lines)
     assert "C baseline 4-ary, 1 core" in lines[-1]["summary"]["paper"]["over_c_4ary"]
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_benchmark_script_runs_the_regularized_gas_in_c_and_in_granjax():
+    """The small-sigma scene hands its elastic velocity to the C programs too: the C
+    kernel loop on realization 0 makes the native engine's collisions on one thread,
+    and the island engine runs beside it (it is exact for this gas)."""
+    done = subprocess.run([sys.executable, str(ROOT / "benchmarks/bench_granular.py"), "--scenes", "small-sigma",
+                           "--n", "600"], capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert done.returncode == 0, done.stderr
+    lines = [json.loads(line) for line in done.stdout.splitlines()]
+    c_lines = [line for line in lines if "program" in line]
+    assert all(line["elastic_velocity"] == 0.004 / 100 for line in c_lines)
+    granjax_lines = [line for line in lines if line.get("benchmark") == "granular"]
+    assert [(line["engine"], line["threads"]) for line in granjax_lines][:2] == [("native", 1), ("ghost", 1)]
+    kernel = next(line for line in c_lines if line["code"] == "kernel")
+    assert kernel["collisions"] == granjax_lines[0]["collisions"] > 0
+    assert granjax_lines[0]["over_native_one_thread"] == 1.0 and granjax_lines[1]["over_native_one_thread"] > 0
 
 
 C_ELEMENTARY = r"""

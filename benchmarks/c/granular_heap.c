@@ -11,8 +11,8 @@
  * one realization of granjax's (ring_state.h).
  *
  *   granular_heap [--n 20000] [--length L=N] [--seed 0] [--t 100] [--r0 0.5]
- *                 [--delta 0.001] [--sigma 3|inf] [--arity 2|4] [--warmup-t 0]
- *                 [--code baseline|kernel] [--state FILE]
+ *                 [--delta 0.001] [--sigma 3|inf] [--elastic-velocity 0] [--arity 2|4]
+ *                 [--warmup-t 0] [--code baseline|kernel] [--state FILE]
  *
  * Evolves to warmup_t untimed (a clustered state), then times [warmup_t,
  * warmup_t + t]. Prints one JSON line: collisions (in the timed interval),
@@ -39,8 +39,8 @@ static double baseline_predict(baseline_particle a, baseline_particle b, double 
     return gap <= 0 ? t0 : t0 + gap / (a.v - b.v);
 }
 
-/* The exact model without guard, memory or regularization, by `stop`; the
- * final positions as gj_evolve's (order clamp included). */
+/* The exact model without guard or memory, by `stop` (an elastic velocity: r = 1
+ * below it); the final positions as gj_evolve's (order clamp included). */
 static gj_result baseline_evolve(int arity, int64_t n, double length, double *x, double *v, double stop,
                                  const gj_law *law) {
     gj_result result = {0, 0, GJ_OK, stop, 0.0};
@@ -76,7 +76,9 @@ static gj_result baseline_evolve(int arity, int64_t n, double length, double *x,
         vi = p[k].v;
         vj = p[j].v;
         u = fabs(vi - vj);
-        if (law->step)
+        if (u < law->elastic_velocity)
+            r = 1.0;
+        else if (law->step)
             r = u < law->delta ? 1.0 : law->r0;
         else if (u > saturation || !(law->delta > 0))
             r = law->r0;
@@ -128,6 +130,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(key, "--r0")) law.r0 = atof(value);
         else if (!strcmp(key, "--delta")) law.delta = atof(value);
         else if (!strcmp(key, "--sigma")) law.sigma = strtod(value, NULL);
+        else if (!strcmp(key, "--elastic-velocity")) law.elastic_velocity = atof(value);
         else if (!strcmp(key, "--arity")) arity = atoi(value);
         else if (!strcmp(key, "--warmup-t")) warmup = atof(value);
         else if (!strcmp(key, "--state")) state = value;
@@ -163,11 +166,11 @@ int main(int argc, char **argv) {
     cpu = now(CLOCK_PROCESS_CPUTIME_ID) - cpu_start;
     printf("{\"program\": \"granular_heap\", \"code\": \"%s\", \"heap_arity\": %d, \"n\": %lld, \"length\": %.17g, "
            "\"seed\": %llu, \"sample\": \"%s\", \"warmup_t\": %.17g, \"t\": %.17g, \"r0\": %.17g, \"delta\": %.17g, \"sigma\": %s%.17g%s, "
-           "\"collisions\": %lld, \"contacts\": %lld, \"status\": %d, \"wall_seconds\": %.6f, "
+           "\"elastic_velocity\": %.17g, \"collisions\": %lld, \"contacts\": %lld, \"status\": %d, \"wall_seconds\": %.6f, "
            "\"cpu_seconds\": %.6f, \"collisions_per_second\": %.6g, \"collisions_per_cpu_second\": %.6g}\n",
            kernel ? "kernel" : "baseline", arity, (long long)n, length, (unsigned long long)seed, state ? "file" : "own", warmup, t, law.r0,
            law.delta, law.step ? "\"" : "", law.step ? INFINITY : law.sigma, law.step ? "\"" : "",
-           (long long)result.collisions, (long long)result.contacts, result.status, wall, cpu,
+           law.elastic_velocity, (long long)result.collisions, (long long)result.contacts, result.status, wall, cpu,
            result.collisions / wall, result.collisions / cpu);
     free(x), free(v);
     return result.status == GJ_OK ? 0 : 1;

@@ -33,16 +33,18 @@ WARMUP_DISTINCT = 4
 def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float = 0.001,
               sigma: float = 3.0, seed: int = 0, engine: str = "auto",
               elastic_tolerance: float | None = None, warmup_t: float | None = None,
-              threads: int | None = None) -> dict:
+              threads: int | None = None, elastic_velocity: float | None = None) -> dict:
     """Time ``evolve`` over an interval of length ``t``; returns a JSON-ready dict
     (collisions_per_second = collisions summed over realizations / wall seconds;
     collisions_per_cpu_second divides by the CPU time of all this process's
     threads: the per-core figure, and the fairer one where other work shares the
     cores; events_per_second and events_per_cpu_second are the same numbers).
     threads: the engine's thread count, for an engine with threads of its own
-    (None: every core)."""
+    (None: every core). elastic_tolerance, elastic_velocity: the model's
+    regularizations (None: the exact model)."""
     require_x64()
-    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, engine=engine_named(engine))
+    gas = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, engine=engine_named(engine),
+                      elastic_velocity=elastic_velocity)
     chosen = gas.running_engine
     if threads is not None:
         if not chosen.own_threads:
@@ -51,7 +53,8 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         chosen = chosen.with_threads(threads)
     gas = dataclasses.replace(gas, engine=chosen)
     used = chosen.name
-    state, start = start_state(n, realizations, r0, delta, sigma, seed, elastic_tolerance, warmup_t)
+    state, start = start_state(n, realizations, r0, delta, sigma, seed, elastic_tolerance, warmup_t,
+                               elastic_velocity)
 
     began = time.perf_counter()
     _, collisions = gas.evolve(state, start + min(t, 1e-3))
@@ -71,7 +74,7 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
         warmup_t=None if warmup_t is None else float(warmup_t),
         warmup_distinct=None if warmup_t is None else min(realizations, WARMUP_DISTINCT),
         r0=float(r0), delta=float(delta), sigma="inf" if math.isinf(sigma) else float(sigma),
-        elastic_tolerance=elastic_tolerance, seed=int(seed), guard_window=gas.active_guard.window,
+        elastic_tolerance=elastic_tolerance, elastic_velocity=elastic_velocity, seed=int(seed), guard_window=gas.active_guard.window,
         guard_patience=gas.active_guard.patience,
         collisions=total, collisions_per_realization=float(collisions.mean()),
         wall_seconds=wall, cpu_seconds=cpu, compile_seconds=compile_seconds,
@@ -84,7 +87,7 @@ def benchmark(n: int, realizations: int, t: float, r0: float = 0.5, delta: float
 
 def start_state(n: int, realizations: int, r0: float = 0.5, delta: float = 0.001, sigma: float = 3.0,
                 seed: int = 0, elastic_tolerance: float | None = None,
-                warmup_t: float | None = None) -> tuple[State, float]:
+                warmup_t: float | None = None, elastic_velocity: float | None = None) -> tuple[State, float]:
     """The state :func:`benchmark` times from, and its time (0 without
     ``warmup_t``): for timing another program on the same realizations."""
     require_x64()
@@ -92,16 +95,16 @@ def start_state(n: int, realizations: int, r0: float = 0.5, delta: float = 0.001
         return initial_state(seed, n, float(n), realizations), 0.0
     distinct = min(realizations, WARMUP_DISTINCT)
     x, v = _warm(seed, n, WARMUP_DISTINCT, float(r0), float(delta), float(sigma), elastic_tolerance,
-                 float(warmup_t))
+                 float(warmup_t), elastic_velocity)
     rows = np.arange(realizations) % distinct
     return (State(jnp.asarray(x[rows]), jnp.asarray(v[rows]), jnp.full(realizations, float(warmup_t)),
                   float(n)), float(warmup_t))
 
 
 @functools.lru_cache(maxsize=4)
-def _warm(seed, n, distinct, r0, delta, sigma, elastic_tolerance, warmup_t):
+def _warm(seed, n, distinct, r0, delta, sigma, elastic_tolerance, warmup_t, elastic_velocity):
     """Positions and velocities of ``distinct`` realizations at warmup_t (cached:
     a benchmark series over R warms up once)."""
-    fastest = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance)
+    fastest = GranularGas(velocity_dependent(r0, delta, sigma), elastic_tolerance, elastic_velocity=elastic_velocity)
     warm, _ = fastest.evolve(initial_state(seed, n, float(n), distinct), warmup_t)
     return np.asarray(warm.position), np.asarray(warm.velocity)

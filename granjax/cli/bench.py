@@ -27,6 +27,8 @@ def register(commands) -> None:
     granular.add_argument("--sigma", type=float, default=3.0)
     granular.add_argument("--engine", default="auto")
     granular.add_argument("--elastic-tolerance", type=float, default=None, metavar="TOL")
+    granular.add_argument("--elastic-velocity", type=float, default=None, metavar="V",
+                          help="regularization: collisions with |v_rel| < V are elastic (absent: the exact model)")
     granular.add_argument("--warmup-t", type=float, default=None, help="evolve to this time first (clustered state)")
     granular.add_argument("--threads", type=int, default=None, metavar="K",
                           help="threads of an engine with threads of its own (default: every core); 1 gives "
@@ -43,11 +45,12 @@ def run_sticky(args) -> int:
 
 def run_granular(args) -> int:
     engine = common.engine_from_args(args)
-    common.check_memory(args, GranularGas(velocity_dependent(args.r0, args.delta, args.sigma), engine=engine))
+    common.check_memory(args, GranularGas(velocity_dependent(args.r0, args.delta, args.sigma), engine=engine,
+                                          elastic_velocity=args.elastic_velocity))
     result = granular_benchmark(
         args.n, args.realizations, args.t, r0=args.r0, delta=args.delta, sigma=args.sigma,
         seed=args.seed, engine=args.engine, elastic_tolerance=args.elastic_tolerance,
-        warmup_t=args.warmup_t, threads=args.threads,
+        warmup_t=args.warmup_t, threads=args.threads, elastic_velocity=args.elastic_velocity,
     )
     print(json.dumps(result))
     return 0
