@@ -200,9 +200,14 @@ def test_a_worker_killed_mid_run_loses_only_its_unit(tmp_path, cluster):
         runner.join(timeout=300)
     assert "error" not in outcome, outcome.get("error")
     assert_same_bits(reference, outcome["ds"])
-    # every unit completed exactly once: the killed one ran again, none that had returned did
-    units = [str(task["key"]) for task in stream.data if str(task["key"]).startswith("granjax-")]
-    assert len(units) == len(set(units)) == 4 * len(saveat.times)
+    # every unit completed, and a unit ran twice only where its first run was on the killed worker (the
+    # unit it was running, or one it had finished whose result had not reached the client yet)
+    runs = {}
+    for task in stream.data:
+        if str(task["key"]).startswith("granjax-"):
+            runs.setdefault(str(task["key"]), []).append(task["worker"])
+    assert len(runs) == 4 * len(saveat.times)
+    assert all(len(workers) == 1 or (len(workers) == 2 and busy[0] in workers) for workers in runs.values()), runs
     wait_for(lambda: len(client.scheduler_info()["workers"]) == 2, "the nanny to restart the worker")
 
 
