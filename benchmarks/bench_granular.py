@@ -145,7 +145,7 @@ def main(argv=None) -> int:
             print(json.dumps(dict(line, scene=name)), flush=True)
         gas = granjax.GranularGas(granjax.velocity_dependent(args.r0, scene["delta"], scene["sigma"]),
                                   elastic_velocity=scene.get("elastic_velocity"))
-        engines = ["native"] + (["ghost"] if math.isinf(scene["sigma"]) or scene.get("elastic_velocity") else [])
+        engines = ["native"] + (["ghost"] if granjax.GhostEngine().unsupported(gas) is None else [])
         best = gas.running_engine.name  # what the auto engine runs for this gas
         runs = [(engine, 1, 1, scene["t"], [base]) for engine in engines]
         runs += [(engine, cores, None, scene["t"], same) for engine in engines]
