@@ -53,15 +53,22 @@ ROOT = Path(__file__).resolve().parent
 SOURCE = ROOT / "c" / "granular_heap.c"
 BINARY = ROOT / "build" / "granular_heap"
 CORE = ROOT.parent / "granjax" / "granular" / "native" / "granular_core.h"
+
+
+def _scene(sigma, delta, warmup_t, t, bar=None, bar_of=None, elastic_velocity=None) -> dict:
+    return dict(sigma=sigma, delta=delta, warmup_t=warmup_t, t=t, bar=bar, bar_of=bar_of,
+                elastic_velocity=elastic_velocity)
+
+
 SCENES = {
-    "paper": dict(sigma=3.0, delta=0.001, warmup_t=100.0, t=10.0, bar=2.4, bar_of="over_c_4ary"),
-    "inf-early": dict(sigma=math.inf, delta=0.004, warmup_t=0.0, t=100.0, bar=None),
-    "inf-late": dict(sigma=math.inf, delta=0.004, warmup_t=2000.0, t=300.0, bar=None),
-    "inf-long": dict(sigma=math.inf, delta=0.004, warmup_t=0.0, t=8000.0, bar=3.5,
-                     bar_of="c_4ary_wall_over_wall_per_realization"),
-    "small-sigma": dict(sigma=0.2, delta=0.004, elastic_velocity=0.004 / 100, warmup_t=300.0, t=10.0, bar=None),
+    "paper": _scene(3.0, 0.001, 100.0, 10.0, bar=2.4, bar_of="over_c_4ary"),
+    "inf-early": _scene(math.inf, 0.004, 0.0, 100.0),
+    "inf-late": _scene(math.inf, 0.004, 2000.0, 300.0),
+    "inf-long": _scene(math.inf, 0.004, 0.0, 8000.0, bar=3.5, bar_of="c_4ary_wall_over_wall_per_realization"),
+    "small-sigma": _scene(0.2, 0.004, 300.0, 10.0, elastic_velocity=0.004 / 100),
 }
-"""Parameters per scene; bar: the all-core speed-up over the 4-ary C baseline asked
+"""Parameters per scene (sigma, delta, the warm-up time and the timed interval t, the
+elastic velocity or None); bar: the all-core speed-up over the 4-ary C baseline asked
 for, in the output field bar_of (collision rate, or wall time per realization)."""
 
 
@@ -80,13 +87,13 @@ def run_c(code: str, arity: int, scene: dict, args, realization: int = 0) -> dic
     from granjax.bench.granular import start_state
 
     state, _ = start_state(args.n, realization + 1, args.r0, scene["delta"], scene["sigma"], args.seed,
-                           warmup_t=scene["warmup_t"] or None, elastic_velocity=scene.get("elastic_velocity"))
+                           warmup_t=scene["warmup_t"] or None, elastic_velocity=scene["elastic_velocity"])
     binary = build_c()
     file = binary.parent / "state.f64"
     np.concatenate([np.asarray(state.position[realization]), np.asarray(state.velocity[realization])]).tofile(file)
     command = [str(binary), "--n", str(args.n), "--state", str(file), "--t", str(scene["t"]),
                "--r0", str(args.r0), "--delta", str(scene["delta"]), "--sigma", str(scene["sigma"]),
-               "--elastic-velocity", repr(scene.get("elastic_velocity") or 0.0), "--arity", str(arity), "--code", code]
+               "--elastic-velocity", repr(scene["elastic_velocity"] or 0.0), "--arity", str(arity), "--code", code]
     line = json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout)
     return dict(line, warmup_t=scene["warmup_t"], realization=realization, load_average=os.getloadavg()[0])
 
@@ -144,7 +151,7 @@ def main(argv=None) -> int:
         for line in same[1:]:
             print(json.dumps(dict(line, scene=name)), flush=True)
         gas = granjax.GranularGas(granjax.velocity_dependent(args.r0, scene["delta"], scene["sigma"]),
-                                  elastic_velocity=scene.get("elastic_velocity"))
+                                  elastic_velocity=scene["elastic_velocity"])
         engines = ["native"] + (["ghost"] if granjax.GhostEngine().unsupported(gas) is None else [])
         best = gas.running_engine.name  # what the auto engine runs for this gas
         runs = [(engine, 1, 1, scene["t"], [base]) for engine in engines]
@@ -153,7 +160,7 @@ def main(argv=None) -> int:
         for engine, realizations, threads, t, baselines in runs:
             line = benchmark(args.n, realizations, t, r0=args.r0, delta=scene["delta"], sigma=scene["sigma"],
                              seed=args.seed, engine=engine, threads=threads,
-                             warmup_t=scene["warmup_t"] or None, elastic_velocity=scene.get("elastic_velocity"))
+                             warmup_t=scene["warmup_t"] or None, elastic_velocity=scene["elastic_velocity"])
             if engine == "native" and threads == 1:
                 native_one_thread = line["collisions_per_second"]
             line.update(over_native_one_thread=line["collisions_per_second"] / native_one_thread)
