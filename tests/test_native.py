@@ -347,6 +347,11 @@ def test_benchmark_script_runs_the_regularized_gas_in_c_and_in_granjax():
     assert [(line["engine"], line["threads"]) for line in granjax_lines][:2] == [("native", 1), ("ghost", 1)]
     kernel = next(line for line in c_lines if line["code"] == "kernel")
     assert kernel["collisions"] == granjax_lines[0]["collisions"] > 0
+    # the baseline's own r (libm's exp and pow) applies v_e too: without it the same
+    # interval makes ~40x the collisions; its own rounding may part it by chaos, not by 1%
+    for line in c_lines:
+        if line["code"] == "baseline" and line["realization"] == 0:
+            assert abs(line["collisions"] - kernel["collisions"]) <= 0.01 * kernel["collisions"]
     assert granjax_lines[0]["over_native_one_thread"] == 1.0 and granjax_lines[1]["over_native_one_thread"] > 0
 
 
