@@ -39,12 +39,14 @@ QUICK = dict(length=2000, realizations=4, times=tuple(np.geomspace(1, 500, 16)),
                                floors=(0.1, 0.01), tc_times=(1e-6,))))
 # full: the paper's ring at delta 0.004 (delta 0.001 costs > 10x more, expected_cost), in
 # pieces of 4 realizations; the regularization's convergence at sigma 1/5 compares v_e =
-# delta / 30 and delta / 300 with the studied delta / 100 on the first three decades of t
+# delta / 30 and delta / 300 with the studied delta / 100 on the first three decades of t,
+# on the first piece's 4 realizations (paired on the same states; 4 more would cost
+# 3.9e10 collisions, most of them at delta / 300)
 FULL = dict(length=study.PAPER_LENGTH, realizations=8, piece_realizations=4, times=tuple(np.geomspace(1, 1e4, 25)),
             deltas=(0.004,), sigmas=(0.2, 0.25, 0.5, 1.0, 3.0, math.inf), r0=0.5, seed=0,
             studied=(("elastic velocity", 0.01),), fit_from=10.0,
             convergence=(dict(sigmas=(0.2,), until=(1000.0,), floors=(1 / 30, 1 / 300), tc_times=(),
-                              reference=("elastic velocity", 0.01)),))
+                              reference=("elastic velocity", 0.01), realizations=4),))
 
 expected_cost = (
     "measured 2026-12-21 (2-core AMD EPYC VM, N = 20000, delta 0.004, v_e = delta / 100), collisions per realization "
