@@ -50,11 +50,11 @@ FULL = dict(length=study.PAPER_LENGTH, realizations=8, piece_realizations=4, tim
 
 expected_cost = (
     "measured 2026-12-21 (2-core AMD EPYC VM, N = 20000, delta 0.004, v_e = delta / 100), collisions per realization "
-    "to t = 1e4: sigma 1/5 1.26e10, 1/4 1.27e10, 1/2 1.21e10, 1 5.8e9, 3 5.1e8, inf 1.8e8 (island engine); "
-    "the convergence runs to t = 1000: v_e = delta / 30 9.9e8, delta / 300 8.8e9; at ~1e7 collisions/s per core, "
-    "4 realizations (--realizations 4, the first piece of every case) 2.1e11 collisions, ~3 h of two cores, "
-    "the default 8 ~6 h; delta 0.001 (not configured): >= 2e11 collisions per realization at sigma 1/5, "
-    ">= 2.5 h each"
+    "to t = 1e4, mean of 8: sigma 1/5 1.33e10, 1/4 1.33e10, 1/2 1.27e10, 1 6.3e9, 3 5.4e8, inf 1.8e8 (island engine); "
+    "the convergence runs to t = 1000 (4 realizations): v_e = delta / 30 9.9e8, delta / 300 8.8e9; at 1.3-1.7e7 "
+    "collisions/s on both cores, the default 8 realizations 4.1e11 collisions, ~8.7 h of two cores, --realizations 4 "
+    "(the first piece of every case) 2.1e11, ~5 h; delta 0.001 (not configured): >= 2e11 collisions per realization at "
+    "sigma 1/5, >= 2.5 h each"
 )
 
 
