@@ -27,7 +27,7 @@ import jaxlib
 TARGET = "granjax_granular_evolve"
 _SYMBOL = "GranjaxGranularEvolve"
 _HERE = Path(__file__).resolve().parent
-_SOURCES = ("granular_ffi.cc", "granular_core.h", "island_core.h")
+_SOURCES = ("granular_ffi.cc", "granular_core.h", "island_tree.h", "island_core.h")
 _FLAGS = ("-O2", "-std=c++17", "-shared", "-fPIC", "-DNDEBUG", "-pthread", "-ffp-contract=off")
 """-ffp-contract=off: no multiply-add is fused into an FMA, on any CPU, so the kernel's
 arithmetic is the one its source spells (and its own exp and log give the same bits

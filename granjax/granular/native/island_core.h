@@ -41,13 +41,14 @@
 #include <string.h>
 
 #include "granular_core.h"
+#include "island_tree.h"
 
 typedef struct {
     double *x0, *v;
     int64_t *rank, count, cap;
-    double vmin, vmax;
-    int64_t lead, trail, lead_by, trail_by; /* slots; *_by: the one that takes over next (-1: none) */
-    double lead_until, trail_until, meet;   /* meet: boundary event with the next island */
+    it_tree ends;   /* the leading and trailing ghosts, their certificates and the velocity span */
+    it_ranks ranks; /* the members by rank, for crossing counts */
+    double meet;    /* boundary event with the next island */
     int64_t prev, next, minrank, maxrank;
     int alive;
 } ig_island;
@@ -64,103 +65,27 @@ typedef struct {
     jmp_buf out_of_memory; /* an island that cannot grow ends the call */
 } ig_world;
 
+static inline it_lines ig_lines(const ig_island *I) {
+    const it_lines g = {I->x0, I->v, I->rank};
+    return g;
+}
+
 static inline double ig_at(const ig_island *I, int64_t c, double s) { return I->x0[c] + I->v[c] * s; }
-
-/* Ghost a is ahead of ghost b of island I at time s, in the order of the ring
- * just after s. Comoving co-members never cross, so their order is the one
- * they had when they became co-members: their ranks (positions that agree in
- * exact arithmetic can differ by rounding, e.g. after a shift by L across the
- * wrap). Others by position, then velocity (at one point the faster one is
- * ahead once they part). xa, xb: their positions at s. */
-static inline int ig_ahead(const ig_island *I, int64_t a, double xa, int64_t b, double xb) {
-    const int comoving = I->v[a] == I->v[b];
-    if (xa < xb) return comoving && I->rank[a] > I->rank[b];
-    if (xa > xb) return !comoving || I->rank[a] > I->rank[b];
-    return comoving ? I->rank[a] > I->rank[b] : I->v[a] > I->v[b];
-}
-
-/* The member of I, over slots [from, to), that first passes its end ghost g
- * after time s, if earlier than *until (then *until, *by): one that overtakes
- * g from behind (side > 0, g leading: faster) or falls behind it (side < 0,
- * g trailing: slower). Of several at one instant the first slot is named; the
- * faster of two at one point takes over at gap 0 at that instant, and a
- * comoving one beyond by rank when the end is handed over (ig_beyond_twin).
- * Times compare as gap / closing by cross-multiplication. */
-static void ig_passing(const ig_island *I, int64_t from, int64_t to, int64_t g, double s, int side, double *until,
-                       int64_t *by) {
-    const double x = ig_at(I, g, s), v = I->v[g];
-    double gap_best = 1.0, dv_best = 0.0; /* gap / dv = inf */
-    int64_t c, best = -1;
-    for (c = from; c < to; ++c) {
-        const double dv = side > 0 ? I->v[c] - v : v - I->v[c];
-        if (dv > 0) {
-            const double gap = fmax(side > 0 ? x - ig_at(I, c, s) : ig_at(I, c, s) - x, 0.0);
-            if (gap * dv_best < gap_best * dv) gap_best = gap, dv_best = dv, best = c;
-        }
-    }
-    if (best >= 0 && s + gap_best / dv_best < *until) *until = s + gap_best / dv_best, *by = best;
-}
-
-/* The end ghost (side > 0: leading) that slot g hands over to: the member
- * comoving with g that ig_ahead puts at that end, by rank (g itself, unless a
- * copy of g, or a comoving ghost whose position differs by rounding, is
- * beyond it). */
-static int64_t ig_beyond_twin(const ig_island *I, int64_t g, int side) {
-    int64_t c, end = g;
-    for (c = 0; c < I->count; ++c)
-        if (I->v[c] == I->v[g] && (side > 0 ? I->rank[c] > I->rank[end] : I->rank[c] < I->rank[end])) end = c;
-    return end;
-}
-
-static void ig_lead_cert(ig_island *I, double s) {
-    I->lead_until = INFINITY, I->lead_by = -1;
-    ig_passing(I, 0, I->count, I->lead, s, +1, &I->lead_until, &I->lead_by);
-}
-
-static void ig_trail_cert(ig_island *I, double s) {
-    I->trail_until = INFINITY, I->trail_by = -1;
-    ig_passing(I, 0, I->count, I->trail, s, -1, &I->trail_until, &I->trail_by);
-}
-
-/* The leading ghost at time s by a scan (ig_ahead). */
-static void ig_find_lead(ig_island *I, double s) {
-    int64_t c, lead = 0;
-    double xl = ig_at(I, 0, s);
-    for (c = 1; c < I->count; ++c) {
-        const double x = ig_at(I, c, s);
-        if (ig_ahead(I, c, x, lead, xl)) xl = x, lead = c;
-    }
-    I->lead = lead;
-}
-
-/* The trailing ghost at time s by a scan. */
-static void ig_find_trail(ig_island *I, double s) {
-    int64_t c, trail = 0;
-    double xt = ig_at(I, 0, s);
-    for (c = 1; c < I->count; ++c) {
-        const double x = ig_at(I, c, s);
-        if (ig_ahead(I, trail, xt, c, x)) xt = x, trail = c;
-    }
-    I->trail = trail;
-}
-
-static void ig_span(ig_island *I) {
-    int64_t c;
-    double lo = I->v[0], hi = I->v[0];
-    for (c = 1; c < I->count; ++c) lo = fmin(lo, I->v[c]), hi = fmax(hi, I->v[c]);
-    I->vmin = lo, I->vmax = hi;
-}
+static inline int64_t ig_lead(const ig_island *I) { return it_end(&I->ends, +1); }
+static inline int64_t ig_trail(const ig_island *I) { return it_end(&I->ends, -1); }
+static inline double ig_vmin(const ig_island *I) { return I->ends.node[1].vmin; }
+static inline double ig_vmax(const ig_island *I) { return I->ends.node[1].vmax; }
 
 /* The gap at time s from island id's leading ghost to the next island's trailing one. */
 static double ig_gap_after(const ig_world *w, int64_t id, double s) {
     const ig_island *I = &w->is[id], *J = &w->is[I->next];
-    return ig_at(J, J->trail, s) + (id == w->wrap ? w->length : 0.0) - ig_at(I, I->lead, s);
+    return ig_at(J, ig_trail(J), s) + (id == w->wrap ? w->length : 0.0) - ig_at(I, ig_lead(I), s);
 }
 
 /* When island id's leading ghost meets the next island's trailing ghost, seen at time s. */
 static double ig_meet_time(const ig_world *w, int64_t id, double s) {
     const ig_island *I = &w->is[id], *J = &w->is[I->next];
-    const double closing = I->v[I->lead] - J->v[J->trail];
+    const double closing = I->v[ig_lead(I)] - J->v[ig_trail(J)];
     if (I->next == id && I->count == 1) return INFINITY; /* one ghost on the ring */
     return closing > 0 ? s + fmax(ig_gap_after(w, id, s), 0.0) / closing : INFINITY;
 }
@@ -169,13 +94,13 @@ static void ig_meet(ig_world *w, int64_t id, double s) { w->is[id].meet = ig_mee
 
 static void ig_key(ig_world *w, int64_t id) {
     const ig_island *I = &w->is[id];
-    double key = I->meet;
-    if (I->lead_until < key) key = I->lead_until;
-    if (I->trail_until < key) key = I->trail_until;
-    gj_update(&w->heap, id, key);
+    gj_update(&w->heap, id, fmin(I->meet, it_due(&I->ends)));
 }
 
-static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t rank) {
+/* Ghost (x0, v) of rank `rank` joins island I at time s. */
+static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t rank, double s) {
+    const int64_t slot = I->count;
+    int grown;
     if (I->count == I->cap) {
         const int64_t cap = I->cap ? 2 * I->cap : 4;
         double *x0s = (double *)realloc(I->x0, (size_t)cap * sizeof(double));
@@ -186,37 +111,67 @@ static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t r
         if (!ranks) longjmp(w->out_of_memory, 1);
         I->rank = ranks, I->cap = cap;
     }
-    I->x0[I->count] = x0, I->v[I->count] = v, I->rank[I->count] = rank;
-    return I->count++;
+    if (slot == 0) { /* a fresh island: the rank counter starts over, small */
+        if (I->ranks.size > 64) free(I->ranks.sum), I->ranks.sum = NULL, I->ranks.size = 0;
+        if (I->ranks.size) memset(I->ranks.sum, 0, (size_t)I->ranks.size * sizeof(int64_t));
+        I->ranks.origin = rank - I->ranks.size / 2, I->ranks.total = 0;
+    }
+    if (it_ranks_cover(&I->ranks, slot ? (rank < I->minrank ? rank : I->minrank) : rank,
+                       slot ? (rank > I->maxrank ? rank : I->maxrank) : rank, I->rank, slot) < 0)
+        longjmp(w->out_of_memory, 1);
+    I->x0[slot] = x0, I->v[slot] = v, I->rank[slot] = rank, I->count = slot + 1;
+    it_ranks_add(&I->ranks, rank, 1);
+    grown = it_reserve(&I->ends, ig_lines(I), I->count, s);
+    if (grown < 0) longjmp(w->out_of_memory, 1);
+    if (slot == 0 && !grown) it_build(&I->ends, ig_lines(I), 1, s); /* after it_clear */
+    else if (!grown) it_set(&I->ends, ig_lines(I), slot, 1, s);
+    return slot;
 }
 
-/* Slot c leaves: the last slot moves into it; slot fields that named the last follow it. */
-static void ig_remove(ig_island *I, int64_t c) {
+/* Slot c leaves at time s: the last slot moves into it. */
+static void ig_remove(ig_island *I, int64_t c, double s) {
     const int64_t last = --I->count;
+    it_ranks_add(&I->ranks, I->rank[c], -1);
     I->x0[c] = I->x0[last], I->v[c] = I->v[last], I->rank[c] = I->rank[last];
-    if (I->lead == last) I->lead = c;
-    if (I->trail == last) I->trail = c;
-    if (I->lead_by == last) I->lead_by = c;
-    if (I->trail_by == last) I->trail_by = c;
+    if (c < last) it_set(&I->ends, ig_lines(I), c, 1, s);
+    it_set(&I->ends, ig_lines(I), last, 0, s);
+}
+
+static int ig_by_rank(const void *a, const void *b) {
+    const int64_t p = ((const int64_t *)a)[0], q = ((const int64_t *)b)[0];
+    return (p > q) - (p < q);
+}
+
+/* Ranks that leaving members left sparse (a range over 4 count + 64) become
+ * 0 .. count - 1 in the same order, so the rank counter stays O(count). */
+static void ig_compact_ranks(ig_world *w, ig_island *I) {
+    int64_t c, *pairs;
+    if (I->maxrank - I->minrank + 1 <= 4 * I->count + 64) return;
+    pairs = (int64_t *)malloc(2 * (size_t)I->count * sizeof(int64_t));
+    if (!pairs) longjmp(w->out_of_memory, 1);
+    for (c = 0; c < I->count; ++c) pairs[2 * c] = I->rank[c], pairs[2 * c + 1] = c;
+    qsort(pairs, (size_t)I->count, 2 * sizeof(int64_t), ig_by_rank);
+    for (c = 0; c < I->count; ++c) I->rank[pairs[2 * c + 1]] = c;
+    free(pairs);
+    I->minrank = 0, I->maxrank = I->count - 1, I->ranks.size = 0;
+    if (it_ranks_cover(&I->ranks, 0, I->count - 1, I->rank, I->count) < 0) longjmp(w->out_of_memory, 1);
 }
 
 /* Members of I a ghost of rank r leaving from the right end (side > 0) or the
- * left end crossed. */
+ * left end crossed: those ranked above (below) it. */
 static int64_t ig_crossed(const ig_island *I, int64_t r, int side) {
-    int64_t c, crossed = 0;
-    if (side > 0)
-        for (c = 0; c < I->count; ++c) crossed += I->rank[c] > r;
-    else
-        for (c = 0; c < I->count; ++c) crossed += I->rank[c] < r;
-    return crossed;
+    return side > 0 ? it_ranks_above(&I->ranks, r) : it_ranks_below(&I->ranks, r);
+}
+
+static void ig_free_island(ig_island *I) {
+    free(I->x0), free(I->v), free(I->rank), free(I->ends.node), free(I->ranks.sum);
 }
 
 static int64_t ig_new_island(ig_world *w) {
     const int64_t id = w->free_ids[--w->free_count];
     ig_island *I = &w->is[id];
-    I->count = 0, I->alive = 1;
-    I->lead = I->trail = 0, I->lead_by = I->trail_by = -1;
-    I->lead_until = I->trail_until = I->meet = INFINITY;
+    I->count = 0, I->alive = 1, I->meet = INFINITY;
+    it_clear(&I->ends);
     return id;
 }
 
@@ -236,46 +191,24 @@ static int64_t ig_insert_after(ig_world *w, int64_t left, int in_left_frame) {
     return id;
 }
 
-/* Merge the adjacent islands a (left) and b if their union spans less than
- * T; the smaller moves into the larger. Returns the union, or -1. */
+/* Merge the adjacent islands a (left) and b at time s if their union spans
+ * less than T; the smaller moves into the larger, its ranks beyond the
+ * larger's on its side. Returns the union, or -1. */
 static int64_t ig_merge(ig_world *w, int64_t a, int64_t b, double s) {
     ig_island *A = &w->is[a], *B = &w->is[b];
-    const double lo = fmin(A->vmin, B->vmin), hi = fmax(A->vmax, B->vmax);
-    int64_t keep, move, c, base;
+    int64_t keep, move, c, offset;
     double shift;
     ig_island *K, *M;
-    if (a == b || !(hi - lo < w->threshold)) return -1;
+    if (a == b || !(fmax(ig_vmax(A), ig_vmax(B)) - fmin(ig_vmin(A), ig_vmin(B)) < w->threshold)) return -1;
     keep = A->count >= B->count ? a : b;
     move = keep == a ? b : a;
     shift = a == w->wrap ? (keep == a ? w->length : -w->length) : 0.0; /* across the wrap */
     K = &w->is[keep], M = &w->is[move];
-    base = K->count;
-    {
-        const int64_t offset = keep == a ? K->maxrank + 1 - M->minrank : K->minrank - 1 - M->maxrank;
-        for (c = 0; c < M->count; ++c) ig_push(w, K, M->x0[c] + shift, M->v[c], M->rank[c] + offset);
-        if (keep == a) K->maxrank = M->maxrank + offset;
-        else K->minrank = M->minrank + offset;
-    }
-    K->vmin = lo, K->vmax = hi;
-    /* the union leads with b's leading ghost and trails with a's trailing one;
-     * the certificates come from the island's own members and a scan of the other's */
-    if (keep == a) {
-        const int64_t lead = base + M->lead, lead_by = M->lead_by;
-        const double lead_until = M->lead_until;
-        K->lead = lead;
-        K->lead_until = lead_until, K->lead_by = lead_by >= 0 ? base + lead_by : -1;
-        ig_passing(K, 0, base, lead, s, +1, &K->lead_until, &K->lead_by);
-        ig_passing(K, base, K->count, K->trail, s, -1, &K->trail_until, &K->trail_by);
-        K->next = M->next, w->is[M->next].prev = keep;
-    } else {
-        const int64_t trail = base + M->trail, trail_by = M->trail_by;
-        const double trail_until = M->trail_until;
-        K->trail = trail;
-        K->trail_until = trail_until, K->trail_by = trail_by >= 0 ? base + trail_by : -1;
-        ig_passing(K, 0, base, trail, s, -1, &K->trail_until, &K->trail_by);
-        ig_passing(K, base, K->count, K->lead, s, +1, &K->lead_until, &K->lead_by);
-        K->prev = M->prev, w->is[M->prev].next = keep;
-    }
+    ig_compact_ranks(w, K), ig_compact_ranks(w, M);
+    offset = keep == a ? K->maxrank + 1 - M->minrank : K->minrank - 1 - M->maxrank;
+    for (c = 0; c < M->count; ++c) ig_push(w, K, M->x0[c] + shift, M->v[c], M->rank[c] + offset, s);
+    if (keep == a) K->maxrank = M->maxrank + offset, K->next = M->next, w->is[M->next].prev = keep;
+    else K->minrank = M->minrank + offset, K->prev = M->prev, w->is[M->prev].next = keep;
     if (w->wrap == a) w->wrap = keep == a ? a : K->prev; /* merged across the wrap */
     else if (w->wrap == b) w->wrap = keep;                /* the wrap is at the union's right */
     ig_drop_island(w, move);
@@ -293,56 +226,48 @@ static int64_t ig_merge_around(ig_world *w, int64_t id, double s) {
 }
 
 /* Ghost (x0, v) arrives at the right end (side > 0) or the left end of island
- * id, whose end ghost has just left (`left_v`: its velocity) at time s. Returns
- * the island that holds it: id, or a new one next to id. */
-static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, double left_v, int side, double s) {
+ * id at time s, beyond all its members. Returns the island that holds it: id,
+ * or a new one next to id where it would make id span T. */
+static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, int side, double s) {
     ig_island *I = &w->is[id];
-    int64_t slot, other;
     if (I->count == 0) {
-        ig_push(w, I, x0, v, 0);
-        I->minrank = I->maxrank = 0, I->vmin = I->vmax = v;
-        I->lead = I->trail = 0, I->lead_by = I->trail_by = -1, I->lead_until = I->trail_until = INFINITY;
+        I->minrank = I->maxrank = 0;
+        ig_push(w, I, x0, v, 0, s);
         return id;
     }
-    if (left_v <= I->vmin || left_v >= I->vmax) ig_span(I);
-    if (!(fmax(I->vmax, v) - fmin(I->vmin, v) < w->threshold)) {
-        /* it starts an island of its own; id's end is found again */
-        const int64_t own = ig_insert_after(w, side > 0 ? id : w->is[id].prev, side > 0);
-        if (side > 0) {
-            ig_find_lead(&w->is[id], s);
-            ig_lead_cert(&w->is[id], s);
-        } else {
-            ig_find_trail(&w->is[id], s);
-            ig_trail_cert(&w->is[id], s);
-        }
-        I = &w->is[id];
-        if (side > 0 && I->trail_by < 0 && I->trail_until < INFINITY) ig_trail_cert(I, s);
-        if (side < 0 && I->lead_by < 0 && I->lead_until < INFINITY) ig_lead_cert(I, s);
-        return ig_arrive(w, own, x0, v, v, side, s);
+    if (!(fmax(ig_vmax(I), v) - fmin(ig_vmin(I), v) < w->threshold))
+        return ig_arrive(w, ig_insert_after(w, side > 0 ? id : I->prev, side > 0), x0, v, side, s);
+    ig_compact_ranks(w, I);
+    ig_push(w, I, x0, v, side > 0 ? ++I->maxrank : --I->minrank, s);
+    return id;
+}
+
+/* The end ghost in slot c of island id leaves at time s, and ghost (x0, v)
+ * arrives at that end (side > 0: the right end): into c when the island's span
+ * with both stays below T (so it does without c), else by ig_arrive. Returns
+ * the island that holds the arrival. */
+static int64_t ig_take_over(ig_world *w, int64_t id, int64_t c, double x0, double v, int side, double s) {
+    ig_island *I = &w->is[id];
+    if (!(it_max(ig_vmax(I), v) - it_min(ig_vmin(I), v) < w->threshold)) {
+        ig_remove(I, c, s);
+        return ig_arrive(w, id, x0, v, side, s);
     }
-    I->vmin = fmin(I->vmin, v), I->vmax = fmax(I->vmax, v);
-    if (side > 0) {
-        slot = ig_push(w, I, x0, v, ++I->maxrank);
-        I->lead = slot;
-        ig_lead_cert(I, s);
-        other = I->trail;
-        if (I->trail_by < 0 && I->trail_until < INFINITY) ig_trail_cert(I, s);
-        else ig_passing(I, slot, slot + 1, other, s, -1, &I->trail_until, &I->trail_by);
-    } else {
-        slot = ig_push(w, I, x0, v, --I->minrank);
-        I->trail = slot;
-        ig_trail_cert(I, s);
-        other = I->lead;
-        if (I->lead_by < 0 && I->lead_until < INFINITY) ig_lead_cert(I, s);
-        else ig_passing(I, slot, slot + 1, other, s, +1, &I->lead_until, &I->lead_by);
+    ig_compact_ranks(w, I);
+    {
+        const int64_t rank = side > 0 ? ++I->maxrank : --I->minrank;
+        if (it_ranks_cover(&I->ranks, I->minrank, I->maxrank, I->rank, I->count) < 0) longjmp(w->out_of_memory, 1);
+        it_ranks_add(&I->ranks, I->rank[c], -1);
+        I->x0[c] = x0, I->v[c] = v, I->rank[c] = rank;
+        it_ranks_add(&I->ranks, rank, 1);
     }
+    it_set(&I->ends, ig_lines(I), c, 1, s);
     return id;
 }
 
 static void ig_boundary(ig_world *w, int64_t a, double s) {
     const int64_t b = w->is[a].next;
     ig_island *A = &w->is[a], *B = &w->is[b];
-    const int64_t ga = A->lead, hb = B->trail;
+    const int64_t ga = ig_lead(A), hb = ig_trail(B);
     const double offset = a == w->wrap ? w->length : 0.0;
     const double xa = ig_at(A, ga, s), xb = ig_at(B, hb, s) + offset;
     const double va = A->v[ga], vb = B->v[hb];
@@ -358,29 +283,18 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
         in_a_v = va * keep + vb * give, in_b_v = vb * keep + va * give;
         in_a_x0 = mid - in_a_v * s, in_b_x0 = mid - offset - in_b_v * s;
     }
-    /* both leave; a certificate that named one of them is void (on a ring of one
-     * island the second arrival below sets its trailing ghost again) */
-    if (a == b) {
+    if (a == b) { /* a ring of one island */
         const int64_t ra = A->rank[ga], rb = A->rank[hb];
         w->collisions += ig_crossed(A, ra, +1) + ig_crossed(A, rb, -1) - (ra < rb); /* their own pair once */
-        ig_remove(A, ga > hb ? ga : hb);
-        ig_remove(A, ga > hb ? hb : ga);
-        A->lead_by = A->trail_by = -1;
-        A->lead_until = A->trail_until = INFINITY;
+        ig_remove(A, ga > hb ? ga : hb, s);
+        ig_remove(A, ga > hb ? hb : ga, s);
+        ia = ig_arrive(w, a, in_a_x0, in_a_v, +1, s);
+        ib = ig_arrive(w, b, in_b_x0, in_b_v, -1, s);
     } else {
-        /* ghosts that meet at one point in exact arithmetic differ by rounding, so
-         * an island's other end can be the leaving ghost too: it is found again */
-        const int a_trail_leaves = A->trail == ga, b_lead_leaves = B->lead == hb;
         w->collisions += ig_crossed(A, A->rank[ga], +1) + ig_crossed(B, B->rank[hb], -1);
-        if (A->trail_by == ga) A->trail_by = -1;
-        if (B->lead_by == hb) B->lead_by = -1;
-        ig_remove(A, ga);
-        ig_remove(B, hb);
-        if (a_trail_leaves && A->count > 0) ig_find_trail(A, s), ig_trail_cert(A, s);
-        if (b_lead_leaves && B->count > 0) ig_find_lead(B, s), ig_lead_cert(B, s);
+        ia = ig_take_over(w, a, ga, in_a_x0, in_a_v, +1, s);
+        ib = ig_take_over(w, b, hb, in_b_x0, in_b_v, -1, s);
     }
-    ia = ig_arrive(w, a, in_a_x0, in_a_v, va, +1, s);
-    ib = ig_arrive(w, b, in_b_x0, in_b_v, vb, -1, s);
     ia = ig_merge_around(w, ia, s);
     ib = w->is[ib].alive ? ig_merge_around(w, ib, s) : ia;
     /* new boundary times and keys from the island left of in_a's to the one right of in_b's */
@@ -396,15 +310,16 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
 }
 
 /* Bottom-up merge sort of the slots idx[0, m) of I into ring order
- * (ig_ahead, trailing first), at[slot]: the slot's position; tmp: m slots. */
+ * (it_ahead, trailing first), at[slot]: the slot's position; tmp: m slots. */
 static void ig_sort(const ig_island *I, int64_t *idx, int64_t *tmp, int64_t m, const double *at) {
+    const it_lines g = ig_lines(I);
     int64_t width, i;
     for (width = 1; width < m; width *= 2) {
         for (i = 0; i < m; i += 2 * width) {
             const int64_t mid = i + width < m ? i + width : m, hi = i + 2 * width < m ? i + 2 * width : m;
             int64_t a = i, b = mid, k = i;
             while (a < mid && b < hi) {
-                tmp[k++] = ig_ahead(I, idx[a], at[idx[a]], idx[b], at[idx[b]]) ? idx[b++] : idx[a++];
+                tmp[k++] = it_ahead(g, idx[a], at[idx[a]], idx[b], at[idx[b]]) ? idx[b++] : idx[a++];
             }
             while (a < mid) tmp[k++] = idx[a++];
             while (b < hi) tmp[k++] = idx[b++];
@@ -507,28 +422,83 @@ static double ig_time_rounding(const ig_island *I, int64_t a, const ig_island *J
     return closing > 0 ? ig_gap_rounding(I, a, J, b, s) / closing : INFINITY;
 }
 
-/* Ghost a is ahead of ghost b of island I just after time s, with positions that agree
- * to rounding (ig_gap_rounding) taken as one point: ghosts that meet at s in exact
- * arithmetic differ by rounding there. */
-static int ig_ahead_after(const ig_island *I, int64_t a, int64_t b, double s) {
+/* Ghost a is beyond ghost b at the side's end of island I just after time s, with
+ * positions that agree to rounding (ig_gap_rounding) taken as one point: ghosts that
+ * meet at s in exact arithmetic differ by rounding there. */
+static int ig_beyond_after(const ig_island *I, int side, int64_t a, int64_t b, double s) {
     const double xa = ig_at(I, a, s), xb = ig_at(I, b, s);
-    return ig_ahead(I, a, fabs(xa - xb) <= ig_gap_rounding(I, a, I, b, s) ? xb : xa, b, xb);
+    const double at_a = fabs(xa - xb) <= ig_gap_rounding(I, a, I, b, s) ? xb : xa;
+    return side > 0 ? it_ahead(ig_lines(I), a, at_a, b, xb) : it_ahead(ig_lines(I), b, xb, a, at_a);
+}
+
+/* The island's tournament and rank counter at time s, against scans: every leaf is
+ * its slot; every node's end ghosts are its children's, the one beyond the other unless
+ * their certificate is due at s to rounding, with the certificate a fresh computation
+ * gives, the exact velocity span and the earliest certificate below; the root's ends
+ * are beyond every member; the rank counter covers the ranks and counts the members
+ * ranked above and below each one. */
+static void ig_check_structures(const ig_island *I, int64_t id, double s) {
+    const it_tree *t = &I->ends;
+    const it_lines g = ig_lines(I);
+    int64_t c, d, u;
+    int side;
+    if (t->cap < 2 || t->cap < I->count || (t->cap & (t->cap - 1))) ig_fail("the tournament has no room", id, s);
+    for (c = 0; c < t->cap; ++c) {
+        const it_node *leaf = &t->node[t->cap + c];
+        const int present = c < I->count;
+        if (leaf->end[0] != (present ? c : -1) || leaf->end[1] != leaf->end[0] || leaf->due != INFINITY ||
+            leaf->vmin != (present ? I->v[c] : INFINITY) || leaf->vmax != (present ? I->v[c] : -INFINITY))
+            ig_fail("a leaf is not its slot", id, s);
+    }
+    for (u = t->cap - 1; u >= 1; --u) {
+        const it_node *node = &t->node[u], *l = &t->node[2 * u], *r = &t->node[2 * u + 1];
+        for (side = -1; side <= 1; side += 2) {
+            const int k = side > 0;
+            const int64_t a = l->end[k], b = r->end[k], end = node->end[k], other = end == a ? b : a;
+            if (a < 0 || b < 0) {
+                if (end != (a < 0 ? b : a) || node->pass[k] != INFINITY) ig_fail("a node without a pair", id, s);
+                continue;
+            }
+            if (end != a && end != b) ig_fail("a node's end is neither child's", id, s);
+            if (!ig_close_times(it_passing_time(g, side, end, other, s), node->pass[k],
+                                ig_time_rounding(I, end, I, other, s)))
+                ig_fail("a certificate is not the passing of its pair", id, s);
+            if (ig_beyond_after(I, side, other, end, s) && !ig_close_times(node->pass[k], s, ig_time_rounding(I, end, I, other, s)))
+                ig_fail("a node's end is passed and no certificate is due", id, s);
+        }
+        if (node->vmin != fmin(l->vmin, r->vmin) || node->vmax != fmax(l->vmax, r->vmax))
+            ig_fail("a node's velocity span is not its children's", id, s);
+        if (node->due != fmin(fmin(node->pass[0], node->pass[1]), fmin(l->due, r->due)))
+            ig_fail("a node's due time is not its earliest certificate", id, s);
+    }
+    for (side = -1; side <= 1; side += 2)
+        for (c = 0; c < I->count; ++c)
+            if (c != it_end(t, side) && ig_beyond_after(I, side, c, it_end(t, side), s) &&
+                !ig_close_times(it_due(t), s, ig_time_rounding(I, it_end(t, side), I, c, s)))
+                ig_fail(side > 0 ? "a ghost is ahead of the leading one" : "a ghost is behind the trailing one", id, s);
+    if (I->ranks.total != I->count) ig_fail("the rank counter does not hold the members", id, s);
+    for (c = 0; c < I->count; ++c) {
+        int64_t above = 0, below = 0;
+        if (I->rank[c] < I->ranks.origin || I->rank[c] >= I->ranks.origin + I->ranks.size)
+            ig_fail("a rank outside the rank counter", id, s);
+        for (d = 0; d < I->count; ++d) above += I->rank[d] > I->rank[c], below += I->rank[d] < I->rank[c];
+        if (it_ranks_above(&I->ranks, I->rank[c]) != above || it_ranks_below(&I->ranks, I->rank[c]) != below)
+            ig_fail("the rank counter miscounts", id, s);
+    }
 }
 
 /* Every invariant of the world at time s, by scans (the debug build, -DIG_CHECK): the
  * islands form one ring holding the n ghosts once each; an island's velocities span less
- * than T inside its stored span; ranks are distinct within [minrank, maxrank]; the leading
- * (trailing) ghost is ahead of (behind) every other member, unless its hand-over is due at
- * s to rounding (events at one time run one by one); each certificate and boundary
- * time is the one a fresh scan gives; islands keep their ring order; each live island's
- * heap key is its next event, and no other island is live. */
+ * than T; ranks are distinct within [minrank, maxrank]; the tournament and the rank
+ * counter (ig_check_structures); boundary times are the meetings a fresh computation
+ * gives; islands keep their ring order; each live island's heap key is its next event,
+ * and no other island is live. */
 static void ig_check(const ig_world *w, int64_t n, double s) {
     int64_t id = w->wrap, islands = 0, members = 0, alive = 0, c, d;
     if (id < 0 || id >= n || !w->is[id].alive) ig_fail("the wrap names no live island", id, s);
     do {
         const ig_island *I = &w->is[id];
-        double lo = INFINITY, hi = -INFINITY, until, key;
-        int64_t by;
+        double lo = INFINITY, hi = -INFINITY, key;
         if (!I->alive || I->count < 1) ig_fail("an empty or dead island in the ring", id, s);
         if (w->is[I->next].prev != id) ig_fail("the next island's prev is not this one", id, s);
         if (++islands > n) ig_fail("the ring of islands does not close", id, s);
@@ -539,29 +509,17 @@ static void ig_check(const ig_world *w, int64_t n, double s) {
             if (I->rank[c] < I->minrank || I->rank[c] > I->maxrank) ig_fail("a rank outside the island's", id, s);
             for (d = 0; d < c; ++d)
                 if (I->rank[d] == I->rank[c]) ig_fail("two ghosts share a rank", id, s);
-            if (!ig_same_time(I->lead_until, s) && c != I->lead && ig_ahead_after(I, c, I->lead, s))
-                ig_fail("a ghost is ahead of the leading one", id, s);
-            if (!ig_same_time(I->trail_until, s) && c != I->trail && ig_ahead_after(I, I->trail, c, s))
-                ig_fail("a ghost is behind the trailing one", id, s);
         }
         if (!(hi - lo < w->threshold)) ig_fail("the velocities span T or more", id, s);
-        if (I->vmin > lo || I->vmax < hi) ig_fail("the stored span misses a ghost", id, s);
-        until = INFINITY, by = -1;
-        ig_passing(I, 0, I->count, I->lead, s, +1, &until, &by);
-        if (!ig_close_times(until, I->lead_until, by < 0 ? 0.0 : ig_time_rounding(I, I->lead, I, by, s)))
-            ig_fail("the leading certificate is not the next overtaking", id, s);
-        until = INFINITY, by = -1;
-        ig_passing(I, 0, I->count, I->trail, s, -1, &until, &by);
-        if (!ig_close_times(until, I->trail_until, by < 0 ? 0.0 : ig_time_rounding(I, I->trail, I, by, s)))
-            ig_fail("the trailing certificate is not the next one", id, s);
+        ig_check_structures(I, id, s);
         if (!(I->next == id && I->count == 1)) {
             const ig_island *J = &w->is[I->next];
             if (ig_gap_after(w, id, s) < -1e-9 * fmax(1.0, w->length))
                 ig_fail("the leading ghost is past the next island's trailing ghost", id, s);
-            if (!ig_close_times(ig_meet_time(w, id, s), I->meet, ig_time_rounding(I, I->lead, J, J->trail, s)))
+            if (!ig_close_times(ig_meet_time(w, id, s), I->meet, ig_time_rounding(I, ig_lead(I), J, ig_trail(J), s)))
                 ig_fail("the boundary time is not the meeting", id, s);
         }
-        key = fmin(I->meet, fmin(I->lead_until, I->trail_until));
+        key = fmin(I->meet, it_due(&I->ends));
         if (w->heap.where[id] < 0 ? key < INFINITY : w->heap.node[w->heap.where[id]].key != key)
             ig_fail("the heap key is not the island's next event", id, s);
         id = I->next;
@@ -606,7 +564,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         return result;
     }
     if (setjmp(w.out_of_memory)) { /* x and v are written only at the end */
-        for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
+        for (i = 0; i < n; ++i) ig_free_island(&w.is[i]);
         free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap.node), free(w.heap.where);
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
         return result;
@@ -619,11 +577,10 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         ig_island *I;
         id = ig_new_island(&w);
         I = &w.is[id];
-        for (; i < end; ++i) ig_push(&w, I, x[i], v[i], I->count);
-        ig_span(I);
-        I->minrank = 0, I->maxrank = I->count - 1;
-        ig_find_lead(I, 0.0), ig_find_trail(I, 0.0);
-        ig_lead_cert(I, 0.0), ig_trail_cert(I, 0.0);
+        for (I->minrank = 0; i < end; ++i) {
+            I->maxrank = I->count;
+            ig_push(&w, I, x[i], v[i], I->maxrank, 0.0);
+        }
         if (first < 0) first = id;
         else w.is[prev].next = id, I->prev = prev;
         prev = id;
@@ -640,17 +597,15 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         const double s = w.heap.node[0].key;
         const int64_t a = w.heap.node[0].id;
         ig_island *I = &w.is[a];
-        if (I->lead_until == s) {
-            I->lead = ig_beyond_twin(I, I->lead_by, +1);
-            ig_lead_cert(I, s);
-            ig_meet(&w, a, s);
+        if (it_due(&I->ends) == s) { /* an end ghost is passed, or a pair inside the tournament */
+            const int64_t lead = ig_lead(I), trail = ig_trail(I);
+            it_fire(&I->ends, ig_lines(I), s);
+            if (ig_lead(I) != lead) ig_meet(&w, a, s);
             ig_key(&w, a);
-        } else if (I->trail_until == s) {
-            I->trail = ig_beyond_twin(I, I->trail_by, -1);
-            ig_trail_cert(I, s);
-            ig_key(&w, a);
-            ig_meet(&w, I->prev, s);
-            ig_key(&w, I->prev);
+            if (ig_trail(I) != trail) {
+                ig_meet(&w, I->prev, s);
+                ig_key(&w, I->prev);
+            }
         } else {
             ig_boundary(&w, a, s);
         }
@@ -671,7 +626,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         if ((id = I->next) == first) break;
     }
     result.order_correction = gj_order_clamp(n, length, x);
-    for (i = 0; i < n; ++i) free(w.is[i].x0), free(w.is[i].v), free(w.is[i].rank);
+    for (i = 0; i < n; ++i) ig_free_island(&w.is[i]);
     free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap.node), free(w.heap.where);
     result.collisions = w.collisions;
     return result;

@@ -1,0 +1,220 @@
+/* The two structures of an island (island_core.h) that answer its questions in
+ * O(log m) for m ghosts:
+ *
+ * - a kinetic tournament over the island's slots for its end ghosts. Ghost c
+ *   is the free line x0[c] + v[c] s (s: time since the start of the call).
+ *   Every node holds, for each end (side +1: the leading end, -1: the
+ *   trailing end), the ghost of its subtree that is beyond the others at that
+ *   end, and the time at which the other child's end ghost passes it (its
+ *   certificate); the root holds the island's leading and trailing ghosts.
+ *   A certificate that falls due swaps its node's winner; a ghost that joins
+ *   or leaves updates its leaf's path. Every node also holds the velocity span
+ *   of its subtree.
+ * - a Fenwick tree of the members' ranks, for the number of members ranked
+ *   above (or below) a rank: the crossings of a ghost that leaves an end.
+ *
+ * Both grow by doubling; a failed allocation returns -1 and leaves the
+ * structure as it was.
+ */
+#ifndef GRANJAX_ISLAND_TREE_H
+#define GRANJAX_ISLAND_TREE_H
+
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* An island's ghosts: lines x0 + v s, ranks ordering comoving co-members. */
+typedef struct {
+    const double *x0, *v;
+    const int64_t *rank;
+} it_lines;
+
+static inline double it_at(it_lines g, int64_t c, double s) { return g.x0[c] + g.v[c] * s; }
+
+/* fmin and fmax of numbers that are never NaN, inline. */
+static inline double it_min(double a, double b) { return b < a ? b : a; }
+static inline double it_max(double a, double b) { return b > a ? b : a; }
+
+/* Ghost a is ahead of ghost b at time s, in the order of the ring just after s.
+ * Comoving co-members never cross, so their order is the one they had when they
+ * became co-members: their ranks (positions that agree in exact arithmetic can
+ * differ by rounding, e.g. after a shift by L across the wrap). Others by
+ * position, then velocity (at one point the faster one is ahead once they part).
+ * xa, xb: their positions at s. */
+static inline int it_ahead(it_lines g, int64_t a, double xa, int64_t b, double xb) {
+    const int comoving = g.v[a] == g.v[b];
+    if (xa < xb) return comoving && g.rank[a] > g.rank[b];
+    if (xa > xb) return !comoving || g.rank[a] > g.rank[b];
+    return comoving ? g.rank[a] > g.rank[b] : g.v[a] > g.v[b];
+}
+
+/* Ghost a is beyond ghost b at the side's end (side > 0: ahead, < 0: behind) at time s. */
+static inline int it_beyond(it_lines g, int side, int64_t a, int64_t b, double s) {
+    const double xa = it_at(g, a, s), xb = it_at(g, b, s);
+    return side > 0 ? it_ahead(g, a, xa, b, xb) : it_ahead(g, b, xb, a, xa);
+}
+
+/* When ghost c passes the end ghost e beyond it (side > 0: overtakes it from
+ * behind; < 0: falls behind it), seen at time s: gap / closing speed, a gap
+ * below 0 by rounding taken as 0; inf where c does not close in. */
+static inline double it_passing_time(it_lines g, int side, int64_t e, int64_t c, double s) {
+    const double closing = side > 0 ? g.v[c] - g.v[e] : g.v[e] - g.v[c];
+    double gap;
+    if (!(closing > 0)) return INFINITY;
+    gap = side > 0 ? it_at(g, e, s) - it_at(g, c, s) : it_at(g, c, s) - it_at(g, e, s);
+    return s + (gap > 0 ? gap : 0.0) / closing;
+}
+
+typedef struct {
+    int64_t end[2];  /* [side > 0]: the subtree's ghost beyond the others at that end (-1: none) */
+    double pass[2];  /* when the other child's end ghost passes end[side > 0] */
+    double due;      /* the earliest certificate of the subtree */
+    double vmin, vmax;
+} it_node;
+
+/* Leaves cap .. 2 cap - 1 are the slots 0 .. cap - 1; node u has children 2u, 2u + 1;
+ * room: the leaves allocated (an island that starts over keeps them). */
+typedef struct {
+    it_node *node;
+    int64_t cap, room;
+} it_tree;
+
+static inline int64_t it_end(const it_tree *t, int side) { return t->node[1].end[side > 0]; }
+static inline double it_due(const it_tree *t) { return t->node[1].due; }
+
+static void it_leaf(it_tree *t, it_lines g, int64_t slot, int present) {
+    it_node *leaf = &t->node[t->cap + slot];
+    leaf->end[0] = leaf->end[1] = present ? slot : -1;
+    leaf->pass[0] = leaf->pass[1] = leaf->due = INFINITY;
+    leaf->vmin = present ? g.v[slot] : INFINITY, leaf->vmax = present ? g.v[slot] : -INFINITY;
+}
+
+/* Node u from its children at time s, for the ends in `sides` (bit 1: the
+ * leading end, bit 0: the trailing end; the others are as they were); `swap` (a
+ * side, or 0): that side's certificate is due at s, so its end ghost is the
+ * other child's. */
+static void it_pull(it_tree *t, it_lines g, int64_t u, double s, int sides, int swap) {
+    it_node *node = &t->node[u];
+    const it_node *l = &t->node[2 * u], *r = &t->node[2 * u + 1];
+    int side;
+    for (side = -1; side <= 1; side += 2) {
+        const int k = side > 0;
+        const int64_t a = l->end[k], b = r->end[k];
+        int64_t beyond;
+        if (!(sides >> k & 1)) continue;
+        if (a < 0 || b < 0) {
+            node->end[k] = a < 0 ? b : a, node->pass[k] = INFINITY;
+            continue;
+        }
+        if (side == swap) beyond = node->end[k] == a ? b : a;
+        else beyond = it_beyond(g, side, a, b, s) ? a : b;
+        node->end[k] = beyond;
+        node->pass[k] = it_passing_time(g, side, beyond, beyond == a ? b : a, s);
+    }
+    node->vmin = it_min(l->vmin, r->vmin), node->vmax = it_max(l->vmax, r->vmax);
+    node->due = it_min(it_min(node->pass[0], node->pass[1]), it_min(l->due, r->due));
+}
+
+/* Nodes u, u / 2, ..., 1 after a change below u at time s (it_pull's sides and
+ * swap at u): an ancestor compares again an end whose ghost changed or is
+ * `slot` (a slot whose line changed, or -1), and the walk stops where nothing
+ * changes. */
+static void it_update(it_tree *t, it_lines g, int64_t u, double s, int sides, int swap, int64_t slot) {
+    for (; u >= 1; u /= 2, swap = 0) {
+        const it_node before = t->node[u];
+        const it_node *node = &t->node[u];
+        it_pull(t, g, u, s, sides, swap);
+        sides = (node->end[0] != before.end[0] || node->end[0] == slot) |
+                (node->end[1] != before.end[1] || node->end[1] == slot) << 1;
+        if (!sides && node->due == before.due && node->vmin == before.vmin && node->vmax == before.vmax) return;
+    }
+}
+
+/* Slot `slot` now holds a ghost (present) or none, at time s. */
+static void it_set(it_tree *t, it_lines g, int64_t slot, int present, double s) {
+    it_leaf(t, g, slot, present);
+    it_update(t, g, (t->cap + slot) / 2, s, 3, 0, slot);
+}
+
+/* Every node from slots 0 .. count - 1 at time s. */
+static void it_build(it_tree *t, it_lines g, int64_t count, double s) {
+    int64_t c, u;
+    for (c = 0; c < t->cap; ++c) it_leaf(t, g, c, c < count);
+    for (u = t->cap - 1; u >= 1; --u) it_pull(t, g, u, s, 3, 0);
+}
+
+/* Room for slots 0 .. count - 1, the last one new, at time s: 1 when the tree
+ * grew (and was rebuilt with every slot), 0 when the caller sets the new leaf,
+ * -1 when it cannot grow. */
+static int it_reserve(it_tree *t, it_lines g, int64_t count, double s) {
+    int64_t cap = t->cap ? t->cap : 2;
+    if (count <= t->cap) return 0;
+    while (cap < count) cap *= 2;
+    if (cap > t->room) {
+        it_node *node = (it_node *)realloc(t->node, 2 * (size_t)cap * sizeof(it_node));
+        if (!node) return -1;
+        t->node = node, t->room = cap;
+    }
+    t->cap = cap;
+    it_build(t, g, count, s);
+    return 1;
+}
+
+/* An empty tree, keeping its room. */
+static void it_clear(it_tree *t) {
+    if (t->room) t->cap = 2, t->node[1].end[0] = t->node[1].end[1] = -1;
+}
+
+/* The certificate due at s = it_due(t): its node (the deepest first, so that a
+ * node compares its children's current ends) swaps that end. */
+static void it_fire(it_tree *t, it_lines g, double s) {
+    int64_t u = 1;
+    for (;;) {
+        if (2 * u < t->cap && t->node[2 * u].due == s) u = 2 * u;
+        else if (2 * u + 1 < t->cap && t->node[2 * u + 1].due == s) u = 2 * u + 1;
+        else break;
+    }
+    if (t->node[u].pass[1] == s) it_update(t, g, u, s, 2, +1, -1);
+    else it_update(t, g, u, s, 1, -1, -1);
+}
+
+/* Members counted by rank: a Fenwick tree over ranks origin .. origin + size - 1. */
+typedef struct {
+    int64_t *sum, origin, size, total;
+} it_ranks;
+
+static void it_ranks_add(it_ranks *q, int64_t rank, int64_t count) {
+    int64_t i;
+    for (i = rank - q->origin + 1; i <= q->size; i += i & -i) q->sum[i - 1] += count;
+    q->total += count;
+}
+
+/* Members ranked below `rank`. */
+static int64_t it_ranks_below(const it_ranks *q, int64_t rank) {
+    int64_t i, below = 0;
+    for (i = rank - q->origin; i > 0; i -= i & -i) below += q->sum[i - 1];
+    return below;
+}
+
+/* Members ranked above `rank` (a member's own rank counted in neither). */
+static int64_t it_ranks_above(const it_ranks *q, int64_t rank) {
+    return q->total - it_ranks_below(q, rank + 1);
+}
+
+/* Room for ranks lo .. hi, holding the `count` ranks rank[0 .. count); -1 if
+ * it cannot grow. */
+static int it_ranks_cover(it_ranks *q, int64_t lo, int64_t hi, const int64_t *rank, int64_t count) {
+    int64_t size = q->size ? q->size : 16, c;
+    int64_t *sum;
+    if (q->size && lo >= q->origin && hi < q->origin + q->size) return 0;
+    while (size < 2 * (hi - lo + 1)) size *= 2;
+    sum = (int64_t *)calloc((size_t)size, sizeof(int64_t));
+    if (!sum) return -1;
+    free(q->sum);
+    q->sum = sum, q->size = size, q->origin = lo - (size - (hi - lo + 1)) / 2, q->total = 0;
+    for (c = 0; c < count; ++c) it_ranks_add(q, rank[c], 1);
+    return 0;
+}
+
+#endif
