@@ -340,8 +340,8 @@ int main(void) {
     gj_result huge = ig_evolve((int64_t)1 << 46, 10.0, x, v, 1.0, &law);
     gj_result overflow = ig_evolve((int64_t)1 << 62, 10.0, x, v, 1.0, &law);
     gj_result fine = ig_evolve(2, 10.0, x, v, 1.0, &law);
-    printf("%d %d %d %lld %.17g %zu\n", huge.status, overflow.status, fine.status, (long long)fine.collisions, x[0],
-           sizeof(ig_island));
+    printf("%d %d %d %lld %.17g %zu %zu\n", huge.status, overflow.status, fine.status, (long long)fine.collisions, x[0],
+           sizeof(ig_island), sizeof(it_node));
     return 0;
 }
 """
@@ -349,12 +349,13 @@ int main(void) {
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_islands_that_cannot_be_allocated_are_no_memory_not_a_crash(tmp_path):
-    huge, overflow, fine, collisions, x0, island_bytes = run_c_program(tmp_path, C_NO_MEMORY)
+    huge, overflow, fine, collisions, x0, island_bytes, node_bytes = run_c_program(tmp_path, C_NO_MEMORY)
     assert int(huge) == int(overflow) == granjax.Status.NO_MEMORY and int(fine) == granjax.Status.OK
     assert int(collisions) == 1 and float(x0) != 0.0  # the small call ran; the refused ones left x alone
-    # the memory estimate counts the island record the kernel allocates per particle
+    # the memory estimate counts what a lone ghost's island holds: its record, member arrays of
+    # capacity 4, a tournament of 2 leaves (4 nodes) and a rank counter of 16 entries
     from granjax import resources
-    assert native.GHOST_BYTES_PER_PARTICLE == int(island_bytes) + 96 + 56
+    assert native.GHOST_BYTES_PER_PARTICLE == int(island_bytes) + 96 + 4 * int(node_bytes) + 16 * 8 + 56
     run = resources.describe_run(GranularGas(step(), engine=GhostEngine(threads=2)), 1000, 4)
     assert resources.estimate(run)["engine work space"] == 2 * (native.GHOST_BYTES_PER_PARTICLE * 1000 + 128)
 
