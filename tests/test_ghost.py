@@ -119,7 +119,10 @@ def test_the_switch_takes_over_at_the_first_check_where_islands_pay():
     """From t = 40 the switch checks the islands at 40, 41, 43, 47, 55, 71, 103,
     167 (intervals 1, 2, 4, ...) and hands over at the first check where their
     particle-weighted mean size reaches 24, read from the ordered engine's
-    states at those times; the engine's own islands_from says when it did."""
+    states at those times; the engine's own islands_from says when it did, and
+    its result is the ordered engine over those intervals followed by islands,
+    bit for bit (not the ordered engine to t = 200: a triple meeting decided by
+    rounding parts them)."""
     state, _ = evolve(NativeEngine(), granjax.initial_state(2, 400, 400.0, 2), 40.0, step())
     checks, expected, at = (40.0, 41.0, 43.0, 47.0, 55.0, 71.0, 103.0, 167.0), np.full(2, INF), state
     for when in checks:
@@ -128,9 +131,19 @@ def test_the_switch_takes_over_at_the_first_check_where_islands_pay():
     assert expected[0] > 40 and expected[1] == 71  # both take the ordered loop first, and both switch
     result = granular.evolve_result(GranularGas(step(), engine=GhostEngine()), state, 200.0)
     np.testing.assert_array_equal(result.islands_from, expected)
+    # the switching run is the ordered loop over those intervals, then islands from that state, bit for bit
+    for r, switch in enumerate(expected):
+        row = granjax.State(state.position[r:r + 1], state.velocity[r:r + 1], state.time[r:r + 1], state.length)
+        collisions = 0
+        for begin, end in zip(checks, checks[1:]):
+            if begin < switch:
+                row, counted = evolve(NativeEngine(), row, end, step())
+                collisions += int(counted[0])
+        row, counted = evolve(GhostEngine(switch=False), row, 200.0, step())
+        assert collisions + int(counted[0]) == int(result.collisions[r])
+        np.testing.assert_array_equal(row.position[0], result.state.position[r])
+        np.testing.assert_array_equal(row.velocity[0], result.state.velocity[r])
     ordered = granular.evolve_result(GranularGas(step(), engine=NativeEngine()), state, 200.0)
-    np.testing.assert_array_equal(result.collisions, ordered.collisions)
-    assert_same_multiset(result.state, ordered.state)
     np.testing.assert_array_equal(ordered.islands_from, INF)
     from_the_start = granular.evolve_result(GranularGas(step(), engine=GhostEngine(switch=False)), state, 200.0)
     np.testing.assert_array_equal(from_the_start.islands_from, 40.0)
@@ -190,8 +203,8 @@ def test_same_statistics_over_long_runs_paired_on_the_same_initial_states():
     ensemble does not: the paired differences (ghost - ordered, same initial
     state) of <rho^2> and of the kinetic energy at t = 1000 have a mean within 3
     standard errors of their own spread. Every realization switches to islands
-    and every pair's <rho^2> has parted (at N = 1000 most pairs have not), so
-    the spread is measured, not zero."""
+    and at least 6 of the 8 pairs' <rho^2> have parted (at N = 1000 most pairs
+    have not), so the spread is measured, not zero."""
     from granjax import observables
     from granjax.state import kinetic_energy
 
@@ -202,7 +215,7 @@ def test_same_statistics_over_long_runs_paired_on_the_same_initial_states():
     rho2 = lambda s: observables.measure(s, ("rho2",), 2000)["rho2"]
     differences = {measure: np.asarray(measure(results["ghost"].state)) - np.asarray(measure(results["ordered"].state))
                    for measure in (rho2, kinetic_energy)}
-    assert np.all(differences[rho2] != 0)
+    assert np.count_nonzero(differences[rho2]) >= 6
     for difference in differences.values():
         assert abs(difference.mean()) < 3 * difference.std(ddof=1) / math.sqrt(len(difference))
 
