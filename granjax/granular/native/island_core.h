@@ -12,8 +12,9 @@
  * - boundary: the leading ghost of an island meets the trailing ghost of the
  *   next one (a collision of the ordered picture, with r(v_rel) of the ordered
  *   loop, gj_coefficient);
- * - lead / trail: another ghost of the island becomes its leading (trailing)
- *   one (an elastic collision at the island's end).
+ * - tournament: a certificate of the island's tournament falls due (two of its
+ *   ghosts cross; where one was an end ghost, another becomes the leading or
+ *   trailing one: an elastic collision at the island's end).
  * After a boundary collision the ghost now at each end joins that island if
  * the span stays below T, else it becomes an island of its own; then
  * neighbouring islands whose union spans less than T merge.
@@ -23,13 +24,15 @@
  * rank, ordered as the positions of each pair of members at the start of their
  * co-membership (members join only at the ends, beyond every other member), so
  * a ghost leaving from the right end crossed exactly the members ranked above
- * it, and at the end of the call the remaining crossings are the inversions
- * between rank order and position order.
+ * it (the island's rank counter counts them), and at the end of the call the
+ * remaining crossings are the inversions between rank order and position order.
  *
  * Positions are unwrapped in one frame from the first island to the last; the
  * ring's wrap lies at the right boundary of island `wrap`, across which the
  * next island's positions are compared with + L. Each island holds its ghosts
- * as arrays (x0, v, rank), so that its scans are contiguous.
+ * as arrays (x0, v, rank), a kinetic tournament over them for its end ghosts and
+ * velocity span, and a rank counter (island_tree.h): every event costs O(log m)
+ * in the island size m.
  */
 #ifndef GRANJAX_ISLAND_CORE_H
 #define GRANJAX_ISLAND_CORE_H
