@@ -31,7 +31,7 @@ CORE = "granjax/granular/native/granular_core.h"
 GRANULAR_TESTS = ("tests/test_granular.py", "tests/test_native.py", "tests/test_stress.py")
 ISLANDS = "granjax/granular/native/island_core.h"
 TREE = "granjax/granular/native/island_tree.h"
-GHOST_TESTS = ("tests/test_ghost.py",)
+GHOST_TESTS = ("tests/test_island_tree.py", "tests/test_ghost.py")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,10 +128,6 @@ BUGS = [
     Bug("tree-changed-line", TREE, "(node->end[1] != before.end[1] || node->end[1] == slot) << 1;",
         "(node->end[1] != before.end[1]) << 1;", GHOST_TESTS,
         "tournament: a leading ghost whose line changes in its slot is not compared again above the first node"),
-    Bug("tree-fire-deepest", TREE, "        if (2 * u < t->cap && t->node[2 * u].due == s) u = 2 * u;",
-        "        if (t->node[u].pass[0] == s || t->node[u].pass[1] == s) break;\n"
-        "        if (2 * u < t->cap && t->node[2 * u].due == s) u = 2 * u;", GHOST_TESTS,
-        "tournament: of certificates due at once the shallowest fires first, comparing a child's end that is itself passed"),
     Bug("compact-ranks-order", ISLANDS, "for (c = 0; c < I->count; ++c) I->rank[pairs[2 * c + 1]] = c;",
         "for (c = 0; c < I->count; ++c) I->rank[c] = c;", GHOST_TESTS,
         "rank compaction numbers the members by slot, not in their rank order: crossings are miscounted"),

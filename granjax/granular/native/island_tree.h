@@ -184,16 +184,20 @@ typedef struct {
     int64_t *sum, origin, size, total;
 } it_ranks;
 
+/* `count` more members of rank `rank`. A rank outside the counter (a broken
+ * invariant, which the debug build's checker names) changes nothing, so that
+ * every walk ends. */
 static void it_ranks_add(it_ranks *q, int64_t rank, int64_t count) {
-    int64_t i;
-    for (i = rank - q->origin + 1; i <= q->size; i += i & -i) q->sum[i - 1] += count;
+    int64_t i = rank - q->origin + 1;
+    if (i < 1 || i > q->size) return;
+    for (; i <= q->size; i += i & -i) q->sum[i - 1] += count;
     q->total += count;
 }
 
 /* Members ranked below `rank`. */
 static int64_t it_ranks_below(const it_ranks *q, int64_t rank) {
     int64_t i, below = 0;
-    for (i = rank - q->origin; i > 0; i -= i & -i) below += q->sum[i - 1];
+    for (i = rank - q->origin < q->size ? rank - q->origin : q->size; i > 0; i -= i & -i) below += q->sum[i - 1];
     return below;
 }
 
