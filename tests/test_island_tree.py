@@ -99,14 +99,10 @@ static int64_t check_until_due(double s, int exact) {
 }
 
 static void push(double s, int exact) {
-    int grown;
     line(count, s, exact);
     ++count;
     number_ranks();
-    grown = it_reserve(&t, g, count, s);
-    if (grown < 0) fail("no memory", s);
-    if (count == 1 && !grown) it_build(&t, g, 1, s);
-    else if (!grown) it_set(&t, g, count - 1, 1, s);
+    if (it_push(&t, g, count - 1, s) < 0) fail("no memory", s);
 }
 
 int main(void) {
@@ -168,7 +164,7 @@ int main(void) {
 def test_the_tournament_holds_the_end_ghosts_of_every_state_it_passes_through(tmp_path):
     """3000 trials of 80 steps on up to 40 ghosts: certificates fired in time order
     (all that fall due at once), ghosts that join, leave (the last slot moving into
-    theirs) and take a slot over, the tree grown, cleared and rebuilt. After every
+    theirs) and take a slot over, the tree doubled, cleared and started over. After every
     step, and at seven times between certificates, the root's leading and trailing
     ghosts are those of a comparison of every pair (by position, then velocity,
     then rank), and its velocity span the ghosts'. Half the trials have velocities 0 and 1 and positions on a grid of

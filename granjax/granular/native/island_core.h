@@ -103,7 +103,6 @@ static void ig_key(ig_world *w, int64_t id) {
 /* Ghost (x0, v) of rank `rank` joins island I at time s. */
 static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t rank, double s) {
     const int64_t slot = I->count;
-    int grown;
     if (I->count == I->cap) {
         const int64_t cap = I->cap ? 2 * I->cap : 4;
         double *x0s = (double *)realloc(I->x0, (size_t)cap * sizeof(double));
@@ -124,10 +123,7 @@ static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t r
         longjmp(w->out_of_memory, 1);
     I->x0[slot] = x0, I->v[slot] = v, I->rank[slot] = rank, I->count = slot + 1;
     it_ranks_add(&I->ranks, rank, 1);
-    grown = it_reserve(&I->ends, ig_lines(I), I->count, s);
-    if (grown < 0) longjmp(w->out_of_memory, 1);
-    if (slot == 0 && !grown) it_build(&I->ends, ig_lines(I), 1, s); /* after it_clear */
-    else if (!grown) it_set(&I->ends, ig_lines(I), slot, 1, s);
+    if (it_push(&I->ends, ig_lines(I), slot, s) < 0) longjmp(w->out_of_memory, 1);
     return slot;
 }
 
@@ -140,22 +136,13 @@ static void ig_remove(ig_island *I, int64_t c, double s) {
     it_set(&I->ends, ig_lines(I), last, 0, s);
 }
 
-static int ig_by_rank(const void *a, const void *b) {
-    const int64_t p = ((const int64_t *)a)[0], q = ((const int64_t *)b)[0];
-    return (p > q) - (p < q);
-}
-
 /* Ranks that leaving members left sparse (a range over 4 count + 64) become
- * 0 .. count - 1 in the same order, so the rank counter stays O(count). */
+ * 0 .. count - 1 in the same order (each member's new rank: the members ranked
+ * below it), so the rank counter stays O(count). */
 static void ig_compact_ranks(ig_world *w, ig_island *I) {
-    int64_t c, *pairs;
+    int64_t c;
     if (I->maxrank - I->minrank + 1 <= 4 * I->count + 64) return;
-    pairs = (int64_t *)malloc(2 * (size_t)I->count * sizeof(int64_t));
-    if (!pairs) longjmp(w->out_of_memory, 1);
-    for (c = 0; c < I->count; ++c) pairs[2 * c] = I->rank[c], pairs[2 * c + 1] = c;
-    qsort(pairs, (size_t)I->count, 2 * sizeof(int64_t), ig_by_rank);
-    for (c = 0; c < I->count; ++c) I->rank[pairs[2 * c + 1]] = c;
-    free(pairs);
+    for (c = 0; c < I->count; ++c) I->rank[c] = it_ranks_below(&I->ranks, I->rank[c]);
     I->minrank = 0, I->maxrank = I->count - 1, I->ranks.size = 0;
     if (it_ranks_cover(&I->ranks, 0, I->count - 1, I->rank, I->count) < 0) longjmp(w->out_of_memory, 1);
 }

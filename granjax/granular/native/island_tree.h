@@ -83,11 +83,16 @@ typedef struct {
 static inline int64_t it_end(const it_tree *t, int side) { return t->node[1].end[side > 0]; }
 static inline double it_due(const it_tree *t) { return t->node[1].due; }
 
+/* A node of no ghost. */
+static void it_empty(it_node *node) {
+    node->end[0] = node->end[1] = -1;
+    node->pass[0] = node->pass[1] = node->due = node->vmin = INFINITY, node->vmax = -INFINITY;
+}
+
 static void it_leaf(it_tree *t, it_lines g, int64_t slot, int present) {
     it_node *leaf = &t->node[t->cap + slot];
-    leaf->end[0] = leaf->end[1] = present ? slot : -1;
-    leaf->pass[0] = leaf->pass[1] = leaf->due = INFINITY;
-    leaf->vmin = present ? g.v[slot] : INFINITY, leaf->vmax = present ? g.v[slot] : -INFINITY;
+    it_empty(leaf);
+    if (present) leaf->end[0] = leaf->end[1] = slot, leaf->vmin = leaf->vmax = g.v[slot];
 }
 
 /* Node u from its children at time s, for the ends in `sides` (bit 1: the
@@ -137,28 +142,43 @@ static void it_set(it_tree *t, it_lines g, int64_t slot, int present, double s) 
     it_update(t, g, (t->cap + slot) / 2, s, 3, 0, slot);
 }
 
-/* Every node from slots 0 .. count - 1 at time s. */
-static void it_build(it_tree *t, it_lines g, int64_t count, double s) {
-    int64_t c, u;
-    for (c = 0; c < t->cap; ++c) it_leaf(t, g, c, c < count);
-    for (u = t->cap - 1; u >= 1; --u) it_pull(t, g, u, s, 3, 0);
+/* Twice the leaves at time s: the tree becomes the new root's left subtree (node
+ * u at depth d moves to u + 2^d, so every certificate stays), the right one
+ * empty; -1 when it cannot grow. */
+static int it_double(it_tree *t, it_lines g, double s) {
+    const int64_t cap = t->cap;
+    int64_t width, u;
+    if (2 * cap > t->room) {
+        it_node *node = (it_node *)realloc(t->node, 4 * (size_t)cap * sizeof(it_node));
+        if (!node) return -1;
+        t->node = node, t->room = 2 * cap;
+    }
+    for (width = cap; width >= 1; width /= 2) /* depth by depth from the leaves, each to its new place */
+        memmove(&t->node[2 * width], &t->node[width], (size_t)width * sizeof(it_node));
+    for (width = 1; width <= cap; width *= 2)
+        for (u = 3 * width; u < 4 * width; ++u) it_empty(&t->node[u]);
+    t->cap = 2 * cap;
+    it_pull(t, g, 1, s, 3, 0);
+    return 0;
 }
 
-/* Room for slots 0 .. count - 1, the last one new, at time s: 1 when the tree
- * grew (and was rebuilt with every slot), 0 when the caller sets the new leaf,
- * -1 when it cannot grow. */
-static int it_reserve(it_tree *t, it_lines g, int64_t count, double s) {
-    int64_t cap = t->cap ? t->cap : 2;
-    if (count <= t->cap) return 0;
-    while (cap < count) cap *= 2;
-    if (cap > t->room) {
-        it_node *node = (it_node *)realloc(t->node, 2 * (size_t)cap * sizeof(it_node));
-        if (!node) return -1;
-        t->node = node, t->room = cap;
+/* Slot `slot`, one past the last (0: the tree starts over), takes a ghost at
+ * time s; -1 when the tree cannot grow, and it is as it was. */
+static int it_push(it_tree *t, it_lines g, int64_t slot, double s) {
+    if (slot == 0) {
+        if (!t->room) {
+            it_node *node = (it_node *)malloc(4 * sizeof(it_node));
+            if (!node) return -1;
+            t->node = node, t->room = 2;
+        }
+        t->cap = 2;
+        it_leaf(t, g, 0, 1), it_leaf(t, g, 1, 0);
+        it_pull(t, g, 1, s, 3, 0);
+        return 0;
     }
-    t->cap = cap;
-    it_build(t, g, count, s);
-    return 1;
+    if (slot == t->cap && it_double(t, g, s) < 0) return -1;
+    it_set(t, g, slot, 1, s);
+    return 0;
 }
 
 /* An empty tree, keeping its room. */
