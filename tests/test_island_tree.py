@@ -102,7 +102,7 @@ static void push(double s, int exact) {
     line(count, s, exact);
     ++count;
     number_ranks();
-    if (it_push(&t, g, count - 1, s) < 0) fail("no memory", s);
+    if ((count == 1 ? it_start(&t, g, s) : it_push(&t, g, count - 1, s)) < 0) fail("no memory", s);
 }
 
 int main(void) {
@@ -213,15 +213,16 @@ static int64_t check(void) {
     return checked;
 }
 
-/* Room for lo .. hi, counting the members held when it grows. */
+/* Room for lo .. hi, keeping the counts. */
 static void cover(void) {
-    if (it_ranks_cover(&q, lo, hi, held, count) < 0) fail("no memory", -1);
+    if (it_ranks_cover(&q, lo, hi) < 0) fail("no memory", -1);
 }
 
 int main(void) {
     int64_t checked = 0, grown = 0, largest = 0, size = 0, c;
     lo = hi = 0, held[count++] = 0;
-    cover(); /* counts the members held */
+    cover();
+    it_ranks_add(&q, 0, 1);
     for (step = 0; step < 200000; ++step) {
         const int64_t op = below(10);
         if (op < 4 && count < M) { /* a member arrives at an end: the next rank beyond it */
@@ -241,9 +242,9 @@ int main(void) {
             }
             memcpy(held, order, sizeof(int64_t) * (size_t)count);
             lo = 0, hi = count - 1;
-            free(q.sum);
-            q.sum = NULL, q.size = 0;
+            it_ranks_restart(&q, 0);
             cover();
+            for (c = 0; c < count; ++c) it_ranks_add(&q, held[c], 1);
         } else { /* a rank outside the counter changes nothing */
             it_ranks_add(&q, q.origin + q.size + below(3), 1);
             it_ranks_add(&q, q.origin - 1 - below(3), -1);
@@ -261,10 +262,11 @@ int main(void) {
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_the_rank_counter_counts_the_members_above_and_below_every_rank(tmp_path):
     """200000 steps on up to 300 members: arrivals at either end with the next rank
-    beyond it (the counter grown to cover them), departures, ranks numbered again
-    0 .. m - 1 when they are sparse, and ranks outside the counter added (which
-    changes nothing). Every seventh step, the members above and below every held
-    rank, the ranks one beyond the island's, the counter's first and last, and
-    ranks outside it are the counts of a scan."""
+    beyond it (the counter grown to cover them, keeping its counts), departures,
+    ranks numbered again 0 .. m - 1 when they are sparse (the counter started
+    over), and ranks outside the counter added (which changes nothing). Every
+    seventh step, the members above and below every held rank, the ranks one
+    beyond the island's, the counter's first and last, and ranks outside it are
+    the counts of a scan."""
     checked, grown, largest = (int(word) for word in run_c_program(tmp_path, C_RANKS))
     assert checked > 1_000_000 and grown > 100 and largest > 100

@@ -43,7 +43,7 @@ NATIVE_BYTES_PER_PARTICLE = 32 + 2 * 8 + 16
 """Native work space per particle and thread (``gj_work_bytes`` of
 ``granular_core.h``: a particle row of f, v, t, its origin, offset and heap
 position, one heap node)."""
-GHOST_BYTES_PER_PARTICLE = 144 + 96 + 4 * 56 + 16 * 8 + 56
+GHOST_BYTES_PER_PARTICLE = 160 + 96 + 4 * 56 + 16 * 8 + 56
 """Island engine work space per particle and thread (``island_core.h``, at
 most: an island record, member arrays (x0, v, rank) of capacity 4, a tournament
 of 4 nodes and a rank counter of 16 entries for a lone ghost (island_tree.h),

@@ -30,9 +30,10 @@
  * Positions are unwrapped in one frame from the first island to the last; the
  * ring's wrap lies at the right boundary of island `wrap`, across which the
  * next island's positions are compared with + L. Each island holds its ghosts
- * as arrays (x0, v, rank), a kinetic tournament over them for its end ghosts and
- * velocity span, and a rank counter (island_tree.h): every event costs O(log m)
- * in the island size m.
+ * as arrays (x0, v, rank) of slots, a kinetic tournament over the slots for its
+ * end ghosts and velocity span, and a rank counter (island_tree.h): every event
+ * costs O(log m) in the island size m. A ghost that leaves leaves its slot empty
+ * (one tournament walk) for the next one that joins.
  */
 #ifndef GRANJAX_ISLAND_CORE_H
 #define GRANJAX_ISLAND_CORE_H
@@ -48,7 +49,8 @@
 
 typedef struct {
     double *x0, *v;
-    int64_t *rank, count, cap;
+    int64_t *rank, count, slots, hole, cap; /* count ghosts in slots 0 .. slots - 1; an empty slot has v NaN
+                                               and the next empty slot as rank, from `hole` (-1: none) */
     it_tree ends;   /* the leading and trailing ghosts, their certificates and the velocity span */
     it_ranks ranks; /* the members by rank, for crossing counts */
     double meet;    /* boundary event with the next island */
@@ -74,6 +76,7 @@ static inline it_lines ig_lines(const ig_island *I) {
 }
 
 static inline double ig_at(const ig_island *I, int64_t c, double s) { return I->x0[c] + I->v[c] * s; }
+static inline int ig_holds(const ig_island *I, int64_t c) { return !isnan(I->v[c]); }
 static inline int64_t ig_lead(const ig_island *I) { return it_end(&I->ends, +1); }
 static inline int64_t ig_trail(const ig_island *I) { return it_end(&I->ends, -1); }
 static inline double ig_vmin(const ig_island *I) { return I->ends.node[1].vmin; }
@@ -100,10 +103,14 @@ static void ig_key(ig_world *w, int64_t id) {
     gj_update(&w->heap, id, fmin(I->meet, it_due(&I->ends)));
 }
 
-/* Ghost (x0, v) of rank `rank` joins island I at time s. */
+/* Ghost (x0, v) of rank `rank` joins island I at time s, in its first empty slot. */
 static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t rank, double s) {
-    const int64_t slot = I->count;
-    if (I->count == I->cap) {
+    int64_t slot;
+    if (I->count == 0) { /* a fresh island: its slots and rank counter start over */
+        I->slots = 0, I->hole = -1;
+        it_ranks_restart(&I->ranks, rank);
+    }
+    if (I->hole < 0 && I->slots == I->cap) {
         const int64_t cap = I->cap ? 2 * I->cap : 4;
         double *x0s = (double *)realloc(I->x0, (size_t)cap * sizeof(double));
         double *vs = x0s ? (double *)realloc(I->v, (size_t)cap * sizeof(double)) : NULL;
@@ -113,27 +120,23 @@ static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t r
         if (!ranks) longjmp(w->out_of_memory, 1);
         I->rank = ranks, I->cap = cap;
     }
-    if (slot == 0) { /* a fresh island: the rank counter starts over, small */
-        if (I->ranks.size > 64) free(I->ranks.sum), I->ranks.sum = NULL, I->ranks.size = 0;
-        if (I->ranks.size) memset(I->ranks.sum, 0, (size_t)I->ranks.size * sizeof(int64_t));
-        I->ranks.origin = rank - I->ranks.size / 2, I->ranks.total = 0;
-    }
-    if (it_ranks_cover(&I->ranks, slot ? (rank < I->minrank ? rank : I->minrank) : rank,
-                       slot ? (rank > I->maxrank ? rank : I->maxrank) : rank, I->rank, slot) < 0)
+    if (it_ranks_cover(&I->ranks, I->count ? (rank < I->minrank ? rank : I->minrank) : rank,
+                       I->count ? (rank > I->maxrank ? rank : I->maxrank) : rank) < 0)
         longjmp(w->out_of_memory, 1);
-    I->x0[slot] = x0, I->v[slot] = v, I->rank[slot] = rank, I->count = slot + 1;
+    if (I->hole >= 0) slot = I->hole, I->hole = I->rank[slot];
+    else slot = I->slots++;
+    I->x0[slot] = x0, I->v[slot] = v, I->rank[slot] = rank, ++I->count;
     it_ranks_add(&I->ranks, rank, 1);
-    if (it_push(&I->ends, ig_lines(I), slot, s) < 0) longjmp(w->out_of_memory, 1);
+    if ((I->count == 1 ? it_start(&I->ends, ig_lines(I), s) : it_push(&I->ends, ig_lines(I), slot, s)) < 0)
+        longjmp(w->out_of_memory, 1);
     return slot;
 }
 
-/* Slot c leaves at time s: the last slot moves into it. */
+/* The ghost in slot c leaves at time s; the slot is empty. */
 static void ig_remove(ig_island *I, int64_t c, double s) {
-    const int64_t last = --I->count;
     it_ranks_add(&I->ranks, I->rank[c], -1);
-    I->x0[c] = I->x0[last], I->v[c] = I->v[last], I->rank[c] = I->rank[last];
-    if (c < last) it_set(&I->ends, ig_lines(I), c, 1, s);
-    it_set(&I->ends, ig_lines(I), last, 0, s);
+    I->v[c] = NAN, I->rank[c] = I->hole, I->hole = c, --I->count;
+    it_set(&I->ends, ig_lines(I), c, 0, s);
 }
 
 /* Ranks that leaving members left sparse (a range over 4 count + 64) become
@@ -142,9 +145,13 @@ static void ig_remove(ig_island *I, int64_t c, double s) {
 static void ig_compact_ranks(ig_world *w, ig_island *I) {
     int64_t c;
     if (I->maxrank - I->minrank + 1 <= 4 * I->count + 64) return;
-    for (c = 0; c < I->count; ++c) I->rank[c] = it_ranks_below(&I->ranks, I->rank[c]);
-    I->minrank = 0, I->maxrank = I->count - 1, I->ranks.size = 0;
-    if (it_ranks_cover(&I->ranks, 0, I->count - 1, I->rank, I->count) < 0) longjmp(w->out_of_memory, 1);
+    for (c = 0; c < I->slots; ++c)
+        if (ig_holds(I, c)) I->rank[c] = it_ranks_below(&I->ranks, I->rank[c]);
+    I->minrank = 0, I->maxrank = I->count - 1;
+    it_ranks_restart(&I->ranks, 0);
+    if (it_ranks_cover(&I->ranks, 0, I->count - 1) < 0) longjmp(w->out_of_memory, 1);
+    for (c = 0; c < I->slots; ++c)
+        if (ig_holds(I, c)) it_ranks_add(&I->ranks, I->rank[c], 1);
 }
 
 /* Members of I a ghost of rank r leaving from the right end (side > 0) or the
@@ -196,7 +203,8 @@ static int64_t ig_merge(ig_world *w, int64_t a, int64_t b, double s) {
     K = &w->is[keep], M = &w->is[move];
     ig_compact_ranks(w, K), ig_compact_ranks(w, M);
     offset = keep == a ? K->maxrank + 1 - M->minrank : K->minrank - 1 - M->maxrank;
-    for (c = 0; c < M->count; ++c) ig_push(w, K, M->x0[c] + shift, M->v[c], M->rank[c] + offset, s);
+    for (c = 0; c < M->slots; ++c)
+        if (ig_holds(M, c)) ig_push(w, K, M->x0[c] + shift, M->v[c], M->rank[c] + offset, s);
     if (keep == a) K->maxrank = M->maxrank + offset, K->next = M->next, w->is[M->next].prev = keep;
     else K->minrank = M->minrank + offset, K->prev = M->prev, w->is[M->prev].next = keep;
     if (w->wrap == a) w->wrap = keep == a ? a : K->prev; /* merged across the wrap */
@@ -245,7 +253,7 @@ static int64_t ig_take_over(ig_world *w, int64_t id, int64_t c, double x0, doubl
     ig_compact_ranks(w, I);
     {
         const int64_t rank = side > 0 ? ++I->maxrank : --I->minrank;
-        if (it_ranks_cover(&I->ranks, I->minrank, I->maxrank, I->rank, I->count) < 0) longjmp(w->out_of_memory, 1);
+        if (it_ranks_cover(&I->ranks, I->minrank, I->maxrank) < 0) longjmp(w->out_of_memory, 1);
         it_ranks_add(&I->ranks, I->rank[c], -1);
         I->x0[c] = x0, I->v[c] = v, I->rank[c] = rank;
         it_ranks_add(&I->ranks, rank, 1);
@@ -276,8 +284,8 @@ static void ig_boundary(ig_world *w, int64_t a, double s) {
     if (a == b) { /* a ring of one island */
         const int64_t ra = A->rank[ga], rb = A->rank[hb];
         w->collisions += ig_crossed(A, ra, +1) + ig_crossed(A, rb, -1) - (ra < rb); /* their own pair once */
-        ig_remove(A, ga > hb ? ga : hb, s);
-        ig_remove(A, ga > hb ? hb : ga, s);
+        ig_remove(A, ga, s);
+        ig_remove(A, hb, s);
         ia = ig_arrive(w, a, in_a_x0, in_a_v, +1, s);
         ib = ig_arrive(w, b, in_b_x0, in_b_v, -1, s);
     } else {
@@ -432,10 +440,10 @@ static void ig_check_structures(const ig_island *I, int64_t id, double s) {
     const it_lines g = ig_lines(I);
     int64_t c, d, u;
     int side;
-    if (t->cap < 2 || t->cap < I->count || (t->cap & (t->cap - 1))) ig_fail("the tournament has no room", id, s);
+    if (t->cap < 2 || t->cap < I->slots || (t->cap & (t->cap - 1))) ig_fail("the tournament has no room", id, s);
     for (c = 0; c < t->cap; ++c) {
         const it_node *leaf = &t->node[t->cap + c];
-        const int present = c < I->count;
+        const int present = c < I->slots && ig_holds(I, c);
         if (leaf->end[0] != (present ? c : -1) || leaf->end[1] != leaf->end[0] || leaf->due != INFINITY ||
             leaf->vmin != (present ? I->v[c] : INFINITY) || leaf->vmax != (present ? I->v[c] : -INFINITY))
             ig_fail("a leaf is not its slot", id, s);
@@ -462,16 +470,18 @@ static void ig_check_structures(const ig_island *I, int64_t id, double s) {
             ig_fail("a node's due time is not its earliest certificate", id, s);
     }
     for (side = -1; side <= 1; side += 2)
-        for (c = 0; c < I->count; ++c)
-            if (c != it_end(t, side) && ig_beyond_after(I, side, c, it_end(t, side), s) &&
+        for (c = 0; c < I->slots; ++c)
+            if (ig_holds(I, c) && c != it_end(t, side) && ig_beyond_after(I, side, c, it_end(t, side), s) &&
                 !ig_close_times(it_due(t), s, ig_time_rounding(I, it_end(t, side), I, c, s)))
                 ig_fail(side > 0 ? "a ghost is ahead of the leading one" : "a ghost is behind the trailing one", id, s);
     if (I->ranks.total != I->count) ig_fail("the rank counter does not hold the members", id, s);
-    for (c = 0; c < I->count; ++c) {
+    for (c = 0; c < I->slots; ++c) {
         int64_t above = 0, below = 0;
+        if (!ig_holds(I, c)) continue;
         if (I->rank[c] < I->ranks.origin || I->rank[c] >= I->ranks.origin + I->ranks.size)
             ig_fail("a rank outside the rank counter", id, s);
-        for (d = 0; d < I->count; ++d) above += I->rank[d] > I->rank[c], below += I->rank[d] < I->rank[c];
+        for (d = 0; d < I->slots; ++d)
+            if (ig_holds(I, d)) above += I->rank[d] > I->rank[c], below += I->rank[d] < I->rank[c];
         if (it_ranks_above(&I->ranks, I->rank[c]) != above || it_ranks_below(&I->ranks, I->rank[c]) != below)
             ig_fail("the rank counter miscounts", id, s);
     }
@@ -493,12 +503,16 @@ static void ig_check(const ig_world *w, int64_t n, double s) {
         if (w->is[I->next].prev != id) ig_fail("the next island's prev is not this one", id, s);
         if (++islands > n) ig_fail("the ring of islands does not close", id, s);
         members += I->count;
-        for (c = 0; c < I->count; ++c) {
+        for (c = 0, d = I->hole; d >= 0; d = I->rank[d])
+            if (d >= I->slots || ig_holds(I, d) || ++c > I->slots) ig_fail("the empty slots are not a list of empty slots", id, s);
+        if (c + I->count != I->slots) ig_fail("the slots are not the ghosts and the empty slots", id, s);
+        for (c = 0; c < I->slots; ++c) {
+            if (!ig_holds(I, c)) continue;
             lo = fmin(lo, I->v[c]), hi = fmax(hi, I->v[c]);
             if (!isfinite(I->x0[c]) || !isfinite(I->v[c])) ig_fail("a ghost's line is not finite", id, s);
             if (I->rank[c] < I->minrank || I->rank[c] > I->maxrank) ig_fail("a rank outside the island's", id, s);
             for (d = 0; d < c; ++d)
-                if (I->rank[d] == I->rank[c]) ig_fail("two ghosts share a rank", id, s);
+                if (ig_holds(I, d) && I->rank[d] == I->rank[c]) ig_fail("two ghosts share a rank", id, s);
         }
         if (!(hi - lo < w->threshold)) ig_fail("the velocities span T or more", id, s);
         ig_check_structures(I, id, s);
@@ -606,8 +620,9 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
     first = w.is[w.wrap].next;
     for (id = first;;) {
         ig_island *I = &w.is[id];
-        int64_t *slots = order + out, a;
-        for (a = 0; a < I->count; ++a) slots[a] = a, at[a] = ig_at(I, a, stop);
+        int64_t *slots = order + out, a, m = 0;
+        for (a = 0; a < I->slots; ++a)
+            if (ig_holds(I, a)) slots[m++] = a, at[a] = ig_at(I, a, stop);
         ig_sort(I, slots, scratch, I->count, at);
         for (a = 0; a < I->count; ++a) x[out + a] = at[slots[a]], v[out + a] = I->v[slots[a]];
         for (a = 0; a < I->count; ++a) slots[a] = I->rank[slots[a]];

@@ -162,20 +162,23 @@ static int it_double(it_tree *t, it_lines g, double s) {
     return 0;
 }
 
-/* Slot `slot`, one past the last (0: the tree starts over), takes a ghost at
- * time s; -1 when the tree cannot grow, and it is as it was. */
-static int it_push(it_tree *t, it_lines g, int64_t slot, double s) {
-    if (slot == 0) {
-        if (!t->room) {
-            it_node *node = (it_node *)malloc(4 * sizeof(it_node));
-            if (!node) return -1;
-            t->node = node, t->room = 2;
-        }
-        t->cap = 2;
-        it_leaf(t, g, 0, 1), it_leaf(t, g, 1, 0);
-        it_pull(t, g, 1, s, 3, 0);
-        return 0;
+/* The tree of slot 0 alone (a fresh island's first ghost) at time s; -1 when
+ * it cannot be allocated, and it is as it was. */
+static int it_start(it_tree *t, it_lines g, double s) {
+    if (!t->room) {
+        it_node *node = (it_node *)malloc(4 * sizeof(it_node));
+        if (!node) return -1;
+        t->node = node, t->room = 2;
     }
+    t->cap = 2;
+    it_leaf(t, g, 0, 1), it_leaf(t, g, 1, 0);
+    it_pull(t, g, 1, s, 3, 0);
+    return 0;
+}
+
+/* Empty slot `slot` (at most cap: a full tree doubles) takes a ghost at time s;
+ * -1 when the tree cannot grow, and it is as it was. */
+static int it_push(it_tree *t, it_lines g, int64_t slot, double s) {
     if (slot == t->cap && it_double(t, g, s) < 0) return -1;
     it_set(t, g, slot, 1, s);
     return 0;
@@ -226,19 +229,33 @@ static int64_t it_ranks_above(const it_ranks *q, int64_t rank) {
     return q->total - it_ranks_below(q, rank + 1);
 }
 
-/* Room for ranks lo .. hi, holding the `count` ranks rank[0 .. count); -1 if
- * it cannot grow. */
-static int it_ranks_cover(it_ranks *q, int64_t lo, int64_t hi, const int64_t *rank, int64_t count) {
-    int64_t size = q->size ? q->size : 16, c;
-    int64_t *sum;
+/* Room for ranks lo .. hi, which hold every member, keeping the counts: a
+ * counter that grows takes each rank's count from its own sums. -1 if it
+ * cannot grow, and it is as it was. */
+static int it_ranks_cover(it_ranks *q, int64_t lo, int64_t hi) {
+    int64_t size = q->size ? q->size : 16, origin, i, j, *sum;
     if (q->size && lo >= q->origin && hi < q->origin + q->size) return 0;
     while (size < 2 * (hi - lo + 1)) size *= 2;
     sum = (int64_t *)calloc((size_t)size, sizeof(int64_t));
     if (!sum) return -1;
+    origin = lo - (size - (hi - lo + 1)) / 2;
+    for (i = q->size; i >= 1; --i) /* the old sums back to a count per rank */
+        if ((j = i + (i & -i)) <= q->size) q->sum[j - 1] -= q->sum[i - 1];
+    for (i = 0; i < q->size; ++i)
+        if (q->sum[i] && q->origin + i - origin >= 0 && q->origin + i - origin < size) sum[q->origin + i - origin] = q->sum[i];
+    for (i = 1; i <= size; ++i) /* counts to sums */
+        if ((j = i + (i & -i)) <= size) sum[j - 1] += sum[i - 1];
     free(q->sum);
-    q->sum = sum, q->size = size, q->origin = lo - (size - (hi - lo + 1)) / 2, q->total = 0;
-    for (c = 0; c < count; ++c) it_ranks_add(q, rank[c], 1);
+    q->sum = sum, q->size = size, q->origin = origin;
     return 0;
+}
+
+/* No members, room around `rank`; a counter over more than 64 ranks is let go,
+ * so that a fresh island's stays small. */
+static void it_ranks_restart(it_ranks *q, int64_t rank) {
+    if (q->size > 64) free(q->sum), q->sum = NULL, q->size = 0;
+    if (q->size) memset(q->sum, 0, (size_t)q->size * sizeof(int64_t));
+    q->origin = rank - q->size / 2, q->total = 0;
 }
 
 #endif
