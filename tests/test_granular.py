@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from granjax import (CollapseGuard, GranularGas, InelasticCollapseError, InputError, JaxEngine, NativeEngine,
-                     ResourceError, Status, initial_state, state_from_arrays, sticky)
+from granjax import (CollapseGuard, GranjaxError, GranularGas, InelasticCollapseError, InputError, JaxEngine,
+                     NativeEngine, ResourceError, Status, initial_state, state_from_arrays, sticky)
 import granjax
 from granjax import granular
 from granjax.granular import COLLAPSE_PATIENCE, native
@@ -836,6 +836,14 @@ def test_no_memory_status_raises_a_resource_error():
     result = granular.EngineResult(state, np.zeros(1, np.int64), np.zeros(1, np.int64),
                                    np.array([Status.NO_MEMORY], np.int32), np.zeros(1), "native", np.zeros(1))
     with pytest.raises(ResourceError, match="out of memory in realization 0.*--realization-chunk"):
+        result.raise_for_status()
+
+
+def test_a_fault_status_raises_an_error_that_names_the_bug_and_the_way_around_it():
+    state = initial_state(0, 20, 20.0, 2)
+    result = granular.EngineResult(state, np.zeros(2, np.int64), np.zeros(2, np.int64),
+                                   np.array([Status.OK, Status.FAULT], np.int32), np.zeros(2), "ghost", np.zeros(2))
+    with pytest.raises(GranjaxError, match="ghost engine stopped in realization 1.*a bug in granjax.*engine='native'"):
         result.raise_for_status()
 
 # ------------------------------------------------------------ early-time physics

@@ -154,7 +154,12 @@ int main(void) {
             if (count > largest) largest = count;
         }
     }
-    printf("%lld %lld %lld %lld\n", (long long)checks, (long long)fires, (long long)simultaneous, (long long)largest);
+    printf("%lld %lld %lld %lld ", (long long)checks, (long long)fires, (long long)simultaneous, (long long)largest);
+    /* a leaf that claims a certificate due at s = 1: the fire finds none and says so */
+    count = 0;
+    push(0.0, 1), push(0.0, 1);
+    t.node[t.cap].due = t.node[1].due = 1.0;
+    printf("%d\n", it_fire(&t, g, 1.0));
     return 0;
 }
 """
@@ -170,8 +175,9 @@ def test_the_tournament_holds_the_end_ghosts_of_every_state_it_passes_through(tm
     then rank), and its velocity span the ghosts'. Half the trials have velocities 0 and 1 and positions on a grid of
     1/8, so every time and position is exact: copies and ghosts passing one point
     together are common, and a tie is decided by the rule, not by rounding."""
-    checks, fires, simultaneous, largest = (int(word) for word in run_c_program(tmp_path, C_TOURNAMENT))
+    checks, fires, simultaneous, largest, broken = (int(word) for word in run_c_program(tmp_path, C_TOURNAMENT))
     assert checks > 1_200_000 and fires > 30_000 and simultaneous > 8_000 and largest == 40
+    assert broken == -1  # a due time with no certificate behind it is refused, not fired for ever
 
 
 C_RANKS = r"""

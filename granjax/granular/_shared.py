@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import validate
-from ..errors import InelasticCollapseError, InputError, ResourceError
+from ..errors import GranjaxError, InelasticCollapseError, InputError, ResourceError
 from ..state import State
 
 
@@ -23,6 +23,7 @@ class Status(enum.IntEnum):
     CONTACT_COLLAPSE = 1
     RATE_COLLAPSE = 2
     NO_MEMORY = 3
+    FAULT = 4
 
     @property
     def label(self) -> str:
@@ -43,6 +44,8 @@ _MESSAGES = {
                           "`patience` consecutive guard windows, or `stall_patience` consecutive guard windows "
                           "during which the clock did not advance at all",
     Status.NO_MEMORY: "no memory: the engine could not allocate its work space",
+    Status.FAULT: "fault: the island engine's tournament broke its invariant (a bug in granjax); the "
+                  "realization stops at the time it had reached, its state intact",
 }
 
 
@@ -198,6 +201,9 @@ class EngineResult:
             return
         r = int(stopped[0])
         code = Status(int(status[r]))
+        if code == Status.FAULT:
+            raise GranjaxError(f"the {self.engine} engine stopped in realization {r}: {code.message}; please "
+                               "report it with the input state and the command, and run engine='native' meanwhile")
         if code == Status.NO_MEMORY:
             raise ResourceError(f"the {self.engine} engine ran out of memory in realization {r}: {code.message}; "
                                 "run fewer realizations at a time (--realization-chunk) or fewer particles")

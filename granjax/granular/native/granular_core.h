@@ -52,7 +52,7 @@
 #endif
 
 /* Status codes, as granjax.granular.Status (a test checks that they agree). */
-enum { GJ_OK = 0, GJ_CONTACT_COLLAPSE = 1, GJ_RATE_COLLAPSE = 2, GJ_NO_MEMORY = 3 };
+enum { GJ_OK = 0, GJ_CONTACT_COLLAPSE = 1, GJ_RATE_COLLAPSE = 2, GJ_NO_MEMORY = 3, GJ_FAULT = 4 };
 
 /* The collision law (granjax.restitution.CollisionLaw): r(v_rel) and its
  * departures from the exact model; an absent departure is 0, which no

@@ -537,11 +537,19 @@ static void ig_check(const ig_world *w, int64_t n, double s) {
 #define IG_CHECKED(w, n, s) ((void)0)
 #endif
 
+/* The world's islands and heap, and the final sort's arrays. */
+static void ig_release(ig_world *w, int64_t n, int64_t *order, int64_t *scratch, double *at) {
+    int64_t i;
+    for (i = 0; i < n; ++i) ig_free_island(&w->is[i]);
+    free(order), free(scratch), free(at), free(w->is), free(w->free_ids), free(w->heap.node), free(w->heap.where);
+}
+
 /* Evolve one realization (x non-decreasing, x[n-1] <= x[0] + L; v) in place by
  * the interval `stop` under `law` (no TC time), islands from the start. The
  * island engine counts collisions, not contact predictions (contacts 0), and has
  * no guard: a law that is elastic below T cannot collapse. Work space that
- * cannot be allocated ends the call with GJ_NO_MEMORY before x and v are read. */
+ * cannot be allocated ends the call with GJ_NO_MEMORY, a tournament that breaks
+ * its invariant (a bug) with GJ_FAULT, both with x and v as they were. */
 static gj_result ig_evolve(int64_t n, double length, double *x, double *v, double stop, const gj_law *law) {
     gj_result result = {0, 0, GJ_OK, stop, 0.0};
     ig_world w;
@@ -568,8 +576,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         return result;
     }
     if (setjmp(w.out_of_memory)) { /* x and v are written only at the end */
-        for (i = 0; i < n; ++i) ig_free_island(&w.is[i]);
-        free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap.node), free(w.heap.where);
+        ig_release(&w, n, order, scratch, at);
         result.status = GJ_NO_MEMORY, result.reached = 0.0;
         return result;
     }
@@ -603,7 +610,11 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         ig_island *I = &w.is[a];
         if (it_due(&I->ends) == s) { /* an end ghost is passed, or a pair inside the tournament */
             const int64_t lead = ig_lead(I), trail = ig_trail(I);
-            it_fire(&I->ends, ig_lines(I), s);
+            if (it_fire(&I->ends, ig_lines(I), s) < 0) {
+                ig_release(&w, n, order, scratch, at);
+                result.status = GJ_FAULT, result.reached = 0.0;
+                return result;
+            }
             if (ig_lead(I) != lead) ig_meet(&w, a, s);
             ig_key(&w, a);
             if (ig_trail(I) != trail) {
@@ -631,8 +642,7 @@ static gj_result ig_evolve(int64_t n, double length, double *x, double *v, doubl
         if ((id = I->next) == first) break;
     }
     result.order_correction = gj_order_clamp(n, length, x);
-    for (i = 0; i < n; ++i) ig_free_island(&w.is[i]);
-    free(order), free(scratch), free(at), free(w.is), free(w.free_ids), free(w.heap.node), free(w.heap.where);
+    ig_release(&w, n, order, scratch, at);
     result.collisions = w.collisions;
     return result;
 }

@@ -190,8 +190,10 @@ static void it_clear(it_tree *t) {
 }
 
 /* The certificate due at s = it_due(t): its node (the deepest first, so that a
- * node compares its children's current ends) swaps that end. */
-static void it_fire(it_tree *t, it_lines g, double s) {
+ * node compares its children's current ends) swaps that end. -1 where the due
+ * times lead to a node with no certificate due at s: a broken tree, which would
+ * otherwise fall due at s for ever. */
+static int it_fire(it_tree *t, it_lines g, double s) {
     int64_t u = 1;
     for (;;) {
         if (2 * u < t->cap && t->node[2 * u].due == s) u = 2 * u;
@@ -199,7 +201,9 @@ static void it_fire(it_tree *t, it_lines g, double s) {
         else break;
     }
     if (t->node[u].pass[1] == s) it_update(t, g, u, s, 2, +1, -1);
-    else it_update(t, g, u, s, 1, -1, -1);
+    else if (t->node[u].pass[0] == s) it_update(t, g, u, s, 1, -1, -1);
+    else return -1;
+    return 0;
 }
 
 /* Members counted by rank: a Fenwick tree over ranks origin .. origin + size - 1. */
