@@ -103,7 +103,8 @@ static void ig_key(ig_world *w, int64_t id) {
     gj_update(&w->heap, id, fmin(I->meet, it_due(&I->ends)));
 }
 
-/* Ghost (x0, v) of rank `rank` joins island I at time s, in its first empty slot. */
+/* Ghost (x0, v) of rank `rank` joins island I at time s, in the slot that the last
+ * ghost to leave left empty, else in a new one. */
 static int64_t ig_push(ig_world *w, ig_island *I, double x0, double v, int64_t rank, double s) {
     int64_t slot;
     if (I->count == 0) { /* a fresh island: its slots and rank counter start over */
