@@ -224,6 +224,11 @@ static int64_t ig_merge_around(ig_world *w, int64_t id, double s) {
     }
 }
 
+/* Island I's velocities and v span less than T. */
+static int ig_fits(const ig_world *w, const ig_island *I, double v) {
+    return it_max(ig_vmax(I), v) - it_min(ig_vmin(I), v) < w->threshold;
+}
+
 /* Ghost (x0, v) arrives at the right end (side > 0) or the left end of island
  * id at time s, beyond all its members. Returns the island that holds it: id,
  * or a new one next to id where it would make id span T. */
@@ -234,7 +239,7 @@ static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, int side,
         ig_push(w, I, x0, v, 0, s);
         return id;
     }
-    if (!(fmax(ig_vmax(I), v) - fmin(ig_vmin(I), v) < w->threshold))
+    if (!ig_fits(w, I, v))
         return ig_arrive(w, ig_insert_after(w, side > 0 ? id : I->prev, side > 0), x0, v, side, s);
     ig_compact_ranks(w, I);
     ig_push(w, I, x0, v, side > 0 ? ++I->maxrank : --I->minrank, s);
@@ -247,7 +252,7 @@ static int64_t ig_arrive(ig_world *w, int64_t id, double x0, double v, int side,
  * the island that holds the arrival. */
 static int64_t ig_take_over(ig_world *w, int64_t id, int64_t c, double x0, double v, int side, double s) {
     ig_island *I = &w->is[id];
-    if (!(it_max(ig_vmax(I), v) - it_min(ig_vmin(I), v) < w->threshold)) {
+    if (!ig_fits(w, I, v)) {
         ig_remove(I, c, s);
         return ig_arrive(w, id, x0, v, side, s);
     }
@@ -405,7 +410,6 @@ static int ig_close_times(double a, double b, double rounding) {
     return a == b || fabs(a - b) <= fmax(rounding, 1e-9 * fmax(1.0, fmax(fabs(a), fabs(b))));
 }
 
-static int ig_same_time(double a, double b) { return ig_close_times(a, b, 0.0); }
 
 /* How far rounding can move the gap between ghost a of I and ghost b of J at time s:
  * 64 ulp of their starting points and of the distances travelled. */

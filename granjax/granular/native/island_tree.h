@@ -245,8 +245,10 @@ static int it_ranks_cover(it_ranks *q, int64_t lo, int64_t hi) {
     origin = lo - (size - (hi - lo + 1)) / 2;
     for (i = q->size; i >= 1; --i) /* the old sums back to a count per rank */
         if ((j = i + (i & -i)) <= q->size) q->sum[j - 1] -= q->sum[i - 1];
-    for (i = 0; i < q->size; ++i)
-        if (q->sum[i] && q->origin + i - origin >= 0 && q->origin + i - origin < size) sum[q->origin + i - origin] = q->sum[i];
+    for (i = 0; i < q->size; ++i) {
+        const int64_t to = q->origin + i - origin;
+        if (q->sum[i] && to >= 0 && to < size) sum[to] = q->sum[i];
+    }
     for (i = 1; i <= size; ++i) /* counts to sums */
         if ((j = i + (i & -i)) <= size) sum[j - 1] += sum[i - 1];
     free(q->sum);
